@@ -1,0 +1,42 @@
+# Setup, tests and the demo. Every target is idempotent; `make test` on a fresh
+# Debian 12/13 machine installs everything it needs.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+ARCH := $(shell uname -m)
+ifeq ($(ARCH),aarch64)
+TORCH_PINS := torch==2.9.1 torchvision==0.24.1
+else
+TORCH_PINS := torch==2.14.1 torchvision==0.29.1
+endif
+STAMP := $(VENV)/.installed
+
+.PHONY: setup system venv test test-all lint clean-venv
+
+setup: system $(STAMP)
+
+system:
+	@bash scripts/setup-debian.sh
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): $(VENV)/bin/python pyproject.toml constraints.txt
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q $(TORCH_PINS)
+	$(PIP) install -q -c constraints.txt -e ".[dev,distributed]"
+	@touch $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q
+
+test-all: setup
+	$(PY) -m pytest -q -m ""
+
+lint: setup
+	$(PY) -m ruff check .
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,8 @@
+"""ReachShape-v1: one move, TCP hovering 1 cm above the target shape's top face."""
+
+from demos.solutions.common import Solver, down_pose
+
+
+def solve(env, solver: Solver) -> None:
+    hover = env.unwrapped.target_hover_point()[0].cpu().numpy()
+    solver.rrt(down_pose(hover))

@@ -1,0 +1,8 @@
+"""ReachTarget-v1: one move, TCP into the target ball's centre, pointing down."""
+
+from demos.solutions.common import Solver, down_pose
+
+
+def solve(env, solver: Solver) -> None:
+    centre = env.unwrapped.target.pose.sp.p
+    solver.rrt(down_pose(centre))

@@ -1,0 +1,120 @@
+"""Every registered task: reset, step, observations, seeding, language, splits, solutions."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import maniskill_tasks
+from maniskill_tasks.attributes import SEEN_COLORS, SEEN_SHAPES, UNSEEN_COLORS, UNSEEN_SHAPES
+from maniskill_tasks.base import CAMERAS
+
+pytestmark = pytest.mark.render
+
+
+def _make(env_id, **kw):
+    kw.setdefault("obs_mode", "none")
+    return gym.make(env_id, control_mode="pd_joint_pos", **kw)
+
+
+@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+def test_reset_step_rgbd_four_cameras(env_id):
+    env = _make(env_id, obs_mode="rgb+depth+segmentation")
+    obs, _ = env.reset(seed=3)
+    assert tuple(obs["sensor_data"]) == CAMERAS
+    for cam in CAMERAS:
+        data = obs["sensor_data"][cam]
+        assert data["rgb"].shape == (1, 128, 128, 3) and data["rgb"].dtype == torch.uint8
+        assert data["depth"].shape == (1, 128, 128, 1)
+        assert (data["depth"] > 0).float().mean() > 0.5, f"{cam} sees mostly nothing"
+        assert "intrinsic_cv" in obs["sensor_param"][cam] and "extrinsic_cv" in obs["sensor_param"][cam]
+    qpos = env.unwrapped.agent.robot.get_qpos()[0, :8].cpu().numpy()
+    obs, rew, term, trunc, info = env.step(qpos)
+    assert "success" in info and info["success"].shape == (1,)
+    assert torch.isfinite(torch.as_tensor(rew)).all()
+    u = env.unwrapped
+    assert len(u.instructions) == 1 and isinstance(u.instructions[0], str) and u.instructions[0]
+    assert len(u.target_attributes) == 1 and u.target_attributes[0] in u.instructions[0]
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+def test_pointcloud_mode(env_id):
+    env = _make(env_id, obs_mode="pointcloud")
+    obs, _ = env.reset(seed=0)
+    xyzw = obs["pointcloud"]["xyzw"]
+    assert xyzw.shape == (1, 4 * 128 * 128, 4)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+def test_seeding_fixes_the_episode(env_id):
+    env = _make(env_id)
+    states = []
+    for seed in (5, 5, 6):
+        env.reset(seed=seed)
+        states.append((env.unwrapped.get_state().cpu().numpy(), list(env.unwrapped.instructions)))
+    assert np.allclose(states[0][0], states[1][0]) and states[0][1] == states[1][1]
+    assert not np.allclose(states[0][0], states[2][0])
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+def test_splits_draw_disjoint_targets(env_id):
+    seen_pool, unseen_pool = (SEEN_SHAPES, UNSEEN_SHAPES) if env_id == "ReachShape-v1" else (SEEN_COLORS, UNSEEN_COLORS)
+    assert not set(seen_pool) & set(unseen_pool)
+    for split, pool in (("seen", seen_pool), ("unseen", unseen_pool)):
+        env = _make(env_id, split=split)
+        drawn = set()
+        for seed in range(12):
+            env.reset(seed=seed)
+            drawn.add(env.unwrapped.target_attributes[0])
+        assert drawn <= set(pool), (split, drawn)
+        assert len(drawn) > 1
+        env.close()
+
+
+def test_camera_kwargs_single_view_and_size():
+    env = _make("ReachShape-v1", obs_mode="rgb+depth", cameras=("front",), camera_size=64)
+    obs, _ = env.reset(seed=0)
+    assert list(obs["sensor_data"]) == ["front"]
+    assert obs["sensor_data"]["front"]["rgb"].shape == (1, 64, 64, 3)
+    env.close()
+    with pytest.raises(ValueError, match="cameras="):
+        _make("ReachShape-v1", cameras=("top",))
+    with pytest.raises(ValueError, match="split="):
+        _make("ReachShape-v1", split="novel")
+
+
+def test_resolve_task_names_choices():
+    assert maniskill_tasks.resolve_task("ReachShape") == "ReachShape-v1"
+    with pytest.raises(ValueError, match="ReachShape"):
+        maniskill_tasks.resolve_task("ReachShapes")
+
+
+@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+def test_solution_succeeds(env_id):
+    from demos.solutions import SOLUTIONS
+    from demos.solutions.common import Solver
+
+    env = _make(env_id)
+    env.reset(seed=0)
+    solver = Solver(env)
+    wins = 0
+    for seed in range(5):
+        env.reset(seed=seed)
+        solver.begin()
+        SOLUTIONS[env_id](env, solver)
+        wins += solver.success()
+        assert solver.keyframes and solver.keyframes[-1].step > 0
+    env.close()
+    assert wins >= 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+def test_solution_rate_100_seeds(env_id, tmp_path):
+    from demos.generate import GenerateConfig, generate
+
+    summary = generate(GenerateConfig(env_id, num=100, max_attempts=100), tmp_path, progress=False)
+    assert summary["succeeded"] >= 95, summary["failed_seeds"]

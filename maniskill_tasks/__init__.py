@@ -1,7 +1,15 @@
-"""The paper's RLBench tasks as ManiSkill3 environments; importing this registers them."""
+"""The paper's RLBench tasks as ManiSkill3 environments; importing this registers them.
 
+Each task module defines one ``SGRTaskEnv`` subclass registered with ``@register_env``
+and names its id in a module constant ``ENV_ID``. Modules here are the generalization
+tasks; ``maniskill_tasks.household`` holds the household tasks. Both are discovered, so a
+new task file needs no edit elsewhere.
+"""
+
+import importlib
 import logging
 import os
+import pkgutil
 
 from mani_skill.utils.logging_utils import logger as _ms_logger
 
@@ -10,12 +18,25 @@ from mani_skill.utils.logging_utils import logger as _ms_logger
 _ms_logger.setLevel(os.environ.get("MS_LOG_LEVEL", "ERROR").upper())
 logging.getLogger("mani_skill").setLevel(_ms_logger.level)
 
-from maniskill_tasks.reach_shape import ReachShapeEnv
-from maniskill_tasks.reach_target import ReachTargetEnv
-from maniskill_tasks.slide_block import SlideBlockToColorTargetEnv
-
 GENERALIZATION_TASKS = ("ReachTarget-v1", "SlideBlockToColorTarget-v1", "ReachShape-v1")
-TASKS = GENERALIZATION_TASKS
+
+
+def _discover(package: str) -> list[str]:
+    """Import every module of ``package``; the ``ENV_ID`` of those that define one."""
+    ids = []
+    pkg = importlib.import_module(package)
+    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
+        if info.ispkg:
+            continue
+        mod = importlib.import_module(f"{package}.{info.name}")
+        if hasattr(mod, "ENV_ID"):
+            ids.append(mod.ENV_ID)
+    return ids
+
+
+_found = _discover(__name__) + _discover(f"{__name__}.household")
+HOUSEHOLD_TASKS = tuple(sorted(t for t in _found if t not in GENERALIZATION_TASKS))
+TASKS = GENERALIZATION_TASKS + HOUSEHOLD_TASKS
 """Every task this package registers."""
 
 
@@ -27,5 +48,4 @@ def resolve_task(name: str) -> str:
     return env_id
 
 
-__all__ = ["ReachShapeEnv", "ReachTargetEnv", "SlideBlockToColorTargetEnv", "TASKS", "GENERALIZATION_TASKS",
-           "resolve_task"]
+__all__ = ["TASKS", "GENERALIZATION_TASKS", "HOUSEHOLD_TASKS", "resolve_task"]

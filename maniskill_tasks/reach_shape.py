@@ -52,7 +52,10 @@ def shape_mesh(name: str, size: float, height: float) -> trimesh.Trimesh:
 SHAPE_TEMPLATES = ("reach the {}", "touch the {}", "move the gripper to the {}")
 
 
-@register_env("ReachShape-v1", max_episode_steps=200)
+ENV_ID = "ReachShape-v1"
+
+
+@register_env(ENV_ID, max_episode_steps=200)
 class ReachShapeEnv(SGRTaskEnv):
     """**Task Description:**
     Reach the language-instructed shape. Five shapes (cube, cylinder, triangular prism,

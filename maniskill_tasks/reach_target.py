@@ -27,7 +27,10 @@ class ReachTargetConfig:
     num_balls: int = 3
 
 
-@register_env("ReachTarget-v1", max_episode_steps=200)
+ENV_ID = "ReachTarget-v1"
+
+
+@register_env(ENV_ID, max_episode_steps=200)
 class ReachTargetEnv(SGRTaskEnv):
     """**Task Description:**
     Reach the language-instructed coloured ball ("reach the red ball"). Three balls of

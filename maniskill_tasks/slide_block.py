@@ -34,7 +34,10 @@ class SlideBlockConfig:
     """the block rests when its linear speed is below this (m/s)"""
 
 
-@register_env("SlideBlockToColorTarget-v1", max_episode_steps=300)
+ENV_ID = "SlideBlockToColorTarget-v1"
+
+
+@register_env(ENV_ID, max_episode_steps=300)
 class SlideBlockToColorTargetEnv(SGRTaskEnv):
     """**Task Description:**
     Slide the block to the language-instructed coloured square target ("slide the block

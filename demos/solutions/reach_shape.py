@@ -2,6 +2,8 @@
 
 from demos.solutions.common import Solver, down_pose
 
+ENV_ID = "ReachShape-v1"
+
 
 def solve(env, solver: Solver) -> None:
     hover = env.unwrapped.target_hover_point()[0].cpu().numpy()

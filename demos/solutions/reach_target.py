@@ -2,6 +2,8 @@
 
 from demos.solutions.common import Solver, down_pose
 
+ENV_ID = "ReachTarget-v1"
+
 
 def solve(env, solver: Solver) -> None:
     centre = env.unwrapped.target.pose.sp.p

@@ -13,6 +13,8 @@ PUSH_HEIGHT = 0.02  # TCP height while pushing (block half size is 0.025)
 FINGER_HALF_THICKNESS = 0.012  # from the TCP to the finger face that touches the block
 APPROACH_HEIGHT = 0.08
 
+ENV_ID = "SlideBlockToColorTarget-v1"
+
 
 def solve(env, solver: Solver) -> None:
     e = env.unwrapped

@@ -118,3 +118,19 @@ def test_solution_rate_100_seeds(env_id, tmp_path):
 
     summary = generate(GenerateConfig(env_id, num=100, max_attempts=100), tmp_path, progress=False)
     assert summary["succeeded"] >= 95, summary["failed_seeds"]
+
+
+def test_every_task_has_a_solution_and_docstring():
+    from demos.solutions import SOLUTIONS
+
+    assert set(SOLUTIONS) == set(maniskill_tasks.TASKS)
+    for env_id in maniskill_tasks.TASKS:
+        doc = gym.spec(env_id).entry_point
+        cls = doc if isinstance(doc, type) else None
+        if cls is None:
+            mod, name = doc.split(":")
+            import importlib
+
+            cls = getattr(importlib.import_module(mod), name)
+        for section in ("Task Description", "Randomizations", "Success Conditions"):
+            assert section in (cls.__doc__ or ""), (env_id, section)

@@ -124,13 +124,9 @@ def test_every_task_has_a_solution_and_docstring():
     from demos.solutions import SOLUTIONS
 
     assert set(SOLUTIONS) == set(maniskill_tasks.TASKS)
-    for env_id in maniskill_tasks.TASKS:
-        doc = gym.spec(env_id).entry_point
-        cls = doc if isinstance(doc, type) else None
-        if cls is None:
-            mod, name = doc.split(":")
-            import importlib
+    from mani_skill.utils.registration import REGISTERED_ENVS
 
-            cls = getattr(importlib.import_module(mod), name)
+    for env_id in maniskill_tasks.TASKS:
+        cls = REGISTERED_ENVS[env_id].cls
         for section in ("Task Description", "Randomizations", "Success Conditions"):
             assert section in (cls.__doc__ or ""), (env_id, section)

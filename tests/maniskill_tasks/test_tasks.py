@@ -59,7 +59,7 @@ def test_seeding_fixes_the_episode(env_id):
     env.close()
 
 
-@pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
+@pytest.mark.parametrize("env_id", maniskill_tasks.GENERALIZATION_TASKS)
 def test_splits_draw_disjoint_targets(env_id):
     seen_pool, unseen_pool = (SEEN_SHAPES, UNSEEN_SHAPES) if env_id == "ReachShape-v1" else (SEEN_COLORS, UNSEEN_COLORS)
     assert not set(seen_pool) & set(unseen_pool)

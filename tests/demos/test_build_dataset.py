@@ -1,0 +1,112 @@
+import json
+import shutil
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from demos.build_dataset import PARTS_DIR, BuildConfig, _render_worker, build, load_demos
+from sgr import keys
+
+pytestmark = pytest.mark.render
+
+
+@pytest.fixture(scope="module")
+def dataset(demo_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "slide"
+    meta = build(BuildConfig(str(demo_root / "SlideBlockToColorTarget-v1"), str(out)), progress=False)
+    return out, meta
+
+
+def test_schema(dataset, demo_root):
+    out, meta = dataset
+    assert (out / keys.META_FILE).exists() and not (out / PARTS_DIR).exists()
+    assert meta["samples"] > 2 * 5 and meta["episodes"] == 2 and meta["sampling"]["every_n"] == 10
+    with h5py.File(out / keys.SAMPLES_FILE) as f:
+        s = len(f[keys.STEP])
+        assert s == meta["samples"]
+        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(keys.DEFAULT_CAMERAS)
+        for cam in keys.DEFAULT_CAMERAS:
+            assert f[keys.obs_key(cam, keys.RGB)].shape == (s, 128, 128, 3)
+            assert f[keys.obs_key(cam, keys.RGB)].dtype == np.uint8
+            assert f[keys.obs_key(cam, keys.RGB)].compression is not None
+            depth = f[keys.obs_key(cam, keys.DEPTH)][:]
+            assert depth.dtype == np.float32 and 0.05 < np.median(depth[depth > 0]) < 3.0  # metres
+            assert f[keys.obs_key(cam, keys.INTRINSIC)].shape == (s, 3, 3)
+            assert f[keys.obs_key(cam, keys.EXTRINSIC)].shape == (s, 3, 4)
+        assert f[keys.PROPRIO].shape == (s, 4)
+        for k, shape in ((keys.ACTION_POS, (s, 3)), (keys.ACTION_QUAT, (s, 4)), (keys.ACTION_ROT_BINS, (s, 3)),
+                         (keys.ACTION_OPEN, (s,)), (keys.ACTION_IGNORE_COLLISIONS, (s,))):
+            assert f[k].shape == shape
+        assert f[keys.ACTION_ROT_BINS][:].max() < 72
+        instr = f[keys.INSTRUCTION][0].decode()
+        attr = f[keys.TARGET_ATTRIBUTE][0].decode()
+        assert attr and attr in instr
+        steps, eps = f[keys.STEP][:], f[keys.EPISODE_ID][:]
+        # step 0 of every episode is a sample, labelled with the first planner keyframe (close gripper)
+        log = json.loads((demo_root / "SlideBlockToColorTarget-v1" / "keyframes.json").read_text())
+        seeds = f[keys.SEED][:]
+        first = np.where(steps == 0)[0]
+        assert len(first) == 2
+        for i in first:
+            target = log[str(seeds[i])][0]
+            assert np.allclose(f[keys.ACTION_POS][i], target["pos"], atol=1e-6)
+            assert f[keys.ACTION_OPEN][i] == target["gripper_open"] == 0
+            assert f[keys.PROPRIO][i, keys.PROPRIO_TIMESTEP] == 1.0
+            assert f[keys.PROPRIO][i, keys.PROPRIO_GRIPPER_OPEN] == 1.0
+        assert len(np.unique(eps)) == 2
+
+
+def test_resume_renders_only_missing_episodes(demo_root, dataset, tmp_path):
+    full_out, full_meta = dataset
+    out = tmp_path / "resumed"
+    cfg = BuildConfig(str(demo_root / "SlideBlockToColorTarget-v1"), str(out))
+    demo = load_demos(cfg.demos)
+    (out / PARTS_DIR).mkdir(parents=True)
+    _render_worker((demo, cfg, demo.episodes[:1]))  # as if the build was killed after one episode
+    (out / PARTS_DIR / "ep000001.tmp").write_bytes(b"half-written")  # the episode in flight
+    meta = build(cfg, progress=False)
+    assert meta["resumed_episodes"] == 1
+    assert meta["samples"] == full_meta["samples"]
+    with h5py.File(out / keys.SAMPLES_FILE) as a, h5py.File(full_out / keys.SAMPLES_FILE) as b:
+        for k in (keys.STEP, keys.ACTION_POS, keys.obs_key("front", keys.DEPTH)):
+            assert np.allclose(a[k][:], b[k][:])
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "demos.build_dataset", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.mark.parametrize("kind", ["missing", "truncated", "foreign"])
+def test_bad_input_one_line_no_partial_dataset(demo_root, tmp_path, kind):
+    src = tmp_path / "demos" / "SlideBlockToColorTarget-v1"
+    shutil.copytree(demo_root / "SlideBlockToColorTarget-v1", src)
+    h5 = src / "trajectories.h5"
+    if kind == "missing":
+        h5.unlink()
+    elif kind == "truncated":
+        data = h5.read_bytes()
+        h5.write_bytes(data[: len(data) // 3])
+    else:
+        h5.unlink()
+        with h5py.File(h5, "w") as f:
+            f["images"] = np.zeros((2, 4))
+    out = tmp_path / "ds"
+    res = _cli("--demos", str(src), "--out", str(out))
+    assert res.returncode != 0
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "trajectories.h5" in err[0] and "Traceback" not in res.stderr, res.stderr
+    assert not out.exists()
+
+
+def test_inspect_prints_count_first_and_writes_sheet(dataset, tmp_path):
+    out, meta = dataset
+    sheet = tmp_path / "sheet.png"
+    res = subprocess.run([sys.executable, "-m", "demos.inspect", str(out), "--out", str(sheet)], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.splitlines()[0] == f"samples: {meta['samples']}"
+    assert sheet.stat().st_size > 10_000

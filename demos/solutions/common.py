@@ -9,6 +9,8 @@ keeps these targets as the dataset's keyframe actions.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -86,11 +88,15 @@ class Solver:
 
     def screw(self, pose: sapien.Pose):
         """Straight-line (screw) move to ``pose``; no collision checking."""
-        return self._run(self.mp.move_to_pose_with_screw(pose), pose, True)
+        with contextlib.redirect_stdout(io.StringIO()):  # ManiSkill prints mplib's status on failure
+            res = self.mp.move_to_pose_with_screw(pose)
+        return self._run(res, pose, True)
 
     def rrt(self, pose: sapien.Pose):
         """RRTConnect move to ``pose`` avoiding collisions with the robot itself."""
-        return self._run(self.mp.move_to_pose_with_RRTConnect(pose), pose, False)
+        with contextlib.redirect_stdout(io.StringIO()):
+            res = self.mp.move_to_pose_with_RRTConnect(pose)
+        return self._run(res, pose, False)
 
     def _tcp_pose(self) -> sapien.Pose:
         return self.env.unwrapped.agent.tcp.pose.sp

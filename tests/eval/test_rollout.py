@@ -1,0 +1,50 @@
+import numpy as np
+import pytest
+
+from eval.rollout import Evaluator, PlannerKeyframePolicy
+from sgr.action import KeyframeAction
+
+pytestmark = pytest.mark.render
+
+
+class Constant:
+    def __init__(self, pos, quat=(0.0, 1.0, 0.0, 0.0), ignore=0):
+        self.act = KeyframeAction(np.asarray(pos, np.float32), np.asarray(quat, np.float32), 1, ignore)
+        self.seen = []
+
+    def predict_action(self, obs):
+        self.seen.append(obs)
+        return self.act
+
+
+@pytest.fixture(scope="module")
+def evaluator():
+    ev = Evaluator("ReachShape-v1")
+    yield ev
+    ev.close()
+
+
+def test_planner_keyframes_solve_the_task(evaluator):
+    policy = PlannerKeyframePolicy("ReachShape-v1")
+    results = [evaluator.run(policy, seed) for seed in (5000, 5001)]
+    assert all(r.success for r in results), results
+    assert all(r.decisions == 1 and r.failure_reason is None for r in results)
+
+
+def test_observation_matches_dataset_layout(evaluator):
+    policy = Constant([0.0, 0.0, 0.3])
+    evaluator.run(policy, 7)
+    obs = policy.seen[0]
+    assert obs["obs/front/rgb"].shape == (128, 128, 3) and obs["obs/front/rgb"].dtype == np.uint8
+    assert obs["obs/hand_camera/depth"].dtype == np.float32
+    assert obs["proprio"].shape == (4,) and obs["proprio"][3] == 1.0
+    assert isinstance(obs["instruction"], str) and obs["instruction"]
+    assert len(policy.seen) == evaluator.max_decisions  # never succeeds: uses every decision
+    assert policy.seen[1]["proprio"][3] < 1.0
+
+
+def test_unreachable_and_nan_actions_fail_with_reason(evaluator):
+    res = evaluator.run(Constant([3.0, 3.0, 3.0]), 8)
+    assert not res.success and "plan failed" in res.failure_reason
+    res = evaluator.run(Constant([np.nan, 0.0, 0.2]), 8)
+    assert not res.success and "non-finite" in res.failure_reason

@@ -1,0 +1,142 @@
+"""Merge protocol runs into one leaderboard.
+
+    python -m eval.leaderboard RUN [RUN ...] [--out leaderboard.md] [--plot success.png]
+
+One row per method, one column per task (seen and unseen for generalization tasks):
+our success rate, mean +- std over training seeds, with the paper's figure for the
+RLBench counterpart in brackets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from eval.paper import paper_figure
+
+
+def _columns(results: list[dict]) -> list[tuple[str, str]]:
+    cols = []
+    for r in results:
+        for split in r["splits"]:
+            if (r["env_id"], split) not in cols:
+                cols.append((r["env_id"], split))
+    return cols
+
+
+def render_markdown(results: list[dict]) -> str:
+    cols = _columns(results)
+    methods = []
+    for r in results:
+        methods += [m for m in r["methods"] if m not in methods]
+    cell = {}
+    for r in results:
+        for m, v in r["methods"].items():
+            for split, s in v["splits"].items():
+                cell[(m, r["env_id"], split)] = s
+    head = ["method"] + [f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen"
+                                        else "") for e, s in cols]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m in methods:
+        row = [m]
+        for e, s in cols:
+            c = cell.get((m, e, s))
+            ref = paper_figure(e, m, s)
+            ref_txt = f" [paper {ref:.1f}]" if ref is not None else ""
+            row.append(f"{c['mean']:.1f} +- {c['std']:.1f}{ref_txt}" if c else "-")
+        lines.append("| " + " | ".join(row) + " |")
+    presets = sorted({r["preset"]["train_preset"] for r in results})
+    lines.append("")
+    lines.append(f"Success rate (%), mean +- std over training seeds; preset(s): {', '.join(presets)}. "
+                 "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4).")
+    return "\n".join(lines) + "\n"
+
+
+def plot_success(results: list[dict], out: Path) -> Path:
+    """Bar chart: success per method and task/split, with std error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    cols = _columns(results)
+    methods = []
+    for r in results:
+        methods += [m for m in r["methods"] if m not in methods]
+    fig, ax = plt.subplots(figsize=(max(4, 1.6 * len(cols) * max(len(methods), 1) / 2), 3.2))
+    width = 0.8 / max(len(methods), 1)
+    x = np.arange(len(cols))
+    for i, m in enumerate(methods):
+        means, stds = [], []
+        for e, s in cols:
+            c = next((r["methods"][m]["splits"].get(s) for r in results if r["env_id"] == e and m in r["methods"]), None)
+            means.append(c["mean"] if c else np.nan)
+            stds.append(c["std"] if c else 0)
+        ax.bar(x + i * width - 0.4 + width / 2, means, width, yerr=stds, capsize=3, label=m)
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{e[:-3]}\n{s}" for e, s in cols], fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)
+
+
+def plot_checkpoints(records: list[dict], out: Path) -> Path:
+    """Selection-phase success against checkpoint step, one line per method (mean over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    for m in sorted({r["method"] for r in records}):
+        steps = sorted({r["checkpoint"] for r in records if r["method"] == m and r["phase"] == "select"})
+        rates = []
+        for st in steps:
+            rs = [r["success"] for r in records if r["method"] == m and r["checkpoint"] == st and r["phase"] == "select"]
+            rates.append(100 * sum(rs) / len(rs))
+        ax.plot(steps, rates, marker="o", label=m)
+    ax.set_xlabel("checkpoint step")
+    ax.set_ylabel("success on selection episodes (%)")
+    ax.set_ylim(-5, 105)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m eval.leaderboard", description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+")
+    parser.add_argument("--out", default=None, help="write the markdown here too")
+    parser.add_argument("--plot", default=None, help="write the success bar chart here")
+    args = parser.parse_args(argv)
+    results = []
+    for run in args.runs:
+        path = Path(run) / "results.json"
+        if not path.is_file():
+            print(f"eval.leaderboard: {path}: missing (run `python -m eval.protocol` first)", file=sys.stderr)
+            return 2
+        try:
+            results.append(json.loads(path.read_text()))
+        except json.JSONDecodeError as e:
+            print(f"eval.leaderboard: {path}: not valid JSON ({e})", file=sys.stderr)
+            return 2
+    md = render_markdown(results)
+    print(md)
+    if args.out:
+        Path(args.out).write_text(md)
+    if args.plot:
+        plot_success(results, Path(args.plot))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,385 @@
+"""The paper's evaluation protocol, end to end, resumable, with a leaderboard.
+
+    python -m eval.protocol --task ReachShape [--methods sgr pointnext-lfs] [--preset cpu]
+        [--seeds 0 1 2] [--out runs/ReachShape] [--workers 2] [--executor local|ray]
+        [--ray-address auto] [--videos 2] [--device auto]
+
+For each method and training seed: train (checkpoints every ``save_every``); score the
+last ``last_k`` checkpoints on ``select_episodes`` episodes each; take the best ``top_k``
+and score them on ``final_episodes`` episodes each; the seed's result is their mean.
+Across seeds: mean and standard deviation. Generalization tasks train on the seen split,
+select checkpoints on seen episodes, and report seen and unseen success separately.
+
+Missing demos and datasets are generated first (demo seeds from 0, evaluation seeds from
+1,000,000 and 2,000,000: disjoint, and recorded in ``RUN/protocol.json``). Every evaluated
+episode is appended to ``RUN/episodes.jsonl``; a rerun with the same ``--out`` skips
+finished training and finished episodes. Results: ``RUN/results.json``,
+``RUN/leaderboard.md``, ``RUN/success.png``, ``RUN/checkpoints.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+DEMO_SEED_START = 0
+SELECT_SEED_START = 1_000_000
+"""episodes that choose checkpoints"""
+FINAL_SEED_START = 2_000_000
+"""episodes that score the chosen checkpoints (disjoint from the selection episodes)"""
+
+
+@dataclass(frozen=True)
+class ProtocolPreset:
+    demos: int
+    """demonstrations recorded for training"""
+    train_preset: str
+    """``sgr.train --preset`` (model and batch sizes)"""
+    iters: int
+    save_every: int
+    last_k: int
+    """checkpoints scored for selection (the last ones)"""
+    select_episodes: int
+    top_k: int
+    final_episodes: int
+    seeds: tuple[int, ...]
+
+    def __post_init__(self):
+        for name in ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
+        if self.top_k > self.last_k:
+            raise ValueError(f"top_k={self.top_k} exceeds last_k={self.last_k}")
+        if self.iters // self.save_every < self.last_k:
+            raise ValueError(f"iters={self.iters} with save_every={self.save_every} gives fewer than last_k="
+                             f"{self.last_k} checkpoints")
+        if not self.seeds:
+            raise ValueError("seeds: need at least one")
+
+
+PRESETS = {
+    # the paper: 100 demos, 40k iterations, a checkpoint every 1k, last 20 x 25 episodes, top 3 x 100, 3 seeds
+    "paper": ProtocolPreset(demos=100, train_preset="paper", iters=40_000, save_every=1_000, last_k=20,
+                            select_episodes=25, top_k=3, final_episodes=100, seeds=(0, 1, 2)),
+    # about half an hour per method on 2 CPU cores
+    "cpu": ProtocolPreset(demos=20, train_preset="cpu", iters=600, save_every=200, last_k=2,
+                          select_episodes=8, top_k=1, final_episodes=16, seeds=(0,)),
+    # end to end in a few minutes, for tests
+    "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,
+                            select_episodes=1, top_k=1, final_episodes=2, seeds=(0,)),
+}
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One evaluated episode."""
+
+    method: str
+    seed: int
+    checkpoint: int
+    split: str
+    episode_seed: int
+    phase: str  # "select" or "final"
+
+    @property
+    def key(self) -> tuple:
+        return (self.method, self.seed, self.checkpoint, self.split, self.episode_seed)
+
+
+# ----------------------------------------------------------------------------- data and training
+def ensure_dataset(env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool) -> Path:
+    """Demos under ``root/demos``, the dataset under ``root/data/<env_id>``; made when missing."""
+    from demos.build_dataset import BuildConfig, build
+    from demos.generate import GenerateConfig, generate
+
+    demo_dir = root / "demos" / env_id
+    summary = demo_dir / "summary.json"
+    if not summary.exists() or json.loads(summary.read_text())["succeeded"] < num_demos:
+        generate(GenerateConfig(env_id, num=num_demos, seed_start=DEMO_SEED_START, max_attempts=3 * num_demos,
+                                workers=workers, split="seen"), root / "demos", overwrite=True, progress=progress)
+    ds = root / "data" / env_id
+    if not (ds / "samples.h5").exists():
+        build(BuildConfig(str(demo_dir), str(ds), cameras=tuple(cameras), workers=workers), progress=progress)
+    return ds
+
+
+def train_dir(run: Path, method: str, seed: int) -> Path:
+    return run / "train" / method / f"seed{seed}"
+
+
+def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: ProtocolPreset, device: str,
+                   cameras) -> list[tuple[int, Path]]:
+    """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step."""
+    from sgr import train as trainer
+
+    out = train_dir(run, method, seed)
+    ckpts = trainer.list_checkpoints(out)
+    if not ckpts or ckpts[-1][0] < preset.iters:
+        argv = ["--dataset", str(ds), "--method", method, "--preset", preset.train_preset, "--iters", str(preset.iters),
+                "--save-every", str(preset.save_every), "--out", str(out), "--device", device, "--seed", str(seed),
+                "--cameras", *cameras]
+        code = trainer.main(argv)
+        if code:
+            raise RuntimeError(f"training {method} seed {seed} failed (exit {code}); see {out}")
+        ckpts = trainer.list_checkpoints(out)
+    return ckpts
+
+
+# ----------------------------------------------------------------------------- evaluation workers
+_CACHE: dict = {}
+
+
+def _evaluate_unit(args) -> dict:
+    """Run one episode (in a worker process; evaluators and policies are cached per process)."""
+    unit, env_id, run, cameras, device = args
+    from eval.rollout import Evaluator
+    from sgr.policy import load_policy
+
+    ev_key = ("ev", env_id, unit.split)
+    if ev_key not in _CACHE:
+        _CACHE[ev_key] = Evaluator(env_id, split=unit.split, cameras=cameras)
+    pol_key = ("pol", unit.method, unit.seed, unit.checkpoint)
+    if pol_key not in _CACHE:
+        for k in [k for k in _CACHE if k[0] == "pol"]:
+            del _CACHE[k]  # keep one policy in memory
+        from sgr import train as trainer
+
+        path = dict(trainer.list_checkpoints(train_dir(Path(run), unit.method, unit.seed)))[unit.checkpoint]
+        _CACHE[pol_key] = load_policy(path, device=device)
+    res = _CACHE[ev_key].run(_CACHE[pol_key], unit.episode_seed)
+    return {**asdict(unit), **res.to_dict()}
+
+
+def _ray_evaluate(units, env_id, run, cameras, device):
+    return [_evaluate_unit((u, env_id, run, cameras, device)) for u in units]
+
+
+class Runner:
+    """Runs units locally (in-process or a process pool) or on Ray; yields episode records."""
+
+    def __init__(self, executor: str, workers: int, ray_address: str | None):
+        self.executor, self.workers, self.ray_address = executor, workers, ray_address
+        self._pool = None
+
+    def map(self, units: list[Unit], env_id: str, run: Path, cameras, device: str):
+        args = [(u, env_id, str(run), tuple(cameras), device) for u in units]
+        if not args:
+            return
+        if self.executor == "ray":
+            yield from self._ray(units, env_id, run, cameras, device)
+        elif self.workers <= 1:
+            for a in args:
+                yield _evaluate_unit(a)
+        else:
+            if self._pool is None:
+                import multiprocessing as mp
+
+                self._pool = mp.get_context("spawn").Pool(self.workers)
+            yield from self._pool.imap_unordered(_evaluate_unit, args)
+
+    def _ray(self, units, env_id, run, cameras, device):
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=self.ray_address, num_cpus=None if self.ray_address else max(self.workers, 1),
+                     include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(_ray_evaluate)
+        n = max(self.workers, 1)
+        chunks = [units[i::n] for i in range(n)]
+        pending = [remote.remote(c, env_id, str(run), tuple(cameras), device) for c in chunks if c]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for rec in ray.get(done[0]):
+                yield rec
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+
+# ----------------------------------------------------------------------------- the protocol
+def load_episodes(path: Path) -> list[dict]:
+    """Records of ``episodes.jsonl``; a line cut short by a kill is ignored."""
+    out = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return out
+
+
+def _rate(records: list[dict]) -> float:
+    return 100.0 * sum(r["success"] for r in records) / len(records) if records else float("nan")
+
+
+class Protocol:
+    def __init__(self, env_id: str, methods: list[str], preset: ProtocolPreset, run: Path, runner: Runner,
+                 device: str = "auto", cameras=None, progress: bool = True, videos: int = 0):
+        from maniskill_tasks import GENERALIZATION_TASKS
+        from sgr import keys
+
+        self.env_id, self.methods, self.preset, self.run = env_id, methods, preset, Path(run)
+        self.runner, self.device, self.progress, self.videos = runner, device, progress, videos
+        self.cameras = tuple(cameras or keys.DEFAULT_CAMERAS)
+        self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
+        self.episodes_path = self.run / "episodes.jsonl"
+
+    def _record(self, recs: list[dict], units: list[Unit], desc: str) -> None:
+        done = {(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"]) for r in recs}
+        todo = [u for u in units if u.key not in done]
+        if not todo:
+            return
+        bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=desc, unit="episode",
+                   disable=not self.progress)
+        wins = n = 0
+        with open(self.episodes_path, "a") as f:
+            for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device):
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+                recs.append(rec)
+                n += 1
+                wins += rec["success"]
+                bar.update(1)
+                bar.set_postfix(success=f"{100 * wins / n:.0f}%")
+        bar.close()
+
+    def execute(self) -> dict:
+        p = self.preset
+        self.run.mkdir(parents=True, exist_ok=True)
+        (self.run / "protocol.json").write_text(json.dumps(dict(
+            env_id=self.env_id, methods=self.methods, preset=asdict(p), cameras=self.cameras, splits=self.splits,
+            demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
+            select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
+            final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes]), indent=2))
+        t0 = time.perf_counter()
+        ds = ensure_dataset(self.env_id, self.run, p.demos, self.runner.workers, self.cameras, self.progress)
+        ckpts = {(m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras)
+                 for m in self.methods for s in p.seeds}
+        recs = load_episodes(self.episodes_path)
+        select = [Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
+                  for (m, s), cs in ckpts.items() for step, _ in cs[-p.last_k:] for i in range(p.select_episodes)]
+        self._record(recs, select, f"{self.env_id} select")
+        chosen = {}
+        for (m, s), cs in ckpts.items():
+            steps = [step for step, _ in cs[-p.last_k:]]
+            rate = {st: _rate([r for r in recs if r["method"] == m and r["seed"] == s and r["checkpoint"] == st
+                               and r["phase"] == "select"]) for st in steps}
+            chosen[(m, s)] = sorted(steps, key=lambda st: (-rate[st], -st))[:p.top_k]
+        final = [Unit(m, s, st, split, FINAL_SEED_START + i, "final")
+                 for (m, s), sts in chosen.items() for st in sts for split in self.splits for i in range(p.final_episodes)]
+        self._record(recs, final, f"{self.env_id} final")
+        self.runner.close()
+        results = self.aggregate(recs, chosen)
+        results["seconds"] = round(time.perf_counter() - t0, 1)
+        (self.run / "results.json").write_text(json.dumps(results, indent=2))
+        from eval.leaderboard import render_markdown, plot_checkpoints, plot_success
+
+        (self.run / "leaderboard.md").write_text(render_markdown([results]))
+        plot_success([results], self.run / "success.png")
+        plot_checkpoints(recs, self.run / "checkpoints.png")
+        if self.videos:
+            self.record_videos(chosen)
+        return results
+
+    def aggregate(self, recs: list[dict], chosen: dict) -> dict:
+        out = {"env_id": self.env_id, "preset": asdict(self.preset), "splits": list(self.splits), "methods": {}}
+        for m in self.methods:
+            per_split = {}
+            for split in self.splits:
+                seed_rates = []
+                for s in self.preset.seeds:
+                    rates = [_rate([r for r in recs if r["method"] == m and r["seed"] == s and r["checkpoint"] == st
+                                    and r["split"] == split and r["phase"] == "final"]) for st in chosen[(m, s)]]
+                    seed_rates.append(statistics.fmean(rates))
+                per_split[split] = dict(
+                    mean=round(statistics.fmean(seed_rates), 2),
+                    std=round(statistics.pstdev(seed_rates), 2) if len(seed_rates) > 1 else 0.0,
+                    per_seed=[round(x, 2) for x in seed_rates])
+            eps = [r for r in recs if r["method"] == m]
+            out["methods"][m] = dict(
+                splits=per_split, chosen_checkpoints={str(s): chosen[(m, s)] for s in self.preset.seeds},
+                episodes=len(eps), episodes_per_minute=round(60 * len(eps) / max(sum(r["seconds"] for r in eps), 1e-9), 1),
+                failure_reasons=_top_reasons(eps))
+        return out
+
+    def record_videos(self, chosen: dict) -> None:
+        from eval.rollout import Evaluator
+        from sgr import train as trainer
+        from sgr.policy import load_policy
+
+        for m in self.methods:
+            s = self.preset.seeds[0]
+            step = chosen[(m, s)][0]
+            path = dict(trainer.list_checkpoints(train_dir(self.run, m, s)))[step]
+            policy = load_policy(path, device=self.device)
+            for split in self.splits:
+                ev = Evaluator(self.env_id, split=split, cameras=self.cameras,
+                               video_dir=str(self.run / "videos" / m))
+                for i in range(self.videos):
+                    ev.run(policy, FINAL_SEED_START + i, video_name=f"{split}_seed{FINAL_SEED_START + i}")
+                ev.close()
+
+
+def _top_reasons(eps: list[dict], k: int = 3) -> dict:
+    from collections import Counter
+
+    reasons = Counter((r["failure_reason"] or "").split(":")[0] for r in eps if not r["success"])
+    return dict(reasons.most_common(k))
+
+
+def main(argv=None) -> int:
+    import maniskill_tasks
+
+    parser = argparse.ArgumentParser(prog="python -m eval.protocol", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--methods", nargs="+", default=["sgr", "pointnext-lfs"])
+    parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
+    parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--executor", default="local", choices=["local", "ray"])
+    parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local one)")
+    parser.add_argument("--videos", type=int, default=0, help="save this many rollouts per method as mp4")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--cameras", nargs="+", default=None)
+    args = parser.parse_args(argv)
+    try:
+        env_id = maniskill_tasks.resolve_task(args.task)
+        from sgr.methods import METHODS
+
+        unknown = [m for m in args.methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
+        preset = PRESETS[args.preset]
+        if args.seeds:
+            preset = replace(preset, seeds=tuple(args.seeds))
+        if args.workers < 1:
+            raise ValueError(f"--workers {args.workers}: must be >= 1")
+    except ValueError as e:
+        print(f"eval.protocol: {e}", file=sys.stderr)
+        return 2
+    run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
+    proto = Protocol(env_id, args.methods, preset, run, Runner(args.executor, args.workers, args.ray_address),
+                     device=args.device, cameras=args.cameras, videos=args.videos)
+    results = proto.execute()
+    print((run / "leaderboard.md").read_text())
+    print(f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "
+          f"{run / 'checkpoints.png'}  ({results['seconds']} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -13,7 +13,7 @@ TORCH_PINS := torch==2.14.1 torchvision==0.29.1
 endif
 STAMP := $(VENV)/.installed
 
-.PHONY: setup system venv test test-all lint clean-venv
+.PHONY: setup system venv test test-all lint demo clean-venv
 
 setup: system $(STAMP)
 
@@ -34,6 +34,12 @@ test: setup
 
 test-all: setup
 	$(PY) -m pytest -q -m ""
+
+# The main job on the embedded defaults: the paper's protocol on ReachShape, cpu preset,
+# SGR against the PointNeXt-from-scratch baseline, offline encoder; prints the leaderboard.
+DEMO_OUT ?= runs/demo-ReachShape
+demo: setup
+	$(PY) -m eval.protocol --task ReachShape --preset cpu --methods sgr pointnext-lfs --workers 2 --out $(DEMO_OUT)
 
 lint: setup
 	$(PY) -m ruff check .

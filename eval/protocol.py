@@ -74,7 +74,7 @@ PRESETS = {
                           select_episodes=8, top_k=1, final_episodes=16, seeds=(0,)),
     # end to end in a few minutes, for tests
     "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,
-                            select_episodes=1, top_k=1, final_episodes=2, seeds=(0,)),
+                            select_episodes=1, top_k=1, final_episodes=1, seeds=(0,)),
 }
 
 
@@ -121,7 +121,7 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
     from sgr import train as trainer
 
     out = train_dir(run, method, seed)
-    ckpts = trainer.list_checkpoints(out)
+    ckpts = trainer.checkpoint_paths(out)
     if not ckpts or ckpts[-1][0] < preset.iters:
         argv = ["--dataset", str(ds), "--method", method, "--preset", preset.train_preset, "--iters", str(preset.iters),
                 "--save-every", str(preset.save_every), "--out", str(out), "--device", device, "--seed", str(seed),
@@ -129,7 +129,7 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
         code = trainer.main(argv)
         if code:
             raise RuntimeError(f"training {method} seed {seed} failed (exit {code}); see {out}")
-        ckpts = trainer.list_checkpoints(out)
+        ckpts = trainer.checkpoint_paths(out)
     return ckpts
 
 
@@ -141,7 +141,7 @@ def _evaluate_unit(args) -> dict:
     """Run one episode (in a worker process; evaluators and policies are cached per process)."""
     unit, env_id, run, cameras, device = args
     from eval.rollout import Evaluator
-    from sgr.policy import load_policy
+    from sgr.train import load_policy
 
     ev_key = ("ev", env_id, unit.split)
     if ev_key not in _CACHE:
@@ -152,7 +152,7 @@ def _evaluate_unit(args) -> dict:
             del _CACHE[k]  # keep one policy in memory
         from sgr import train as trainer
 
-        path = dict(trainer.list_checkpoints(train_dir(Path(run), unit.method, unit.seed)))[unit.checkpoint]
+        path = dict(trainer.checkpoint_paths(train_dir(Path(run), unit.method, unit.seed)))[unit.checkpoint]
         _CACHE[pol_key] = load_policy(path, device=device)
     res = _CACHE[ev_key].run(_CACHE[pol_key], unit.episode_seed)
     return {**asdict(unit), **res.to_dict()}
@@ -230,6 +230,10 @@ class Protocol:
         from maniskill_tasks import GENERALIZATION_TASKS
         from sgr import keys
 
+        if device == "auto":
+            import torch
+
+            device = "cuda" if torch.cuda.is_available() else "cpu"
         self.env_id, self.methods, self.preset, self.run = env_id, methods, preset, Path(run)
         self.runner, self.device, self.progress, self.videos = runner, device, progress, videos
         self.cameras = tuple(cameras or keys.DEFAULT_CAMERAS)
@@ -318,12 +322,12 @@ class Protocol:
     def record_videos(self, chosen: dict) -> None:
         from eval.rollout import Evaluator
         from sgr import train as trainer
-        from sgr.policy import load_policy
+        from sgr.train import load_policy
 
         for m in self.methods:
             s = self.preset.seeds[0]
             step = chosen[(m, s)][0]
-            path = dict(trainer.list_checkpoints(train_dir(self.run, m, s)))[step]
+            path = dict(trainer.checkpoint_paths(train_dir(self.run, m, s)))[step]
             policy = load_policy(path, device=self.device)
             for split in self.splits:
                 ev = Evaluator(self.env_id, split=split, cameras=self.cameras,
@@ -358,11 +362,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         env_id = maniskill_tasks.resolve_task(args.task)
-        from sgr.methods import METHODS
+        from sgr.methods import method_names
 
-        unknown = [m for m in args.methods if m not in METHODS]
+        unknown = [m for m in args.methods if m not in method_names()]
         if unknown:
-            raise ValueError(f"unknown method(s) {unknown}; choose from {sorted(METHODS)}")
+            raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
         preset = PRESETS[args.preset]
         if args.seeds:
             preset = replace(preset, seeds=tuple(args.seeds))

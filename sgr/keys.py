@@ -120,8 +120,10 @@ B_IMAGE_FEATS = "image_feats"    # (B, K, C_img, h, w) float32 frozen dense feat
 B_TEXT_EMB = "text_emb"          # (B, D_text) float32 frozen sentence embedding (cached)
 B_RGB = "rgb"                    # (B, K, H, W, 3) uint8, only when features are not cached
 B_INSTRUCTION = "instruction"    # list[str] of length B
+B_IMAGE_HW = "image_hw"          # (H, W) camera image size, python ints
 B_FPS_PREFIX = "fps_"            # fps_<s>: (B, M_s) int64 indices into the stage s-1 points
 B_NBR_PREFIX = "nbr_"            # nbr_<s>: (B, M_s, k) int64 ball-query neighbours in stage s-1
+B_ORDER_PREFIX = "nbrt_"         # nbrt_<s>: (B, M_s*k) int64 stable argsort of the flattened nbr_<s>
 B_TASK_ID = "task_id"            # (B,) int64 index of the dataset a sample came from
 B_ACT_POS = "act_pos"            # (B, 3) float32 target TCP position (augmented)
 B_ACT_ROT_BINS = "act_rot_bins"  # (B, 3) int64 target rotation bins (augmented)
@@ -137,3 +139,8 @@ def fps_key(stage: int) -> str:
 def nbr_key(stage: int) -> str:
     """Batch key of the ball-query neighbour indices used by point-network stage ``stage``."""
     return f"{B_NBR_PREFIX}{stage}"
+
+
+def order_key(stage: int) -> str:
+    """Batch key of the transposed-neighbour order (see ``sgr.geometric.transpose_order``) of ``stage``."""
+    return f"{B_ORDER_PREFIX}{stage}"

@@ -1,0 +1,18 @@
+"""``pointnext-lfs``: the geometric branch alone, learned from scratch, RGB as point features (PointNeXt-LfS).
+
+SGR without its semantic branch (paper Table 5, "w/o semantic branch"): the same
+PointNeXt-S on the same cropped, FPS-resampled points, with the point colours
+embedded as input features (``pointnet.rgb_dim``, 64 when the config says 0) so it
+sees the same RGB-D input, the same global max pool and the shared keyframe head.
+Batches need points only (no frozen-encoder features).
+"""
+from __future__ import annotations
+
+from sgr.baselines.common import with_point_colours
+from sgr.config import RunConfig
+from sgr.policy import SGRPolicy
+
+
+def build(cfg: RunConfig) -> SGRPolicy:
+    """PointNeXt-S + colour features + head; ``encode`` gives (B, 512)."""
+    return SGRPolicy(with_point_colours(cfg), semantic=False)

@@ -1,0 +1,382 @@
+"""Typed, validated configuration of the SGR library.
+
+Every dataclass validates itself in ``__post_init__`` and raises ``ValueError``
+quoting the bad value. :class:`RunConfig` is what ``python -m sgr.train``
+resolves from a preset plus command-line overrides; it round-trips through
+JSON (``RUN/config.json`` and every checkpoint carry it).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from sgr import keys
+
+#: Default workspace box (x0, y0, z0, x1, y1, z1), metres, world frame: a 1 m cube over the
+#: table in front of a ManiSkill Panda (table top at z = 0, robot base near x = -0.615).
+DEFAULT_BOUNDS: tuple[float, ...] = (-0.7, -0.5, -0.02, 0.3, 0.5, 0.98)
+PRESETS: tuple[str, ...] = ("smoke", "cpu", "paper")
+DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
+
+
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ValueError(msg)
+
+
+def _positive_int(name: str, value: Any) -> None:
+    _check(isinstance(value, int) and not isinstance(value, bool) and value > 0,
+           f"{name} must be a positive integer, got {value!r}")
+
+
+def _prob(name: str, value: Any) -> None:
+    _check(isinstance(value, (int, float)) and 0.0 <= float(value) <= 1.0,
+           f"{name} must be a probability in [0, 1], got {value!r}")
+
+
+@dataclass
+class EncoderConfig:
+    """The frozen 2D encoder of the semantic branch."""
+
+    name: str = "effnet-lite0"
+    """Registry name: ``clip-rn50``, ``effnet-lite0`` or ``random`` (see :mod:`sgr.encoders`)."""
+    image_size: int = 256
+    """Side of the square image the encoder sees (camera images are bilinearly resized, 128 -> 256)."""
+    clip_weights: str | None = None
+    """Local CLIP RN50 checkpoint (open_clip state dict or OpenAI ``RN50.pt``); None = ``pretrained="openai"``."""
+
+    def __post_init__(self) -> None:
+        from sgr.encoders import encoder_names  # local import: the registry imports this module
+
+        _check(self.name in encoder_names(), f"unknown encoder {self.name!r}; choose from {encoder_names()}")
+        _positive_int("encoder.image_size", self.image_size)
+        _check(self.clip_weights is None or isinstance(self.clip_weights, str),
+               f"encoder.clip_weights must be a path or None, got {self.clip_weights!r}")
+
+
+@dataclass
+class PointNetConfig:
+    """PointNeXt-S geometric branch (the official SGR configuration by default)."""
+
+    width: int = 32
+    """Channels of the stem; doubled by every stride-2 stage."""
+    strides: tuple[int, ...] = (1, 2, 2, 2, 2, 1)
+    """Per-stage downsampling; the first 1 is the stem, a trailing 1 the global (all-point) stage."""
+    blocks: tuple[int, ...] = (1, 1, 1, 1, 1, 1)
+    """Blocks per stage; PointNeXt-S has only the set-abstraction block in each stage."""
+    radius: float = 0.15
+    """Ball-query radius of the first stride-2 stage, in normalised coordinates (workspace half-extent = 1)."""
+    radius_scaling: float = 1.5
+    """Radius factor per stride-2 stage."""
+    nsample: int = 32
+    """Neighbours per ball query."""
+    sa_layers: int = 2
+    """Shared-MLP layers per set abstraction."""
+    sa_use_res: bool = True
+    """Residual (skip-conv) connection in the stride-2 set abstractions."""
+    proprio_dim: int = 32
+    """Proprioception is embedded by a linear layer to this many channels and tiled over the points."""
+    rgb_dim: int = 64
+    """Point colours are embedded by a linear layer 3 -> this (0 = no colour in the geometric branch)."""
+    fuse_stage: int = 2
+    """Semantic features are concatenated after this stage (stage 2 = the 128-channel stage)."""
+    head_mlps: tuple[int, ...] = (512, 256)
+    """Hidden sizes of the action head."""
+
+    def __post_init__(self) -> None:
+        self.strides = tuple(int(s) for s in self.strides)
+        self.blocks = tuple(int(b) for b in self.blocks)
+        self.head_mlps = tuple(int(h) for h in self.head_mlps)
+        _positive_int("pointnet.width", self.width)
+        _check(len(self.strides) >= 2 and self.strides[0] == 1,
+               f"pointnet.strides must start with the stem's 1, got {self.strides!r}")
+        _check(all(s in (1, 2, 4) for s in self.strides), f"pointnet.strides must be 1, 2 or 4, got {self.strides!r}")
+        _check(all(s > 1 for s in self.strides[1:-1]),
+               f"pointnet.strides: only the first and last stage may have stride 1, got {self.strides!r}")
+        _check(len(self.blocks) == len(self.strides) and all(b == 1 for b in self.blocks),
+               f"pointnet.blocks must be one 1 per stage (PointNeXt-S), got {self.blocks!r}")
+        _check(self.radius > 0, f"pointnet.radius must be > 0, got {self.radius!r}")
+        _check(self.radius_scaling > 0, f"pointnet.radius_scaling must be > 0, got {self.radius_scaling!r}")
+        _positive_int("pointnet.nsample", self.nsample)
+        _positive_int("pointnet.sa_layers", self.sa_layers)
+        _positive_int("pointnet.proprio_dim", self.proprio_dim)
+        _check(isinstance(self.rgb_dim, int) and self.rgb_dim >= 0, f"pointnet.rgb_dim must be >= 0, got {self.rgb_dim!r}")
+        _check(1 <= self.fuse_stage < len(self.strides) - (self.strides[-1] == 1),
+               f"pointnet.fuse_stage must name a downsampling stage, got {self.fuse_stage!r}")
+        _check(len(self.head_mlps) > 0 and all(h > 0 for h in self.head_mlps),
+               f"pointnet.head_mlps must be positive sizes, got {self.head_mlps!r}")
+
+    # derived --------------------------------------------------------------------------
+    def channels(self) -> list[int]:
+        """Output channels of every stage: [32, 64, 128, 256, 512, 512] for PointNeXt-S."""
+        out, w = [], self.width
+        for s in self.strides:
+            if s != 1:
+                w *= 2
+            out.append(w)
+        return out
+
+    def radii(self) -> list[float]:
+        """Ball-query radius of every stage (openpoints ``_to_full_list`` with one block per stage)."""
+        out, r = [], self.radius
+        for s in self.strides:
+            out.append(r)
+            if s != 1:
+                r *= self.radius_scaling
+        return out
+
+    def down_stages(self) -> list[int]:
+        """Indices of the stages that subsample (FPS + ball query)."""
+        return [i for i, s in enumerate(self.strides) if i > 0 and s != 1]
+
+    def stage_sizes(self, num_points: int) -> list[int]:
+        """Points after every stage for ``num_points`` inputs (the global stage keeps its input count)."""
+        out, n = [], num_points
+        for s in self.strides:
+            n = n // s if s != 1 else n
+            out.append(n)
+        return out
+
+
+@dataclass
+class PerActConfig:
+    """The PerAct-style voxel baseline (``--method peract``, :mod:`sgr.baselines.peract`)."""
+
+    voxel_size: int = 100
+    """V: voxels per side of the workspace grid (PerAct: 100)."""
+    patch_size: int = 5
+    """Side of the 3D-conv patches (PerAct: 5, so 20^3 tokens); must divide ``voxel_size``."""
+    voxel_dim: int = 64
+    """Channels of the voxel preprocessing and patch embeddings (PerAct: 64)."""
+    num_latents: int = 2048
+    """Perceiver latents (PerAct: 2048)."""
+    latent_dim: int = 512
+    """Channels of the latents (PerAct: 512)."""
+    depth: int = 6
+    """Latent self-attention layers (PerAct: 6)."""
+    heads: int = 8
+    """Heads of the latent self-attention (cross-attention uses one, as PerAct)."""
+    lang_tokens: int = 8
+    """Language tokens made from the frozen sentence embedding (with ``model.language``)."""
+    loss_trans_ce: float = 1.0
+    """Weight of the translation Q-map cross-entropy (PerAct: 1)."""
+
+    def __post_init__(self) -> None:
+        for name in ("voxel_size", "patch_size", "voxel_dim", "num_latents", "latent_dim", "depth", "heads",
+                     "lang_tokens"):
+            _positive_int(f"peract.{name}", getattr(self, name))
+        _check(self.voxel_size % self.patch_size == 0,
+               f"peract.patch_size={self.patch_size!r} must divide peract.voxel_size={self.voxel_size!r}")
+        _check(self.latent_dim % self.heads == 0,
+               f"peract.heads={self.heads!r} must divide peract.latent_dim={self.latent_dim!r}")
+        _check(isinstance(self.loss_trans_ce, (int, float)) and self.loss_trans_ce >= 0,
+               f"peract.loss_trans_ce must be >= 0, got {self.loss_trans_ce!r}")
+
+
+#: PerAct sizes of the presets: a grid a CPU step can take (smoke, cpu) and PerAct's own (paper).
+PERACT_PRESETS: dict[str, dict[str, int]] = {
+    "smoke": {"voxel_size": 16, "patch_size": 4, "voxel_dim": 16, "num_latents": 32, "latent_dim": 64, "depth": 2,
+              "heads": 4},
+    "cpu": {"voxel_size": 40, "patch_size": 5, "voxel_dim": 32, "num_latents": 256, "latent_dim": 256, "depth": 4,
+            "heads": 8},
+    "paper": {},
+}
+
+
+@dataclass
+class ModelConfig:
+    """The policy: method, encoder, branches, head and loss."""
+
+    method: str = "sgr"
+    """Method registry name (:mod:`sgr.methods`)."""
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    pointnet: PointNetConfig = field(default_factory=PointNetConfig)
+    peract: PerActConfig = field(default_factory=PerActConfig)
+    pretrained_weights: str | None = None
+    """Local checkpoint of a method's pretrained backbone (``r3m``: R3M's ``model.pt``; ``pointnext-ulip``)."""
+    semantic_dim: int = 128
+    """C1: channels of the point-wise semantic features (the 1x1 conv after the encoder)."""
+    language: bool = False
+    """Ground the image features in the instruction (score map) - multi-task and generalization runs."""
+    bounds: tuple[float, ...] = DEFAULT_BOUNDS
+    """Workspace box (x0, y0, z0, x1, y1, z1), metres."""
+    loss_trans: float = 300.0
+    loss_rot: float = 1.0
+    loss_open: float = 1.0
+    loss_collide: float = 1.0
+    encoder_fingerprint: str = ""
+    """Checksum of the frozen encoder weights the features were computed with (filled by the trainer)."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.encoder, dict):
+            self.encoder = EncoderConfig(**self.encoder)
+        if isinstance(self.pointnet, dict):
+            self.pointnet = PointNetConfig(**self.pointnet)
+        if isinstance(self.peract, dict):
+            self.peract = PerActConfig(**self.peract)
+        _check(self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
+               f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}")
+        from sgr.methods import method_names
+
+        _check(self.method in method_names(), f"unknown method {self.method!r}; choose from {method_names()}")
+        _positive_int("model.semantic_dim", self.semantic_dim)
+        self.bounds = tuple(float(b) for b in self.bounds)
+        _check(len(self.bounds) == 6 and all(math.isfinite(b) for b in self.bounds)
+               and all(self.bounds[i] < self.bounds[i + 3] for i in range(3)),
+               f"model.bounds must be (x0, y0, z0, x1, y1, z1) with x0 < x1 etc., got {self.bounds!r}")
+        for name in ("loss_trans", "loss_rot", "loss_open", "loss_collide"):
+            v = getattr(self, name)
+            _check(isinstance(v, (int, float)) and v >= 0, f"model.{name} must be >= 0, got {v!r}")
+
+
+@dataclass
+class DataConfig:
+    """Datasets, point sampling and the caches beside them."""
+
+    datasets: tuple[str, ...] = ()
+    """Dataset directories (each with samples.h5 and meta.json); several = multi-task, task-balanced."""
+    cameras: tuple[str, ...] = keys.DEFAULT_CAMERAS
+    num_points: int = 4096
+    """N, points per sample after the crop and FPS resampling."""
+    candidates_ratio: float = 1200 / 1024
+    """FPS keeps ceil(N * ratio) candidates; each resampling draws N of them (official SGR)."""
+    resamples: int = 4
+    """R: precomputed resamplings per sample (the FPS-resampling augmentation picks one per step)."""
+    num_workers: int = 0
+    """DataLoader worker processes."""
+    seed: int = 0
+    """Seed of the cached resamplings."""
+
+    def __post_init__(self) -> None:
+        self.datasets = tuple(str(d) for d in self.datasets)
+        self.cameras = tuple(self.cameras)
+        _check(len(self.cameras) > 0 and len(set(self.cameras)) == len(self.cameras),
+               f"data.cameras must be distinct names, got {self.cameras!r}")
+        _positive_int("data.num_points", self.num_points)
+        _check(self.num_points >= 16, f"data.num_points must be >= 16, got {self.num_points!r}")
+        _check(isinstance(self.candidates_ratio, (int, float)) and self.candidates_ratio >= 1,
+               f"data.candidates_ratio must be >= 1, got {self.candidates_ratio!r}")
+        _positive_int("data.resamples", self.resamples)
+        _check(isinstance(self.num_workers, int) and self.num_workers >= 0,
+               f"data.num_workers must be >= 0, got {self.num_workers!r}")
+
+
+@dataclass
+class AugmentConfig:
+    """Training augmentation (official SGR values)."""
+
+    se3: bool = True
+    """Perturb points and action together by a random translation and yaw."""
+    translation: float = 0.125
+    """Uniform translation range per axis, +- metres."""
+    yaw_deg: float = 45.0
+    """Uniform yaw range about the workspace centre, +- degrees."""
+    color_drop: float = 0.2
+    """Probability that a sample's colours are all replaced by zeros (0.2 single, 0.4 multi, 0 generalization)."""
+    resample: bool = True
+    """Pick one of the R cached FPS resamplings at random (else always the first)."""
+
+    def __post_init__(self) -> None:
+        _check(self.translation >= 0, f"augment.translation must be >= 0, got {self.translation!r}")
+        _check(0 <= self.yaw_deg <= 180, f"augment.yaw_deg must be in [0, 180], got {self.yaw_deg!r}")
+        _prob("augment.color_drop", self.color_drop)
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation and bookkeeping."""
+
+    preset: str = "cpu"
+    iters: int = 2000
+    batch_size: int = 8
+    lr: float = 3e-4
+    """3e-4 single-task, 1e-3 multi-task (resolved by the trainer unless given)."""
+    weight_decay: float = 1e-6
+    warmup: int = 200
+    """Linear warm-up steps before the cosine decay."""
+    save_every: int = 500
+    log_every: int = 10
+    seed: int = 0
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        _check(self.preset in PRESETS, f"unknown preset {self.preset!r}; choose from {PRESETS}")
+        _positive_int("train.iters", self.iters)
+        _positive_int("train.batch_size", self.batch_size)
+        _check(isinstance(self.lr, (int, float)) and self.lr > 0, f"train.lr must be > 0, got {self.lr!r}")
+        _check(self.weight_decay >= 0, f"train.weight_decay must be >= 0, got {self.weight_decay!r}")
+        _check(isinstance(self.warmup, int) and self.warmup >= 0, f"train.warmup must be >= 0, got {self.warmup!r}")
+        _positive_int("train.save_every", self.save_every)
+        _positive_int("train.log_every", self.log_every)
+        _check(isinstance(self.seed, int), f"train.seed must be an integer, got {self.seed!r}")
+        _check(self.device in DEVICES or self.device.startswith("cuda:"),
+               f"train.device must be one of {DEVICES} or cuda:N, got {self.device!r}")
+
+
+@dataclass
+class RunConfig:
+    """Everything one training run needs; saved as ``RUN/config.json`` and in every checkpoint."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.model, dict):
+            self.model = ModelConfig(**self.model)
+        if isinstance(self.data, dict):
+            self.data = DataConfig(**self.data)
+        if isinstance(self.augment, dict):
+            self.augment = AugmentConfig(**self.augment)
+        if isinstance(self.train, dict):
+            self.train = TrainConfig(**self.train)
+        stages = self.model.pointnet.stage_sizes(self.data.num_points)
+        _check(min(stages) >= 1, f"data.num_points={self.data.num_points!r} is too small for strides "
+               f"{self.model.pointnet.strides!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        return cls(**{k: v for k, v in d.items()})
+
+    @classmethod
+    def from_json(cls, text: str) -> RunConfig:
+        return cls.from_dict(json.loads(text))
+
+
+def preset(name: str) -> RunConfig:
+    """The base configuration of a preset.
+
+    * ``smoke``: seconds on a laptop CPU - 256 points, batch 2, 20 steps, tiny caches.
+    * ``cpu``: the CPU-sized run - 1024 points, batch 8, 2000 steps.
+    * ``paper``: the paper's single-task sizes - 4096 points, batch 32, 40 000 steps
+      (GPU; several datasets switch lr to 1e-3 and colour drop to 0.4 in the trainer).
+
+    The ``peract`` grid follows the preset: 16^3 (smoke), 40^3 (cpu), PerAct's 100^3 (paper).
+    """
+    if name == "smoke":
+        return RunConfig(model=ModelConfig(peract=PerActConfig(**PERACT_PRESETS["smoke"])), data=DataConfig(num_points=256, resamples=2),
+                         train=TrainConfig(preset="smoke", iters=20, batch_size=2, save_every=10, log_every=1,
+                                           warmup=5))
+    if name == "cpu":
+        return RunConfig(model=ModelConfig(peract=PerActConfig(**PERACT_PRESETS["cpu"])), data=DataConfig(num_points=1024, resamples=4),
+                         train=TrainConfig(preset="cpu", iters=2000, batch_size=8, save_every=500, log_every=10))
+    if name == "paper":
+        return RunConfig(data=DataConfig(num_points=4096, resamples=4, num_workers=4),
+                         train=TrainConfig(preset="paper", iters=40000, batch_size=32, save_every=2000,
+                                           log_every=50))
+    raise ValueError(f"unknown preset {name!r}; choose from {PRESETS}")
+
+
+def replace(cfg: Any, **changes: Any) -> Any:
+    """``dataclasses.replace`` that re-runs validation."""
+    return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,312 @@
+"""Keyframe policies: the shared action head and losses, and the SGR policy.
+
+A policy exposes ``forward(batch) -> (loss, logs)`` for training and
+``predict_action(obs) -> KeyframeAction`` for evaluation. Batches use the
+``keys.B_*`` names (see :mod:`sgr.data`); observations use the dataset layout
+(``obs/<camera>/rgb`` ... plus ``proprio`` and ``instruction``), batched or not.
+
+Everything a checkpoint needs to act is in the module: the workspace
+normalisation, the proprioception statistics and the frozen encoder's
+preprocessing are buffers; the frozen encoder itself is rebuilt from the
+registry (its weights ship with packages or sit at ``clip_weights``) and checked
+against the fingerprint of the weights the training features came from.
+"""
+from __future__ import annotations
+
+import abc
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from sgr import action as act
+from sgr import geometry, keys
+from sgr.config import RunConfig
+from sgr.encoders import FrozenEncoder, build_encoder, encoder_class
+from sgr.fusion import SGRFusion
+from sgr.geometric import PointFeatures, build_plan
+from sgr.semantic import SemanticBranch
+
+#: Head output layout: translation 3 | rotation 3 x 72 | open 2 | collide 2.
+HEAD_DIM = 3 + 3 * keys.ROT_BINS + keys.NUM_OPEN_CLASSES + keys.NUM_COLLISION_CLASSES
+
+
+def _mlp(dims: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(dims) - 1):
+        layers.append(nn.Linear(dims[i], dims[i + 1]))
+        if i < len(dims) - 2:
+            layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+class KeyframePolicy(nn.Module, abc.ABC):
+    """Base of every method: normalisation buffers, the action head, the losses and decoding.
+
+    Subclasses implement :meth:`encode` (batch -> (B, feature_dim)) and
+    :meth:`prepare_observation` (raw observation -> batch).
+
+    Args:
+        cfg: the run configuration (model part used; cameras and point count from data).
+        feature_dim: size of the vector :meth:`encode` returns.
+    """
+
+    def __init__(self, cfg: RunConfig, feature_dim: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        m = cfg.model
+        centre, scale = geometry.bounds_centre_scale(m.bounds)
+        self.register_buffer("bounds", torch.tensor(m.bounds, dtype=torch.float32))
+        self.register_buffer("centre", centre)
+        self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
+        self.register_buffer("proprio_mean", torch.zeros(keys.PROPRIO_DIM))
+        self.register_buffer("proprio_std", torch.ones(keys.PROPRIO_DIM))
+        self.head = _mlp([feature_dim, *m.pointnet.head_mlps, HEAD_DIM])
+
+    # ------------------------------------------------------------------ normalisation
+    def set_proprio_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Store proprioception statistics (4,) each; std is floored at 1e-3."""
+        self.proprio_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.proprio_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(1e-3))
+
+    def normalize_points(self, p: torch.Tensor) -> torch.Tensor:
+        """World (..., 3) -> network frame: (p - centre) / scale (workspace half-extent = 1)."""
+        return (p - self.centre) / self.scale
+
+    def normalize_proprio(self, z: torch.Tensor) -> torch.Tensor:
+        """(B, 4) -> (B, 4) standardised."""
+        return (z - self.proprio_mean) / self.proprio_std
+
+    # ------------------------------------------------------------------ interface
+    @abc.abstractmethod
+    def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:
+        """Batch -> (B, feature_dim) representation."""
+
+    @abc.abstractmethod
+    def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
+        """Raw observation(s) -> (a batch :meth:`encode` accepts, whether the input was batched)."""
+
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        """Parameters the optimiser updates (frozen encoders excluded)."""
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def checkpoint_state(self) -> dict[str, torch.Tensor]:
+        """state_dict without frozen-encoder weights (they are rebuilt from the registry)."""
+        return {k: v for k, v in self.state_dict().items() if not k.startswith("encoder.")}
+
+    def load_checkpoint_state(self, state: Mapping[str, torch.Tensor]) -> None:
+        """Load :meth:`checkpoint_state` output exactly (only frozen-encoder keys may be absent)."""
+        missing, unexpected = self.load_state_dict(dict(state), strict=False)
+        missing = [k for k in missing if not k.startswith("encoder.")]
+        if missing or unexpected:
+            raise ValueError(f"checkpoint does not match the policy: missing {missing}, unexpected {unexpected}")
+
+    # ------------------------------------------------------------------ head and loss
+    def head_outputs(self, feat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """(B, D) -> {trans (B, 3) world metres, rot (B, 3, 72), open (B, 2), collide (B, 2)} logits."""
+        out = self.head(feat)
+        b = out.shape[0]
+        nb = keys.ROT_BINS
+        trans = out[:, :3].clamp(-1, 1) * self.scale + self.centre
+        rot = out[:, 3:3 + 3 * nb].reshape(b, 3, nb)
+        o = 3 + 3 * nb
+        return {"trans": trans, "rot": rot, "open": out[:, o:o + 2], "collide": out[:, o + 2:o + 4]}
+
+    def compute_loss(self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
+                     ) -> tuple[torch.Tensor, dict[str, float]]:
+        """L1 translation (x300) + CE rotation per axis + CE open + CE collide (x1 each)."""
+        m = self.cfg.model
+        pos = batch[keys.B_ACT_POS].to(out["trans"])
+        bins = batch[keys.B_ACT_ROT_BINS].long().to(out["rot"].device)
+        opn = batch[keys.B_ACT_OPEN].long().to(out["open"].device)
+        col = batch[keys.B_ACT_COLLIDE].long().to(out["collide"].device)
+        l_trans = F.l1_loss(out["trans"], pos)
+        l_rot = sum(F.cross_entropy(out["rot"][:, i], bins[:, i]) for i in range(3))
+        l_open = F.cross_entropy(out["open"], opn)
+        l_col = F.cross_entropy(out["collide"], col)
+        loss = m.loss_trans * l_trans + m.loss_rot * l_rot + m.loss_open * l_open + m.loss_collide * l_col
+        with torch.no_grad():
+            logs = {
+                "loss": float(loss.detach()),
+                "loss_trans": float(l_trans.detach()),
+                "loss_rot": float(l_rot.detach()),
+                "loss_open": float(l_open.detach()),
+                "loss_collide": float(l_col.detach()),
+                "trans_err_m": float((out["trans"] - pos).norm(dim=-1).mean()),
+                "rot_acc": float((out["rot"].argmax(-1) == bins).float().mean()),
+                "open_acc": float((out["open"].argmax(-1) == opn).float().mean()),
+                "collide_acc": float((out["collide"].argmax(-1) == col).float().mean()),
+            }
+        return loss, logs
+
+    def forward(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training step: batch -> (scalar loss, float logs)."""
+        return self.compute_loss(self.head_outputs(self.encode(batch)), batch)
+
+    @torch.no_grad()
+    def predict_action(self, obs: Mapping[str, Any]) -> act.KeyframeAction:
+        """Decoded keyframe action for an observation.
+
+        Args:
+            obs: one observation (``obs/<cam>/rgb (H, W, 3)`` ..., ``proprio (4,)``,
+                ``instruction`` str) or a batch of them (leading dim B everywhere,
+                ``instruction`` a list).
+        Returns:
+            :class:`~sgr.action.KeyframeAction` of numpy arrays: pos (3,), quat (4,) wxyz,
+            open (), ignore_collisions () - or with a leading B for a batch.
+        """
+        was_training = self.training
+        self.eval()
+        try:
+            batch, batched = self.prepare_observation(obs)
+            out = self.head_outputs(self.encode(batch))
+            a = act.decode_logits(out["trans"], out["rot"], out["open"], out["collide"]).numpy()
+        finally:
+            self.train(was_training)
+        return a if batched else a[0]
+
+
+class SGRPolicy(KeyframePolicy):
+    """SGR: frozen 2D encoder -> semantic point features, PointNeXt-S geometry, fusion, keyframe head.
+
+    Batches carry cached frozen features (``B_IMAGE_FEATS`` (B, K, C, h, w), ``B_TEXT_EMB``
+    (B, D)); without them the policy runs its frozen encoder on ``B_RGB`` (B, K, H, W, 3)
+    (built on first use, see :meth:`attach_encoder`).
+
+    Args:
+        cfg: the run configuration.
+        semantic: whether the semantic branch is used (False: PointNeXt alone).
+    """
+
+    def __init__(self, cfg: RunConfig, semantic: bool = True) -> None:
+        m = cfg.model
+        pn = m.pointnet
+        enc_cls = encoder_class(m.encoder.name)
+        point_features = PointFeatures(pn.rgb_dim, pn.proprio_dim)
+        sem = None
+        if semantic:
+            sem = SemanticBranch(enc_cls.dense_dim(m.language), enc_cls.text_dim, m.semantic_dim,
+                                 m.language, enc_cls.text_projection)
+        fusion = SGRFusion(pn, point_features.out_dim, sem, m.semantic_dim)
+        super().__init__(cfg, fusion.out_dim)
+        self.point_features = point_features
+        self.fusion = fusion
+        self.uses_semantics = semantic
+        self.register_buffer("enc_mean", torch.tensor(enc_cls.MEAN, dtype=torch.float32))
+        self.register_buffer("enc_std", torch.tensor(enc_cls.STD, dtype=torch.float32))
+        self.register_buffer("enc_image_size", torch.tensor(m.encoder.image_size))
+        self.encoder: FrozenEncoder | None = None
+
+    # ------------------------------------------------------------------ frozen encoder
+    def attach_encoder(self, encoder: FrozenEncoder | None = None) -> FrozenEncoder:
+        """Build (from the config) or adopt the frozen encoder, check it, move it to the policy's device.
+
+        Raises:
+            ValueError: the encoder's preprocessing or weights differ from the ones training used.
+        """
+        m = self.cfg.model
+        enc = encoder if encoder is not None else build_encoder(m.encoder.name, m.encoder.image_size,
+                                                                m.encoder.clip_weights)
+        if enc.name != m.encoder.name or enc.image_size != int(self.enc_image_size):
+            raise ValueError(f"encoder {enc.name}@{enc.image_size} does not match the policy's "
+                             f"{m.encoder.name}@{int(self.enc_image_size)}")
+        if not (torch.allclose(enc.mean.cpu(), self.enc_mean.cpu()) and torch.allclose(enc.std.cpu(), self.enc_std.cpu())):
+            raise ValueError(f"encoder {enc.name} preprocessing differs from the checkpoint's")
+        if m.encoder_fingerprint and enc.fingerprint() != m.encoder_fingerprint:
+            raise ValueError(f"encoder {enc.name} weights (fingerprint {enc.fingerprint()}) differ from the ones "
+                             f"the policy was trained with ({m.encoder_fingerprint})")
+        enc.freeze()
+        self.encoder = enc.to(self.centre.device)
+        return self.encoder
+
+    def _image_features(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor | None]:
+        dev = self.centre.device
+        feats = batch.get(keys.B_IMAGE_FEATS)
+        text = batch.get(keys.B_TEXT_EMB)
+        lang = self.cfg.model.language
+        if feats is None or (lang and text is None):
+            enc = self.encoder if self.encoder is not None else self.attach_encoder()
+            if feats is None:
+                rgb = batch[keys.B_RGB]  # (B, K, H, W, 3) uint8
+                b, k = rgb.shape[:2]
+                with torch.no_grad():
+                    d = enc.dense(rgb.reshape(b * k, *rgb.shape[2:]).to(dev), grounded=lang)
+                feats = d.view(b, k, *d.shape[1:])
+            if lang and text is None:
+                with torch.no_grad():
+                    text = enc.encode_text(list(batch[keys.B_INSTRUCTION])).to(dev)
+        feats = feats.to(dev, torch.float32)
+        text = text.to(dev, torch.float32) if (lang and text is not None) else None
+        return feats, text
+
+    # ------------------------------------------------------------------ encode
+    def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:
+        """The SGR vector (B, 512).
+
+        Batch keys: ``points (B, N, 3)`` world, ``colors (B, N, 3)`` in [-1, 1],
+        ``pixels (B, N, 3)``, ``proprio (B, 4)``, the plan (``fps_<s>``, ``nbr_<s>``,
+        optional ``nbrt_<s>``), and ``image_feats``/``text_emb`` or ``rgb``/``instruction``.
+        """
+        dev = self.centre.device
+        p = self.normalize_points(batch[keys.B_POINTS].to(dev, torch.float32))
+        f = self.point_features(batch[keys.B_COLORS].to(dev, torch.float32),
+                                self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)))
+        plan = {k: v.to(dev) for k, v in batch.items()
+                if isinstance(k, str) and k.startswith((keys.B_FPS_PREFIX, keys.B_NBR_PREFIX, keys.B_ORDER_PREFIX))}
+        pixels = batch[keys.B_PIXELS].to(dev)
+        if self.uses_semantics:
+            feats, text = self._image_features(batch)
+            hw = self._image_hw(batch)
+        else:
+            feats, text, hw = None, None, (1, 1)
+        return self.fusion(p, f, plan, pixels, feats, text, hw)
+
+    @staticmethod
+    def _image_hw(batch: Mapping[str, Any]) -> tuple[int, int]:
+        if keys.B_IMAGE_HW in batch:
+            h, w = batch[keys.B_IMAGE_HW]
+            return int(h), int(w)
+        if keys.B_RGB in batch:
+            return int(batch[keys.B_RGB].shape[2]), int(batch[keys.B_RGB].shape[3])
+        raise KeyError(f"batch needs {keys.B_IMAGE_HW!r} (camera image size) or {keys.B_RGB!r}")
+
+    # ------------------------------------------------------------------ observations
+    def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
+        """Raw observation(s) -> (batch, was_batched): back-projection, crop, FPS resampling, plan."""
+        cams = self.cfg.data.cameras
+        first = np.asarray(obs[keys.obs_key(cams[0], keys.RGB)])
+        batched = first.ndim == 4
+
+        def arr(key: str) -> torch.Tensor:
+            a = torch.as_tensor(np.asarray(obs[key]))
+            return a if batched else a.unsqueeze(0)
+
+        rgb = torch.stack([arr(keys.obs_key(c, keys.RGB)) for c in cams], 1)  # (B, K, H, W, 3)
+        depth = torch.stack([arr(keys.obs_key(c, keys.DEPTH)) for c in cams], 1).float()
+        intr = torch.stack([arr(keys.obs_key(c, keys.INTRINSIC)) for c in cams], 1).float()
+        extr = torch.stack([arr(keys.obs_key(c, keys.EXTRINSIC)) for c in cams], 1).float()
+        proprio = arr(keys.PROPRIO).float().reshape(-1, keys.PROPRIO_DIM)
+        instr = obs.get(keys.INSTRUCTION, "")
+        instructions = list(instr) if batched and not isinstance(instr, str) else [str(instr)] * rgb.shape[0]
+        b, _, h, w = depth.shape
+        n = self.cfg.data.num_points
+        pts, cols, pixs = [], [], []
+        gen = torch.Generator().manual_seed(0)
+        for i in range(b):
+            p_all, pix_all, valid = geometry.multiview_points(depth[i], intr[i], extr[i])
+            sel = geometry.sample_point_indices(p_all, valid, n, self.cfg.model.bounds,
+                                                candidates_ratio=self.cfg.data.candidates_ratio,
+                                                num_draws=1, generator=gen)[0]
+            pix = pix_all[sel]
+            pts.append(p_all[sel])
+            pixs.append(pix)
+            cols.append(rgb[i][pix[:, 0], pix[:, 1], pix[:, 2]].float() / 127.5 - 1.0)
+        points = torch.stack(pts)
+        batch: dict[str, Any] = {
+            keys.B_POINTS: points, keys.B_COLORS: torch.stack(cols), keys.B_PIXELS: torch.stack(pixs),
+            keys.B_PROPRIO: proprio, keys.B_RGB: rgb, keys.B_INSTRUCTION: instructions, keys.B_IMAGE_HW: (h, w),
+        }
+        batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.cfg.model.pointnet))
+        return batch, batched

@@ -1,0 +1,433 @@
+"""Train any registered method on keyframe datasets: ``python -m sgr.train``.
+
+    python -m sgr.train --dataset DS [DS ...] --method sgr --preset smoke|cpu|paper \\
+        --iters N --save-every K --out RUN [--device auto] [--seed S]
+
+Writes ``RUN/config.json`` (the resolved config), ``RUN/checkpoints/step_<8 digits>.pt``
+(self-contained: config, normalisation, weights, optimizer, scheduler, RNG),
+``RUN/metrics.jsonl`` (one JSON object per logged step: ``step``, ``loss``, ...),
+TensorBoard events in ``RUN/tb`` and a progress bar. Rerunning with the same
+``--out`` resumes from the newest checkpoint. Under ``torchrun`` the same command
+trains data-parallel (gloo on CPU, NCCL on CUDA).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import random
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from sgr import keys
+from sgr.config import PRESETS, RunConfig, preset
+from sgr.data import (
+    DatasetError,
+    SGRDataset,
+    StepSampler,
+    cache_fingerprint,
+    collate,
+    dataset_info,
+    ensure_caches,
+)
+from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
+from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method, method_names
+from sgr.policy import KeyframePolicy
+
+CKPT_DIR = "checkpoints"
+CKPT_RE = re.compile(r"^step_(\d{8})\.pt$")
+CKPT_FORMAT = 1
+
+
+class UserError(RuntimeError):
+    """Bad input; reported as one line, exit status 2."""
+
+
+# =========================================================================== distributed
+@dataclasses.dataclass
+class Dist:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed(device_kind: str) -> Dist:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return Dist()
+    import torch.distributed as dist
+
+    backend = "nccl" if device_kind == "cuda" else "gloo"
+    dist.init_process_group(backend=backend)
+    return Dist(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
+
+
+def barrier(d: Dist) -> None:
+    if d.world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+
+
+def resolve_device(name: str, d: Dist) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise UserError(f"--device {name}: CUDA is not available on this machine")
+        if name == "cuda":
+            return torch.device("cuda", d.local_rank)
+    return torch.device(name)
+
+
+# =========================================================================== config from arguments
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sgr.train", description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", nargs="+", required=True, metavar="DS", help="dataset directories (several = multi-task)")
+    ap.add_argument("--method", default="sgr", help=f"one of {', '.join(method_names())}")
+    ap.add_argument("--preset", default="cpu", choices=PRESETS)
+    ap.add_argument("--iters", type=int, help="total optimizer steps (default: the preset's)")
+    ap.add_argument("--save-every", type=int, help="checkpoint every K steps (default: the preset's)")
+    ap.add_argument("--out", required=True, help="run directory")
+    ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch-size", type=int)
+    ap.add_argument("--lr", type=float, help="default 3e-4 single-task, 1e-3 multi-task")
+    ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
+    ap.add_argument("--encoder", default=None, help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)")
+    ap.add_argument("--encoder-size", type=int, help="encoder input side (default 256)")
+    ap.add_argument("--clip-weights", help="local CLIP RN50 checkpoint for --encoder clip-rn50")
+    ap.add_argument("--weights", help="local pretrained checkpoint of the method's backbone (r3m, pointnext-ulip)")
+    ap.add_argument("--voxels", type=int, help="peract: voxels per side of the grid (default: the preset's)")
+    ap.add_argument("--language", choices=("auto", "on", "off"), default="auto",
+                    help="instruction grounding; auto = on for multi-task or varying instructions")
+    ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
+    ap.add_argument("--cameras", nargs="+", help=f"camera names (default {' '.join(keys.DEFAULT_CAMERAS)})")
+    ap.add_argument("--bounds", nargs=6, type=float, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                    help="workspace box in metres (default: meta.json 'workspace_bounds', else the built-in box)")
+    ap.add_argument("--workers", type=int, help="DataLoader workers")
+    ap.add_argument("--log-every", type=int)
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def config_from_args(a: argparse.Namespace) -> RunConfig:
+    """The resolved run configuration (preset + overrides + data-dependent defaults)."""
+    cfg = preset(a.preset)
+    infos = [dataset_info(d) for d in a.dataset]
+    multi = len(infos) > 1
+    generalization = any(i.has_target_attributes for i in infos) and not multi and infos[0].distinct_instructions > 1
+    m, d, aug, t = cfg.model, cfg.data, cfg.augment, cfg.train
+    d.datasets = tuple(str(i.path) for i in infos)
+    if a.cameras:
+        d.cameras = tuple(a.cameras)
+    if a.bounds:
+        m.bounds = tuple(a.bounds)
+    else:
+        metas = {tuple(i.workspace_bounds) for i in infos if i.workspace_bounds}
+        if len(metas) > 1:
+            raise UserError(f"the datasets' meta.json give different workspace_bounds {sorted(metas)}; pass --bounds")
+        if metas:
+            m.bounds = metas.pop()
+    if a.points:
+        d.num_points = a.points
+    if a.workers is not None:
+        d.num_workers = a.workers
+    d.seed = a.seed
+    m.method = a.method
+    if a.encoder:
+        m.encoder.name = a.encoder
+    if a.encoder_size:
+        m.encoder.image_size = a.encoder_size
+    if a.clip_weights:
+        m.encoder.clip_weights = a.clip_weights
+    if a.weights:
+        m.pretrained_weights = a.weights
+    if a.voxels:
+        m.peract.voxel_size = a.voxels
+    if a.language == "auto":
+        m.language = multi or any(i.distinct_instructions > 1 for i in infos)
+    else:
+        m.language = a.language == "on"
+    aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
+    t.lr = a.lr if a.lr is not None else (1e-3 if multi else 3e-4)
+    if a.iters is not None:
+        t.iters = a.iters
+    if a.save_every is not None:
+        t.save_every = a.save_every
+    if a.batch_size is not None:
+        t.batch_size = a.batch_size
+    if a.log_every is not None:
+        t.log_every = a.log_every
+    t.seed, t.device = a.seed, a.device
+    # re-validate everything after the edits
+    return RunConfig.from_dict(cfg.to_dict())
+
+
+# =========================================================================== checkpoints
+def checkpoint_paths(run: Path) -> list[tuple[int, Path]]:
+    d = run / CKPT_DIR
+    if not d.is_dir():
+        return []
+    found = [(int(mt.group(1)), p) for p in d.iterdir() if (mt := CKPT_RE.match(p.name))]
+    return sorted(found)
+
+
+def save_checkpoint(run: Path, step: int, cfg: RunConfig, policy: KeyframePolicy, opt: torch.optim.Optimizer,
+                    sched: Any) -> Path:
+    d = run / CKPT_DIR
+    d.mkdir(parents=True, exist_ok=True)
+    state = {
+        "format": CKPT_FORMAT,
+        "step": step,
+        "config": cfg.to_dict(),
+        "model": policy.checkpoint_state(),
+        "optimizer": opt.state_dict(),
+        "scheduler": sched.state_dict(),
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []},
+    }
+    final = d / f"step_{step:08d}.pt"
+    tmp = d / f".step_{step:08d}.pt.tmp-{os.getpid()}"
+    torch.save(state, tmp)
+    os.replace(tmp, final)
+    return final
+
+
+def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> KeyframePolicy:
+    """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``."""
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    cfg = RunConfig.from_dict(state["config"])
+    policy = build_policy(cfg)
+    policy.load_checkpoint_state(state["model"])
+    return policy.to(device).eval()
+
+
+def lr_lambda(warmup: int, total: int):
+    """Linear warm-up to 1 over ``warmup`` steps, then cosine decay to 0 at ``total``."""
+    def f(step: int) -> float:
+        if warmup > 0 and step < warmup:
+            return (step + 1) / warmup
+        progress = (step - warmup) / max(1, total - warmup)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+    return f
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drop records after ``step`` (logged by an interrupted run past its last checkpoint)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            if int(json.loads(line)["step"]) <= step:
+                keep.append(line)
+        except (ValueError, KeyError, TypeError):
+            continue
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text("".join(ln + "\n" for ln in keep))
+    os.replace(tmp, path)
+
+
+def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+# =========================================================================== training
+def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = None, progress: bool = True,
+          dist_info: Dist | None = None) -> dict[str, Any]:
+    """Run (or continue) training; returns {'step', 'loss', 'checkpoint'}."""
+    from torch.utils.data import DataLoader
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    dd = dist_info or Dist()
+    device = resolve_device(cfg.train.device, dd)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    spec = get_method(cfg.model.method)
+    check_weights(cfg)
+    run.mkdir(parents=True, exist_ok=True)
+    enc_cfg = cfg.model.encoder
+
+    def make_encoder():
+        enc = build_encoder(enc_cfg.name, enc_cfg.image_size, enc_cfg.clip_weights)
+        return enc.to(device)
+
+    # caches: rank 0 builds, the others wait and then only read
+    caches = None
+    if dd.main:
+        caches = ensure_caches(cfg.data.datasets, cfg, spec, make_encoder, build=True, progress=progress)
+    barrier(dd)
+    if not dd.main:
+        caches = ensure_caches(cfg.data.datasets, cfg, spec, make_encoder, build=False)
+    fingerprint = cache_fingerprint(caches)
+    if resume_state is None and fingerprint:
+        cfg.model.encoder_fingerprint = fingerprint
+    elif resume_state is not None and fingerprint and cfg.model.encoder_fingerprint not in ("", fingerprint):
+        raise UserError(f"the feature caches now come from other encoder weights ({fingerprint}) than the run "
+                        f"was trained with ({cfg.model.encoder_fingerprint})")
+
+    torch.manual_seed(cfg.train.seed)
+    np.random.seed(cfg.train.seed % (2 ** 32))
+    random.seed(cfg.train.seed)
+    dataset = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=True)
+    policy = build_policy(cfg)
+    if resume_state is None:
+        mean, std = dataset.proprio_stats()
+        policy.set_proprio_stats(torch.from_numpy(mean), torch.from_numpy(std))
+    else:
+        policy.load_checkpoint_state(resume_state["model"])
+    policy.to(device)
+    params = policy.trainable_parameters()
+    opt = torch.optim.AdamW(params, lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(cfg.train.warmup, cfg.train.iters))
+    start = 0
+    if resume_state is not None:
+        opt.load_state_dict(resume_state["optimizer"])
+        sched.load_state_dict(resume_state["scheduler"])
+        start = int(resume_state["step"])
+        rng = resume_state["rng"]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(rng["numpy"])
+        random.setstate(rng["python"])
+        if rng.get("cuda") and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda"])
+    model: torch.nn.Module = policy
+    if dd.world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        model = DDP(policy, device_ids=[device.index] if device.type == "cuda" else None)
+
+    if dd.main:
+        (run / "config.json").write_text(cfg.to_json() + "\n")
+    total = cfg.train.iters
+    sampler = StepSampler(dataset.sizes, cfg.train.batch_size, cfg.train.seed, start, total, dd.rank, dd.world)
+    loader = DataLoader(dataset, batch_sampler=sampler, collate_fn=collate, num_workers=cfg.data.num_workers,
+                        persistent_workers=False, pin_memory=device.type == "cuda")
+    if dd.main and start > 0:
+        _truncate_metrics(run / "metrics.jsonl", start)
+    writer = SummaryWriter(str(run / "tb"), purge_step=start + 1 if start else None) if dd.main else None
+    metrics = open(run / "metrics.jsonl", "a") if dd.main else None
+    bar = tqdm(total=total, initial=start, desc=f"{cfg.model.method}", disable=not (progress and dd.main),
+               dynamic_ncols=True)
+    last_loss, last_ckpt, step = float("nan"), None, start
+    policy.train()
+    t0 = time.perf_counter()
+    try:
+        for step, batch in enumerate(loader, start=start + 1):
+            batch = _to_device(batch, device)
+            loss, logs = model(batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            last_loss = logs["loss"]
+            if step % cfg.train.log_every == 0 or step == total:
+                if dd.world > 1:
+                    import torch.distributed as dist
+
+                    t = torch.tensor([logs["loss"]], dtype=torch.float64, device=device)
+                    dist.all_reduce(t)
+                    logs["loss"] = float(t) / dd.world
+                if dd.main:
+                    rec = {"step": step, **{k: round(v, 6) for k, v in logs.items()},
+                           "lr": sched.get_last_lr()[0], "time_s": round(time.perf_counter() - t0, 3)}
+                    metrics.write(json.dumps(rec) + "\n")
+                    metrics.flush()
+                    for k, v in logs.items():
+                        writer.add_scalar(f"train/{k}", v, step)
+                    writer.add_scalar("train/lr", rec["lr"], step)
+                    bar.set_postfix(loss=f"{logs['loss']:.4f}")
+            bar.update(1)
+            if dd.main and (step % cfg.train.save_every == 0 or step == total):
+                last_ckpt = save_checkpoint(run, step, cfg, policy, opt, sched)
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+        if metrics is not None:
+            metrics.close()
+    barrier(dd)
+    return {"step": step, "loss": last_loss, "checkpoint": str(last_ckpt) if last_ckpt else None}
+
+
+def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfig) -> RunConfig:
+    """The saved config with the overrides that may change on resume (length, bookkeeping, device)."""
+    cfg = RunConfig.from_dict(saved)
+    fresh.model.encoder_fingerprint = cfg.model.encoder_fingerprint
+    changed = [s for s in ("model", "data", "augment")
+               if dataclasses.asdict(getattr(fresh, s)) != dataclasses.asdict(getattr(cfg, s))]
+    if changed:
+        print(f"note: resuming with the checkpoint's {', '.join(changed)} settings, not the command line's",
+              file=sys.stderr)
+    if a.iters is not None:
+        cfg.train.iters = a.iters
+    if a.save_every is not None:
+        cfg.train.save_every = a.save_every
+    if a.log_every is not None:
+        cfg.train.log_every = a.log_every
+    if a.workers is not None:
+        cfg.data.num_workers = a.workers
+    cfg.train.device = a.device
+    return RunConfig.from_dict(cfg.to_dict())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    dd = Dist()
+    try:
+        try:
+            fresh = config_from_args(a)
+        except ValueError as e:
+            raise UserError(str(e)) from e
+        run = Path(a.out)
+        found = checkpoint_paths(run)
+        resume_state = None
+        cfg = fresh
+        if found:
+            step, path = found[-1]
+            resume_state = torch.load(path, map_location="cpu", weights_only=False)
+            cfg = _resume_config(resume_state["config"], a, fresh)
+        dd = init_distributed("cuda" if resolve_device(cfg.train.device, Dist()).type == "cuda" else "cpu")
+        if found and dd.main:
+            print(f"resuming from {found[-1][1]} (step {found[-1][0]})", file=sys.stderr)
+        if resume_state is not None and int(resume_state["step"]) >= cfg.train.iters:
+            if dd.main:
+                print(f"done: step {resume_state['step']} already reached --iters {cfg.train.iters}")
+            return 0
+        out = train(cfg, run, resume_state=resume_state, progress=not a.no_progress, dist_info=dd)
+        if dd.main:
+            print(f"done: step {out['step']} loss {out['loss']:.4f} checkpoint {out['checkpoint']}")
+        return 0
+    except (UserError, DatasetError, EncoderUnavailable, WeightsUnavailable) as e:
+        if dd.main:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if dd.world > 1:
+            import torch.distributed as dist
+
+            if dist.is_initialized():
+                dist.destroy_process_group()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

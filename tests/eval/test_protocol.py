@@ -1,0 +1,86 @@
+"""The smoke protocol end to end: train, select, score, resume after a kill, workers, Ray."""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from eval.protocol import PRESETS, Protocol, Runner, load_episodes
+
+pytestmark = pytest.mark.render
+TASK = "ReachShape-v1"
+
+
+def _keys(recs):
+    return [(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"]) for r in recs]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("proto") / "run"
+    results = Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False).execute()
+    return run, results
+
+
+def _fresh_copy(run, dst, keep=lambda r: False):
+    """A copy of ``run`` (demos, data, training) keeping only the episode records ``keep`` accepts."""
+    shutil.copytree(run, dst)
+    recs = [r for r in load_episodes(run / "episodes.jsonl") if keep(r)]
+    (dst / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    for name in ("results.json", "leaderboard.md"):
+        (dst / name).unlink()
+    return dst
+
+
+def test_smoke_protocol_outputs(smoke_run):
+    run, results = smoke_run
+    p = PRESETS["smoke"]
+    recs = load_episodes(run / "episodes.jsonl")
+    n_select = p.last_k * p.select_episodes
+    n_final = p.top_k * 2 * p.final_episodes  # seen and unseen
+    assert len(recs) == n_select + n_final and len(set(_keys(recs))) == len(recs)
+    for r in recs:
+        assert set(r) >= {"method", "seed", "checkpoint", "split", "episode_seed", "success", "decisions",
+                          "failure_reason", "seconds"}
+    proto = json.loads((run / "protocol.json").read_text())
+    demo_lo, demo_hi = proto["demo_seeds"]
+    assert all(not demo_lo <= r["episode_seed"] < demo_hi for r in recs)  # evaluation seeds are not demo seeds
+    assert set(results["methods"]["sgr"]["splits"]) == {"seen", "unseen"}
+    assert (run / "leaderboard.md").read_text().startswith("| method |")
+    assert (run / "success.png").exists() and (run / "checkpoints.png").exists()
+    on_disk = json.loads((run / "results.json").read_text())
+    assert 0.0 <= on_disk["methods"]["sgr"]["splits"]["seen"]["mean"] <= 100.0
+
+
+def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path):
+    run, _ = smoke_run
+    dst = _fresh_copy(run, tmp_path / "run")
+    cmd = [sys.executable, "-m", "eval.protocol", "--task", "ReachShape", "--methods", "sgr", "--preset", "smoke",
+           "--out", str(dst)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(load_episodes(dst / "episodes.jsonl")) < 1:
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = load_episodes(dst / "episodes.jsonl")
+    assert 1 <= len(before) < len(load_episodes(run / "episodes.jsonl")), "kill came too late to test resume"
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    after = load_episodes(dst / "episodes.jsonl")
+    assert after[: len(before)] == before
+    assert len(set(_keys(after))) == len(after) == len(load_episodes(run / "episodes.jsonl"))
+
+
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_two_workers(smoke_run, tmp_path, executor):
+    run, _ = smoke_run
+    dst = _fresh_copy(run, tmp_path / "run", keep=lambda r: r["phase"] == "select")
+    Protocol(TASK, ["sgr"], PRESETS["smoke"], dst, Runner(executor, 2, None), progress=False).execute()
+    recs = load_episodes(dst / "episodes.jsonl")
+    assert len(set(_keys(recs))) == len(recs) == len(load_episodes(run / "episodes.jsonl"))
+    assert {r["phase"] for r in recs} == {"select", "final"}

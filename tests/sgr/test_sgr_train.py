@@ -1,0 +1,148 @@
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from sgr_testutils import small_cfg
+
+from sgr import keys
+from sgr.config import RunConfig
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _tiny(ds, iters, **train):
+    cfg = small_cfg()
+    cfg.data.datasets = (str(ds),)
+    pn = cfg.model.pointnet
+    pn.width, pn.nsample, pn.head_mlps = 8, 16, (64, 64)
+    cfg.model.semantic_dim = 16
+    cfg.train.iters = iters
+    for k, v in train.items():
+        setattr(cfg.train, k, v)
+    return RunConfig.from_dict(cfg.to_dict())
+
+
+def _cli(*args, env=None, timeout=600):
+    e = dict(os.environ, HF_HUB_OFFLINE="1", **(env or {}))
+    return subprocess.run([sys.executable, "-m", "sgr.train", *args], capture_output=True, text=True, cwd=REPO,
+                          env=e, timeout=timeout)
+
+
+def _datasets(synth_ds):
+    out = [pytest.param(synth_ds, id="synthetic")]
+    real = os.environ.get("SGR_TEST_DATASET")  # e.g. a demos/ dataset; its first 10 samples are used
+    if real:
+        out.append(pytest.param(Path(real), id="real"))
+    return out
+
+
+def _first_ten(src: Path, dst: Path) -> Path:
+    import h5py
+
+    dst.mkdir(parents=True, exist_ok=True)
+    with h5py.File(src / keys.SAMPLES_FILE, "r") as f, h5py.File(dst / keys.SAMPLES_FILE, "w") as g:
+        def copy(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                g.create_dataset(name, data=obj[:10])
+        f.visititems(copy)
+        for k, v in f.attrs.items():
+            g.attrs[k] = v
+    (dst / keys.META_FILE).write_text((src / keys.META_FILE).read_text())
+    return dst
+
+
+def test_loss_falls_on_ten_samples(synth_ds, tmp_path):
+    from sgr.train import train
+
+    sources = [synth_ds] + ([Path(os.environ["SGR_TEST_DATASET"])] if os.environ.get("SGR_TEST_DATASET") else [])
+    for i, src in enumerate(sources):
+        ds = src if src == synth_ds else _first_ten(src, tmp_path / f"real{i}")
+        cfg = _tiny(ds, 200, batch_size=10, lr=1e-3, warmup=10, log_every=1, save_every=200)
+        cfg.model.language = True
+        run = tmp_path / f"run{i}"
+        train(cfg, run, progress=False)
+        losses = [json.loads(ln)["loss"] for ln in (run / "metrics.jsonl").read_text().splitlines()]
+        assert len(losses) == 200
+        start = sum(losses[:3]) / 3
+        assert min(losses) < start / 3, (src, start, min(losses))
+
+
+def test_run_outputs_and_exact_resume(synth_ds, tmp_path):
+    from sgr.train import checkpoint_paths, load_policy, train
+
+    straight = tmp_path / "straight"
+    train(_tiny(synth_ds, 6, save_every=3, log_every=1), straight, progress=False)
+    assert [s for s, _ in checkpoint_paths(straight)] == [3, 6]
+    cfg_saved = RunConfig.from_json((straight / "config.json").read_text())
+    assert cfg_saved.model.encoder_fingerprint
+    recs = [json.loads(ln) for ln in (straight / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in recs] == list(range(1, 7)) and all("loss" in r for r in recs)
+    assert any(p.name.startswith("events.out.tfevents") for p in (straight / "tb").iterdir())
+    assert not list((straight / "checkpoints").glob(".*tmp*"))
+
+    # stop at 3, resume to 6: identical weights and losses
+    split = tmp_path / "split"
+    train(_tiny(synth_ds, 6, save_every=3, log_every=1), split, progress=False)
+    for p in list((split / "checkpoints").iterdir()):
+        if p.name.endswith("6.pt"):
+            p.unlink()
+    state = torch.load(checkpoint_paths(split)[-1][1], weights_only=False)
+    assert state["step"] == 3 and {"optimizer", "scheduler", "rng", "model", "config"} <= set(state)
+    cfg = RunConfig.from_dict(state["config"])
+    train(cfg, split, resume_state=state, progress=False)
+    a = torch.load(checkpoint_paths(straight)[-1][1], weights_only=False)["model"]
+    b = torch.load(checkpoint_paths(split)[-1][1], weights_only=False)["model"]
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    la = [json.loads(ln)["loss"] for ln in (straight / "metrics.jsonl").read_text().splitlines()]
+    lb = [json.loads(ln)["loss"] for ln in (split / "metrics.jsonl").read_text().splitlines()]
+    assert la == lb
+    pol = load_policy(checkpoint_paths(split)[-1][1])
+    assert not pol.training
+
+
+def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
+    from sgr.train import main
+
+    run = tmp_path / "cli"
+    base = ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64",
+            "--points", "128", "--out", str(run), "--no-progress", "--threads", "1"]
+    assert main([*base, "--iters", "2", "--save-every", "2"]) == 0
+    assert (run / "checkpoints" / "step_00000002.pt").is_file() and (run / "config.json").is_file()
+    capsys.readouterr()
+    assert main([*base, "--iters", "3", "--save-every", "2"]) == 0
+    assert "resuming from" in capsys.readouterr().err and (run / "checkpoints" / "step_00000003.pt").is_file()
+
+    # bad input: one line on stderr, non-zero status, no traceback (a real process for the first)
+    res = _cli("--dataset", str(tmp_path / "missing"), "--out", str(tmp_path / "x"), "--no-progress")
+    assert res.returncode != 0 and "Traceback" not in res.stdout + res.stderr
+    assert res.stderr.strip().splitlines() == [f"error: dataset directory {tmp_path / 'missing'} does not exist"]
+    for args, msg in [(["--dataset", str(tmp_path)], "no samples.h5"),
+                      ([*base, "--iters", "0"], "train.iters"),
+                      (["--dataset", str(synth_ds), "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt"),
+                        "--preset", "smoke"], "--clip-weights")]:
+        if "--out" not in args:
+            args = [*args, "--out", str(tmp_path / "y"), "--no-progress"]
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:") and msg in err[0], err
+
+
+def test_ddp_two_gloo_processes(synth_ds, tmp_path):
+    run = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "sgr.train", "--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random",
+           "--encoder-size", "64", "--points", "128", "--iters", "3", "--save-every", "3", "--out", str(run),
+           "--no-progress", "--threads", "1", "--device", "cpu"]
+    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env, timeout=600)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
+    recs = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in recs] == [1, 2, 3]  # one writer (rank 0)
+    state = torch.load(run / "checkpoints" / "step_00000003.pt", weights_only=False)
+    assert not any(k.startswith("module.") for k in state["model"])

@@ -1,0 +1,47 @@
+"""OpenDoor-v1: grip the handle bar from the robot's side, push the door round its hinge, let go.
+
+Keyframes: back from the rest pose to the pre-grasp's x and height, turning the gripper to the
+grasp orientation (screw; keeps the hand off the frame's post); the pre-grasp, 0.10 m back
+from the handle along the approach axis (screw); onto the bar (screw); close the gripper;
+pushes along the door's arc to 14, 27 and 40 degrees (screw motions about the hinge axis that
+keep the grip fixed on the leaf); open the gripper; lift 0.04 m (screw), the open fingers sliding up
+either side of the bar.
+"""
+
+import numpy as np
+import sapien
+
+from demos.solutions.common import PlanningFailed, Solver
+
+ENV_ID = "OpenDoor-v1"
+
+PRE_GRASP = 0.10  # m back from the grip point along the approach axis
+RETREAT = 0.04  # m straight up: the open fingers slide up either side of the bar, below the lintel
+ARC_DEG = (14, 27, 40)
+NUDGE = 0.001  # m
+
+
+def screw(solver: Solver, pose: sapien.Pose):
+    """``solver.screw``, retried once with the target raised 1 mm: mplib 0.1.1's screw planner
+    reports failure when its last step happens to be shorter than 1e-4."""
+    try:
+        return solver.screw(pose)
+    except PlanningFailed:
+        return solver.screw(sapien.Pose(p=pose.p + [0, 0, NUDGE], q=pose.q))
+
+
+def solve(env, solver: Solver) -> None:
+    e = env.unwrapped
+    grasp = e.door_pose_at(0.0) * e.model.grasp
+    pre = grasp * sapien.Pose(p=[0, 0, -PRE_GRASP])
+    tcp = e.agent.tcp.pose.sp
+    screw(solver, sapien.Pose(p=[pre.p[0], tcp.p[1], pre.p[2]], q=grasp.q))
+    screw(solver, pre)
+    screw(solver, grasp)
+    solver.close_gripper()
+    tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
+    for deg in ARC_DEG:
+        screw(solver, e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
+    solver.open_gripper()
+    tcp = e.agent.tcp.pose.sp
+    screw(solver, sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))

@@ -1,0 +1,48 @@
+"""OpenFridge-v1: grip the upper door's handle bar from above, swing the door open, let go.
+
+Keyframes: lift straight up to 0.05 m above the fridge's top, turning the gripper to the
+grasp orientation (screw; a straight move from the rest pose would sweep the hand through the
+handle and the door's edge); across to 0.10 m above the handle bar's top end (screw); down
+onto the bar (screw); close the gripper; pulls along the door's arc to 20, 38 and 55 degrees
+(screw motions about the hinge axis that keep the grip fixed on the door); open the gripper;
+lift clear (screw).
+"""
+
+import numpy as np
+import sapien
+
+from demos.solutions.common import PlanningFailed, Solver
+
+ENV_ID = "OpenFridge-v1"
+
+CLEARANCE = 0.05  # m above the fridge's top while crossing to the handle
+RETREAT = 0.08
+ARC_DEG = (20, 38, 55)
+
+NUDGE = 0.001  # m
+
+
+def screw(solver: Solver, pose: sapien.Pose):
+    """``solver.screw``, retried once with the target raised 1 mm: mplib 0.1.1's screw planner
+    reports failure when its last step happens to be shorter than 1e-4."""
+    try:
+        return solver.screw(pose)
+    except PlanningFailed:
+        return solver.screw(sapien.Pose(p=pose.p + [0, 0, NUDGE], q=pose.q))
+
+
+def solve(env, solver: Solver) -> None:
+    e = env.unwrapped
+    grasp = e.door_pose_at(0.0) * e.model.grasp
+    safe_z = e.geometry.height + CLEARANCE
+    tcp = e.agent.tcp.pose.sp
+    screw(solver, sapien.Pose(p=[tcp.p[0], tcp.p[1], safe_z], q=grasp.q))
+    screw(solver, sapien.Pose(p=[grasp.p[0], grasp.p[1], safe_z], q=grasp.q))
+    screw(solver, grasp)
+    solver.close_gripper()
+    tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
+    for deg in ARC_DEG:
+        screw(solver, e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
+    solver.open_gripper()
+    tcp = e.agent.tcp.pose.sp
+    screw(solver, sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))

@@ -70,8 +70,8 @@ PRESETS = {
     "paper": ProtocolPreset(demos=100, train_preset="paper", iters=40_000, save_every=1_000, last_k=20,
                             select_episodes=25, top_k=3, final_episodes=100, seeds=(0, 1, 2)),
     # about half an hour per method on 2 CPU cores
-    "cpu": ProtocolPreset(demos=20, train_preset="cpu", iters=600, save_every=200, last_k=2,
-                          select_episodes=8, top_k=1, final_episodes=16, seeds=(0,)),
+    "cpu": ProtocolPreset(demos=20, train_preset="cpu", iters=200, save_every=100, last_k=2,
+                          select_episodes=6, top_k=1, final_episodes=10, seeds=(0,)),
     # end to end in a few minutes, for tests
     "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,
                             select_episodes=1, top_k=1, final_episodes=1, seeds=(0,)),

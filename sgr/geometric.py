@@ -33,7 +33,7 @@ from sgr.config import PointNetConfig
 
 #: Elements of the second layer's output per chunk of :func:`grouped_mlp_max`
 #: (chunk rows = this / output channels): cache-sized on CPUs, large on GPUs.
-CPU_CHUNK_ELEMS = 1 << 19
+CPU_CHUNK_ELEMS = 1 << 22
 GPU_CHUNK_ELEMS = 1 << 24
 
 

@@ -48,3 +48,12 @@ def test_generate_cli_bad_input(tmp_path):
     (tmp_path / "ReachShape-v1").mkdir()
     res = run("--task", "ReachShape", "--num", "1")
     assert res.returncode == 2 and "--overwrite" in res.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", __import__("maniskill_tasks").TASKS)
+def test_every_task_replays_with_maniskill_tool(env_id, tmp_path):
+    generate(GenerateConfig(env_id, num=2, max_attempts=6), tmp_path, progress=False)
+    res = subprocess.run([sys.executable, "-m", "demos.replay", "--traj-path",
+                          str(tmp_path / env_id / "trajectories.h5")], capture_output=True, text=True, timeout=900)
+    assert "2/2=100.00%" in res.stdout, res.stdout[-2000:] + res.stderr[-2000:]

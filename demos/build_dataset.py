@@ -134,11 +134,13 @@ def _make_render_env(demo: DemoSet, cfg: BuildConfig):
     import gymnasium as gym
 
     import maniskill_tasks  # noqa: F401
+    from maniskill_tasks.observations import RenderOnDemand
 
     kwargs = {k: v for k, v in demo.env_kwargs.items() if k not in ("obs_mode", "render_mode", "cameras",
                                                                        "camera_size", "sensor_configs")}
-    return gym.make(demo.env_id, obs_mode="rgb+depth", render_mode=None, cameras=cfg.cameras,
-                    camera_size=cfg.camera_size, **kwargs)
+    # reset must not render: every observation comes from a recorded state (``observe``)
+    return RenderOnDemand(gym.make(demo.env_id, obs_mode="rgb+depth", render_mode=None, cameras=cfg.cameras,
+                                   camera_size=cfg.camera_size, **kwargs))
 
 
 def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[str, np.ndarray]:
@@ -161,7 +163,7 @@ def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[
     rows: dict[str, list] = {}
     for t in steps:
         base.set_state_dict(states[t])
-        cams = camera_arrays(base.get_obs(), cfg.cameras)
+        cams = camera_arrays(env.observe(), cfg.cameras)
         k = next_keyframe(kf_steps, t)
         target = log[k]
         act = encode_action(np.asarray(target["pos"], np.float32), np.asarray(target["quat"], np.float32),

@@ -8,8 +8,9 @@ Takes exactly the arguments of ``python -m mani_skill.trajectory.replay_trajecto
 
 import sys
 
-import maniskill_tasks  # noqa: F401  (registers the tasks before ManiSkill looks them up)
 from mani_skill.trajectory import replay_trajectory
+
+import maniskill_tasks  # noqa: F401  (registers the tasks before ManiSkill looks them up)
 
 
 def main(argv=None) -> int:

@@ -289,7 +289,7 @@ class Protocol:
         results = self.aggregate(recs, chosen)
         results["seconds"] = round(time.perf_counter() - t0, 1)
         (self.run / "results.json").write_text(json.dumps(results, indent=2))
-        from eval.leaderboard import render_markdown, plot_checkpoints, plot_success
+        from eval.leaderboard import plot_checkpoints, plot_success, render_markdown
 
         (self.run / "leaderboard.md").write_text(render_markdown([results]))
         plot_success([results], self.run / "success.png")

@@ -19,7 +19,6 @@ import numpy as np
 from sgr import keys
 from sgr.action import KeyframeAction
 
-
 STAY_POS = 0.005
 """m: a predicted pose this close to the TCP (and within STAY_DEG) is not planned to"""
 STAY_DEG = 3.0

@@ -6,7 +6,6 @@ import numpy as np
 import sapien
 import torch
 import trimesh
-
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 

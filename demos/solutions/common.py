@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import sapien
-
 from mani_skill.examples.motionplanning.panda.motionplanner import PandaArmMotionPlanningSolver
 
 
@@ -36,6 +35,9 @@ class Keyframe:
     ignore_collisions: int
     """1 for a screw move (no collision checking), 0 for RRTConnect"""
 
+
+SCREW_NUDGE = 0.001
+"""m: how much higher ``Solver.screw`` retries a target mplib's screw planner refused"""
 
 # TCP pointing straight down, fingers closing along world y
 DOWN = sapien.Pose(q=[0.0, 1.0, 0.0, 0.0])
@@ -87,9 +89,16 @@ class Solver:
         return res
 
     def screw(self, pose: sapien.Pose):
-        """Straight-line (screw) move to ``pose``; no collision checking."""
+        """Straight-line (screw) move to ``pose``; no collision checking.
+
+        Retried once with the target ``SCREW_NUDGE`` higher: mplib 0.1.1's screw planner
+        reports failure when the last sliver of its path is below its 1e-4 stall
+        threshold, which the same target repeats and a target a hair away avoids."""
         with contextlib.redirect_stdout(io.StringIO()):  # ManiSkill prints mplib's status on failure
             res = self.mp.move_to_pose_with_screw(pose)
+            if isinstance(res, int) and res == -1:
+                pose = sapien.Pose(p=pose.p + [0, 0, SCREW_NUDGE], q=pose.q)
+                res = self.mp.move_to_pose_with_screw(pose)
         return self._run(res, pose, True)
 
     def rrt(self, pose: sapien.Pose):

@@ -11,23 +11,13 @@ either side of the bar.
 import numpy as np
 import sapien
 
-from demos.solutions.common import PlanningFailed, Solver
+from demos.solutions.common import Solver
 
 ENV_ID = "OpenDoor-v1"
 
 PRE_GRASP = 0.10  # m back from the grip point along the approach axis
 RETREAT = 0.04  # m straight up: the open fingers slide up either side of the bar, below the lintel
 ARC_DEG = (14, 27, 40)
-NUDGE = 0.001  # m
-
-
-def screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw``, retried once with the target raised 1 mm: mplib 0.1.1's screw planner
-    reports failure when its last step happens to be shorter than 1e-4."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(p=pose.p + [0, 0, NUDGE], q=pose.q))
 
 
 def solve(env, solver: Solver) -> None:
@@ -35,13 +25,13 @@ def solve(env, solver: Solver) -> None:
     grasp = e.door_pose_at(0.0) * e.model.grasp
     pre = grasp * sapien.Pose(p=[0, 0, -PRE_GRASP])
     tcp = e.agent.tcp.pose.sp
-    screw(solver, sapien.Pose(p=[pre.p[0], tcp.p[1], pre.p[2]], q=grasp.q))
-    screw(solver, pre)
-    screw(solver, grasp)
+    solver.screw(sapien.Pose(p=[pre.p[0], tcp.p[1], pre.p[2]], q=grasp.q))
+    solver.screw(pre)
+    solver.screw(grasp)
     solver.close_gripper()
     tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
     for deg in ARC_DEG:
-        screw(solver, e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
+        solver.screw(e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
     solver.open_gripper()
     tcp = e.agent.tcp.pose.sp
-    screw(solver, sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))

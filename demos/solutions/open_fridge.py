@@ -11,7 +11,7 @@ lift clear (screw).
 import numpy as np
 import sapien
 
-from demos.solutions.common import PlanningFailed, Solver
+from demos.solutions.common import Solver
 
 ENV_ID = "OpenFridge-v1"
 
@@ -19,30 +19,19 @@ CLEARANCE = 0.05  # m above the fridge's top while crossing to the handle
 RETREAT = 0.08
 ARC_DEG = (20, 38, 55)
 
-NUDGE = 0.001  # m
-
-
-def screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw``, retried once with the target raised 1 mm: mplib 0.1.1's screw planner
-    reports failure when its last step happens to be shorter than 1e-4."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(p=pose.p + [0, 0, NUDGE], q=pose.q))
-
 
 def solve(env, solver: Solver) -> None:
     e = env.unwrapped
     grasp = e.door_pose_at(0.0) * e.model.grasp
     safe_z = e.geometry.height + CLEARANCE
     tcp = e.agent.tcp.pose.sp
-    screw(solver, sapien.Pose(p=[tcp.p[0], tcp.p[1], safe_z], q=grasp.q))
-    screw(solver, sapien.Pose(p=[grasp.p[0], grasp.p[1], safe_z], q=grasp.q))
-    screw(solver, grasp)
+    solver.screw(sapien.Pose(p=[tcp.p[0], tcp.p[1], safe_z], q=grasp.q))
+    solver.screw(sapien.Pose(p=[grasp.p[0], grasp.p[1], safe_z], q=grasp.q))
+    solver.screw(grasp)
     solver.close_gripper()
     tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
     for deg in ARC_DEG:
-        screw(solver, e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
+        solver.screw(e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
     solver.open_gripper()
     tcp = e.agent.tcp.pose.sp
-    screw(solver, sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))

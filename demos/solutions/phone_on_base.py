@@ -8,7 +8,7 @@ the handset is just above the cradle floor (screw); open; up clear of it (screw)
 import numpy as np
 import sapien
 
-from demos.solutions.common import PlanningFailed, Solver, down_pose
+from demos.solutions.common import Solver, down_pose
 
 GRASP_ABOVE_CENTRE = 0.003  # TCP above the handset's centre: the fingertips stay off the table
 APPROACH = 0.08  # pre-grasp and retreat height above the grasp (m)
@@ -16,16 +16,6 @@ CARRY_HEIGHT = 0.12  # TCP height while carrying (m)
 DROP = 0.004  # the handset is released this far above the cradle floor (m)
 
 ENV_ID = "PhoneOnBase-v1"
-
-
-def _screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw(pose)``, retried once with the target 1 mm higher: mplib's screw
-    planner gives up when the last sliver of its path is below its 1e-4 stall threshold,
-    which a target a hair away avoids."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(pose.p + [0, 0, 1e-3], pose.q))
 
 
 def _wrap_half_turn(a: float) -> float:
@@ -53,10 +43,10 @@ def solve(env, solver: Solver) -> None:
     phone = e.phone.pose.sp
     grasp_yaw = _wrap_half_turn(_yaw(phone))
     grasp = down_pose(phone.p + [0, 0, GRASP_ABOVE_CENTRE], grasp_yaw)
-    _screw(solver, down_pose(grasp.p + [0, 0, APPROACH], grasp_yaw))
-    _screw(solver, grasp)
+    solver.screw(down_pose(grasp.p + [0, 0, APPROACH], grasp_yaw))
+    solver.screw(grasp)
     solver.close_gripper()
-    _screw(solver, down_pose([*grasp.p[:2], CARRY_HEIGHT], grasp_yaw))
+    solver.screw(down_pose([*grasp.p[:2], CARRY_HEIGHT], grasp_yaw))
 
     # where the TCP must be for the handset (as it is held now) to lie in the cradle
     tcp_to_phone = e.agent.tcp.pose.sp.inv() * e.phone.pose.sp
@@ -68,7 +58,7 @@ def solve(env, solver: Solver) -> None:
         candidates.append(goal * tcp_to_phone.inv())
     # keep the one with the wrist nearer its middle (the yaw of down_pose nearer 0)
     place = min(candidates, key=lambda t: abs(_down_yaw(t)))
-    _screw(solver, sapien.Pose([*place.p[:2], CARRY_HEIGHT], place.q))
-    _screw(solver, place)
+    solver.screw(sapien.Pose([*place.p[:2], CARRY_HEIGHT], place.q))
+    solver.screw(place)
     solver.open_gripper()
-    _screw(solver, sapien.Pose(place.p + [0, 0, APPROACH], place.q))
+    solver.screw(sapien.Pose(place.p + [0, 0, APPROACH], place.q))

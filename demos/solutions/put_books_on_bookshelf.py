@@ -8,7 +8,7 @@ the bookshelf's panels (screw); over the top shelf with the book turned along it
 import numpy as np
 import sapien
 
-from demos.solutions.common import PlanningFailed, Solver, down_pose
+from demos.solutions.common import Solver, down_pose
 
 GRASP_ABOVE_CENTRE = 0.003  # TCP above the book's centre: the fingertips stay off the table
 APPROACH = 0.08  # pre-grasp height above the grasp (m)
@@ -16,16 +16,6 @@ PANEL_CLEARANCE = 0.06  # the book's bottom passes this far above the bookshelf'
 DROP = 0.005  # the book is released this far above the top shelf (m)
 
 ENV_ID = "PutBooksOnBookshelf-v1"
-
-
-def _screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw(pose)``, retried once with the target 1 mm higher: mplib's screw
-    planner gives up when the last sliver of its path is below its 1e-4 stall threshold,
-    which a target a hair away avoids."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(pose.p + [0, 0, 1e-3], pose.q))
 
 
 def _yaw(pose: sapien.Pose) -> float:
@@ -56,10 +46,10 @@ def solve(env, solver: Solver) -> None:
     grasp_yaw = _wrap_half_turn(_yaw(pose))
     grasp = down_pose(pose.p + [0, 0, GRASP_ABOVE_CENTRE], grasp_yaw)
     carry_z = c.shelf_height + PANEL_CLEARANCE + c.book_half_size[2] + GRASP_ABOVE_CENTRE
-    _screw(solver, down_pose(grasp.p + [0, 0, APPROACH], grasp_yaw))
-    _screw(solver, grasp)
+    solver.screw(down_pose(grasp.p + [0, 0, APPROACH], grasp_yaw))
+    solver.screw(grasp)
     solver.close_gripper()
-    _screw(solver, down_pose([*grasp.p[:2], carry_z], grasp_yaw))
+    solver.screw(down_pose([*grasp.p[:2], carry_z], grasp_yaw))
 
     # where the TCP must be for the book (as it is held now) to lie on the top shelf,
     # its length along the shelf
@@ -69,7 +59,7 @@ def solve(env, solver: Solver) -> None:
     candidates = [sapien.Pose(goal_p, _yaw_quat(along + turn)) * book_in_tcp.inv() for turn in (0.0, np.pi)]
     # keep the one with the wrist nearer its middle (the yaw of down_pose nearer 0)
     place = min(candidates, key=lambda t: abs(_down_yaw(t)))
-    _screw(solver, sapien.Pose([*place.p[:2], carry_z], place.q))
-    _screw(solver, place)
+    solver.screw(sapien.Pose([*place.p[:2], carry_z], place.q))
+    solver.screw(place)
     solver.open_gripper()
-    _screw(solver, sapien.Pose([*place.p[:2], carry_z], place.q))
+    solver.screw(sapien.Pose([*place.p[:2], carry_z], place.q))

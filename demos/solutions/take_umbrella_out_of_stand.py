@@ -6,9 +6,8 @@ finger pads cover the top of the handle (screw); close; straight up until the
 umbrella's bottom clears the rim by 0.06 m (screw).
 """
 
-import sapien
 
-from demos.solutions.common import PlanningFailed, Solver, down_pose
+from demos.solutions.common import Solver, down_pose
 
 GRASP_BELOW_TOP = 0.025  # TCP below the handle's top: the pads hold its upper part, the palm stays clear
 APPROACH = 0.12  # pre-grasp height above the grasp (m)
@@ -17,22 +16,12 @@ CLEARANCE = 0.06  # the umbrella's bottom ends this far above the rim (m)
 ENV_ID = "TakeUmbrellaOutOfStand-v1"
 
 
-def _screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw(pose)``, retried once with the target 1 mm higher: mplib's screw
-    planner gives up when the last sliver of its path is below its 1e-4 stall threshold,
-    which a target a hair away avoids."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(pose.p + [0, 0, 1e-3], pose.q))
-
-
 def solve(env, solver: Solver) -> None:
     e = env.unwrapped
     top = e.handle_pose().p[0].cpu().numpy()
     grasp = down_pose(top - [0, 0, GRASP_BELOW_TOP])
-    _screw(solver, down_pose(grasp.p + [0, 0, APPROACH]))
-    _screw(solver, grasp)
+    solver.screw(down_pose(grasp.p + [0, 0, APPROACH]))
+    solver.screw(grasp)
     solver.close_gripper()
     rise = e.cfg.stand_height + CLEARANCE - float(e.umbrella_bottom_height()[0])
-    _screw(solver, down_pose(grasp.p + [0, 0, rise]))
+    solver.screw(down_pose(grasp.p + [0, 0, rise]))

@@ -11,34 +11,24 @@ the hinge than the arm comfortably goes).
 import numpy as np
 import sapien
 
-from demos.solutions.common import PlanningFailed, Solver
+from demos.solutions.common import Solver
 
 ENV_ID = "ToiletSeatUp-v1"
 
 PRE_GRASP = 0.08  # m straight above the grip point
 RETREAT = 0.05  # m straight up; the open fingers clear the lip on either side
 ARC_DEG = (25, 50, 75, 96)
-NUDGE = 0.001  # m
-
-
-def screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw``, retried once with the target raised 1 mm: mplib 0.1.1's screw planner
-    reports failure when its last step happens to be shorter than 1e-4."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(p=pose.p + [0, 0, NUDGE], q=pose.q))
 
 
 def solve(env, solver: Solver) -> None:
     e = env.unwrapped
     grasp = e.door_pose_at(0.0) * e.model.grasp
-    screw(solver, sapien.Pose(p=grasp.p + [0, 0, PRE_GRASP], q=grasp.q))
-    screw(solver, grasp)
+    solver.screw(sapien.Pose(p=grasp.p + [0, 0, PRE_GRASP], q=grasp.q))
+    solver.screw(grasp)
     solver.close_gripper()
     tcp_in_seat = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
     for deg in ARC_DEG:
-        screw(solver, e.tcp_on_arc(tcp_in_seat, np.deg2rad(deg)))
+        solver.screw(e.tcp_on_arc(tcp_in_seat, np.deg2rad(deg)))
     solver.open_gripper()
     tcp = e.agent.tcp.pose.sp
-    screw(solver, sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))

@@ -10,7 +10,7 @@ about the TCP).
 import numpy as np
 import sapien
 
-from demos.solutions.common import PlanningFailed, Solver, down_pose
+from demos.solutions.common import Solver, down_pose
 
 APPROACH = 0.08  # pre-grasp height above the grasp (m)
 LIFT = 0.12  # lift above the grasp (m)
@@ -18,16 +18,6 @@ TILT = np.deg2rad(60)  # pour tilt about the gripper's closing axis (rad)
 TIP_ABOVE_RIM = 0.1  # the spout's tip ends this far above the pot's rim (m)
 
 ENV_ID = "WaterPlants-v1"
-
-
-def _screw(solver: Solver, pose: sapien.Pose):
-    """``solver.screw(pose)``, retried once with the target 1 mm higher: mplib's screw
-    planner gives up when the last sliver of its path is below its 1e-4 stall threshold,
-    which a target a hair away avoids."""
-    try:
-        return solver.screw(pose)
-    except PlanningFailed:
-        return solver.screw(sapien.Pose(pose.p + [0, 0, 1e-3], pose.q))
 
 
 def _wrap_half_turn(a: float) -> float:
@@ -55,10 +45,10 @@ def solve(env, solver: Solver) -> None:
     grasp_yaw = _wrap_half_turn(float(np.arctan2(x[1], x[0])))
     handle = e.handle_position()[0].cpu().numpy()
     grasp = down_pose(handle, grasp_yaw)
-    _screw(solver, down_pose(handle + [0, 0, APPROACH], grasp_yaw))
-    _screw(solver, grasp)
+    solver.screw(down_pose(handle + [0, 0, APPROACH], grasp_yaw))
+    solver.screw(grasp)
     solver.close_gripper()
-    _screw(solver, down_pose(handle + [0, 0, LIFT], grasp_yaw))
+    solver.screw(down_pose(handle + [0, 0, LIFT], grasp_yaw))
 
     # the can as held now, and where it must be for the spout's tip to hang over the pot
     can_in_tcp = e.agent.tcp.pose.sp.inv() * e.can.pose.sp
@@ -76,5 +66,5 @@ def solve(env, solver: Solver) -> None:
     pour = _pose(rot, target_tip - rot @ tip_local) * can_in_tcp.inv()
     # the same TCP point with the can still upright
     level = sapien.Pose(pour.p, (_pose(_rot(2, heading), [0, 0, 0]) * can_in_tcp.inv()).q)
-    _screw(solver, level)
-    _screw(solver, pour)
+    solver.screw(level)
+    solver.screw(pour)

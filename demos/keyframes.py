@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ROBOT_UID = "panda_wristcam"
+from maniskill_tasks.base import ROBOT_UID
+
 ARM_DOF = 7
 """Panda arm joints; the two finger joints follow them in qpos and qvel."""
 ROOT_STATE_DIM = 13

@@ -18,12 +18,14 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 
+from maniskill_tasks import robot
 from maniskill_tasks.attributes import SPLITS
 
-ROBOT_UID = "panda_wristcam"
+ROBOT_UID = robot.UID
+"""ManiSkill's ``panda_wristcam`` with a box for the camera body (``maniskill_tasks.robot``)."""
 ROBOT_BASE = (-0.615, 0.0, 0.0)
 WRIST_CAMERA = "hand_camera"
-"""ManiSkill's name for the Panda wrist camera (``panda_wristcam``)."""
+"""ManiSkill's name for the Panda wrist camera (of ``panda_wristcam``)."""
 CAMERAS = ("front", "left_shoulder", "right_shoulder", WRIST_CAMERA)
 """The paper's four views, in the order datasets and policies use."""
 
@@ -147,7 +149,8 @@ class SGRTaskEnv(BaseEnv):
     # ---------------------------------------------------------------- episode
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         with torch.device(self.device):
-            self.table_scene.initialize(env_idx)
+            self.table_scene.initialize(env_idx)  # the table; it knows only ManiSkill's robot uids
+            self._initialize_robot(len(env_idx))
             if len(self.instructions) != self.num_envs:
                 self.instructions = [""] * self.num_envs
                 self.target_attributes = [""] * self.num_envs
@@ -157,6 +160,13 @@ class SGRTaskEnv(BaseEnv):
                 template = self.INSTRUCTION_TEMPLATES[int(rngs[k].randint(len(self.INSTRUCTION_TEMPLATES)))]
                 self.target_attributes[i] = names[k]
                 self.instructions[i] = template.format(names[k])
+
+    def _initialize_robot(self, b: int) -> None:
+        """Rest pose plus noise, drawn as ``TableSceneBuilder`` draws it for ``panda_wristcam``."""
+        qpos = robot.REST_QPOS + self._episode_rng.normal(0, self.robot_init_qpos_noise, (b, len(robot.REST_QPOS)))
+        qpos[:, -2:] = robot.REST_QPOS[-2:]
+        self.agent.reset(qpos)
+        self.agent.robot.set_pose(sapien.Pose(list(ROBOT_BASE)))
 
     # -------------------------------------------------------------- helpers
     def _rng_uniform(self, rngs, low, high, size) -> torch.Tensor:

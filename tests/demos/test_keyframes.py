@@ -7,7 +7,14 @@ import pytest
 from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
 from demos.build_dataset import _read_group
-from demos.keyframes import heuristic_keyframes, match_keyframes, next_keyframe, sample_steps, tcp_poses, trajectory_arrays
+from demos.keyframes import (
+    heuristic_keyframes,
+    match_keyframes,
+    next_keyframe,
+    sample_steps,
+    tcp_poses,
+    trajectory_arrays,
+)
 from sgr import action
 
 pytestmark = pytest.mark.render

@@ -31,7 +31,7 @@ import h5py
 import numpy as np
 from tqdm import tqdm
 
-from demos.keyframes import next_keyframe, sample_steps, trajectory_arrays
+from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
 from sgr import keys
 
 TRAJ_H5 = "trajectories.h5"
@@ -102,6 +102,10 @@ def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
             for n in names:
                 if "env_states" not in f[n] or "actions" not in f[n]:
                     raise DemoError(f"{h5_path}: {n} has no env_states/actions; record demos with demos.generate")
+                robots = list(f[n]["env_states"].get("articulations", {}))
+                if ROBOT_UID not in robots:
+                    raise DemoError(f"{h5_path}: {n} records robot(s) {robots}, not {ROBOT_UID}; "
+                                    f"re-record the demos with this version's demos.generate")
                 f[n]["actions"][-1]  # touches the data: truncated files fail here
     except OSError as e:
         raise DemoError(f"{h5_path}: unreadable HDF5 file, truncated or corrupt ({e.__class__.__name__})") from None
@@ -331,9 +335,11 @@ def main(argv=None) -> int:
     except (DemoError, ValueError, FileExistsError) as e:
         print(f"demos.build_dataset: {e}", file=sys.stderr)
         return 2
-    sps = meta["seconds_per_sample"]
+    sps, wall = meta["seconds_per_sample"], meta["wall_seconds_per_sample"]
+    rate = "nothing rendered (resumed)" if sps is None else (
+        f"{wall} s per sample wall clock, {sps} s per sample in each of {cfg.workers} worker(s)")
     print(f"{meta['env_id']}: {meta['samples']} samples from {meta['episodes']} episodes in {meta['seconds']} s "
-          f"({sps if sps is not None else '-'} s per sample rendered, {cfg.workers} worker(s)) -> {cfg.out}")
+          f"({rate}) -> {cfg.out}")
     return 0
 
 

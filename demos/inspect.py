@@ -55,7 +55,8 @@ def summary(ds: Path) -> list[str]:
         "instructions: " + "; ".join(f"{k!r} x{v}" for k, v in instr.most_common(3)),
     ]
     if meta.get("seconds_per_sample") is not None:
-        lines.append(f"built: {meta['seconds']} s, {meta['seconds_per_sample']} s per sample rendered")
+        lines.append(f"built: {meta['seconds']} s, {meta.get('wall_seconds_per_sample')} s per sample wall clock "
+                     f"with {meta.get('workers', 1)} worker(s)")
     return lines
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from demos.build_dataset import PARTS_DIR, BuildConfig, _render_worker, build, load_demos
+from demos.keyframes import ROBOT_UID
 from sgr import keys
 
 pytestmark = pytest.mark.render
@@ -80,7 +81,7 @@ def _cli(*args):
                           timeout=300)
 
 
-@pytest.mark.parametrize("kind", ["missing", "truncated", "foreign"])
+@pytest.mark.parametrize("kind", ["missing", "truncated", "foreign", "other_robot"])
 def test_bad_input_one_line_no_partial_dataset(demo_root, tmp_path, kind):
     src = tmp_path / "demos" / "SlideBlockToColorTarget-v1"
     shutil.copytree(demo_root / "SlideBlockToColorTarget-v1", src)
@@ -90,10 +91,15 @@ def test_bad_input_one_line_no_partial_dataset(demo_root, tmp_path, kind):
     elif kind == "truncated":
         data = h5.read_bytes()
         h5.write_bytes(data[: len(data) // 3])
-    else:
+    elif kind == "foreign":
         h5.unlink()
         with h5py.File(h5, "w") as f:
             f["images"] = np.zeros((2, 4))
+    else:  # recorded with ManiSkill's panda_wristcam (this project before its box-camera agent)
+        with h5py.File(h5, "a") as f:
+            for traj in f.values():
+                arts = traj["env_states/articulations"]
+                arts.move(ROBOT_UID, "panda_wristcam")
     out = tmp_path / "ds"
     res = _cli("--demos", str(src), "--out", str(out))
     assert res.returncode != 0

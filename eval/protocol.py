@@ -3,6 +3,8 @@
     python -m eval.protocol --task ReachShape [--methods sgr pointnext-lfs] [--preset cpu]
         [--seeds 0 1 2] [--out runs/ReachShape] [--workers 2] [--executor local|ray]
         [--ray-address auto] [--videos 2] [--device auto]
+        [--demos N] [--iters N] [--save-every N] [--last-k K] [--select-episodes E1] [--top-k K]
+        [--final-episodes E2]    (override the preset's values)
 
 For each method and training seed: train (checkpoints every ``save_every``); score the
 last ``last_k`` checkpoints on ``select_episodes`` episodes each; take the best ``top_k``
@@ -69,13 +71,17 @@ PRESETS = {
     # the paper: 100 demos, 40k iterations, a checkpoint every 1k, last 20 x 25 episodes, top 3 x 100, 3 seeds
     "paper": ProtocolPreset(demos=100, train_preset="paper", iters=40_000, save_every=1_000, last_k=20,
                             select_episodes=25, top_k=3, final_episodes=100, seeds=(0, 1, 2)),
-    # about half an hour per method on 2 CPU cores
-    "cpu": ProtocolPreset(demos=20, train_preset="cpu", iters=200, save_every=100, last_k=2,
+    # make demo (SGR and one baseline) within half an hour on 2 CPU cores; figures in the README
+    "cpu": ProtocolPreset(demos=20, train_preset="cpu", iters=600, save_every=200, last_k=2,
                           select_episodes=6, top_k=1, final_episodes=10, seeds=(0,)),
     # end to end in a few minutes, for tests
     "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,
                             select_episodes=1, top_k=1, final_episodes=1, seeds=(0,)),
 }
+
+
+PRESET_OVERRIDES = ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes")
+"""Preset fields the command line can override (``--iters 1000`` etc.)."""
 
 
 @dataclass(frozen=True)
@@ -158,6 +164,15 @@ def _evaluate_unit(args) -> dict:
     return {**asdict(unit), **res.to_dict()}
 
 
+def _init_worker(threads: int) -> None:
+    """Share the cores between pool workers: torch's threads and lavapipe's render threads
+    (``LP_NUM_THREADS``, read when the worker's renderer starts)."""
+    os.environ["LP_NUM_THREADS"] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 def _ray_evaluate(units, env_id, run, cameras, device):
     return [_evaluate_unit((u, env_id, run, cameras, device)) for u in units]
 
@@ -182,7 +197,8 @@ class Runner:
             if self._pool is None:
                 import multiprocessing as mp
 
-                self._pool = mp.get_context("spawn").Pool(self.workers)
+                threads = max(1, (os.cpu_count() or 1) // self.workers)
+                self._pool = mp.get_context("spawn").Pool(self.workers, initializer=_init_worker, initargs=(threads,))
             yield from self._pool.imap_unordered(_evaluate_unit, args)
 
     def _ray(self, units, env_id, run, cameras, device):
@@ -352,6 +368,8 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", nargs="+", default=["sgr", "pointnext-lfs"])
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
+    for name in PRESET_OVERRIDES:
+        parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--executor", default="local", choices=["local", "ray"])
@@ -370,6 +388,9 @@ def main(argv=None) -> int:
         preset = PRESETS[args.preset]
         if args.seeds:
             preset = replace(preset, seeds=tuple(args.seeds))
+        changes = {k: getattr(args, k) for k in PRESET_OVERRIDES if getattr(args, k) is not None}
+        if changes:
+            preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:
             raise ValueError(f"--workers {args.workers}: must be >= 1")
     except ValueError as e:

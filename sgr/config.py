@@ -309,6 +309,8 @@ class TrainConfig:
         _check(isinstance(self.lr, (int, float)) and self.lr > 0, f"train.lr must be > 0, got {self.lr!r}")
         _check(self.weight_decay >= 0, f"train.weight_decay must be >= 0, got {self.weight_decay!r}")
         _check(isinstance(self.warmup, int) and self.warmup >= 0, f"train.warmup must be >= 0, got {self.warmup!r}")
+        _check(self.warmup < self.iters, f"train.warmup ({self.warmup}) must be below train.iters ({self.iters}): "
+                                         "the learning rate would never leave its warm-up")
         _positive_int("train.save_every", self.save_every)
         _positive_int("train.log_every", self.log_every)
         _check(isinstance(self.seed, int), f"train.seed must be an integer, got {self.seed!r}")

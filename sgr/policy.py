@@ -42,6 +42,10 @@ def _mlp(dims: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+PROPRIO_MIN_STD = 1e-2
+"""proprioception dims with a smaller training std are only centred (see ``set_proprio_stats``)"""
+
+
 class KeyframePolicy(nn.Module, abc.ABC):
     """Base of every method: normalisation buffers, the action head, the losses and decoding.
 
@@ -67,9 +71,14 @@ class KeyframePolicy(nn.Module, abc.ABC):
 
     # ------------------------------------------------------------------ normalisation
     def set_proprio_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
-        """Store proprioception statistics (4,) each; std is floored at 1e-3."""
+        """Store proprioception statistics (4,) each.
+
+        A dimension (nearly) constant in the training data (std < ``PROPRIO_MIN_STD``) is
+        centred but not scaled: dividing by its tiny std would turn the first unseen value
+        at evaluation (a later decision's timestep, a closed gripper) into a 1000-sigma input."""
+        std = torch.as_tensor(std, dtype=torch.float32)
         self.proprio_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
-        self.proprio_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(1e-3))
+        self.proprio_std.copy_(torch.where(std < PROPRIO_MIN_STD, torch.ones_like(std), std))
 
     def normalize_points(self, p: torch.Tensor) -> torch.Tensor:
         """World (..., 3) -> network frame: (p - centre) / scale (workspace half-extent = 1)."""
@@ -105,11 +114,14 @@ class KeyframePolicy(nn.Module, abc.ABC):
 
     # ------------------------------------------------------------------ head and loss
     def head_outputs(self, feat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """(B, D) -> {trans (B, 3) world metres, rot (B, 3, 72), open (B, 2), collide (B, 2)} logits."""
+        """(B, D) -> {trans (B, 3) world metres, rot (B, 3, 72), open (B, 2), collide (B, 2)} logits.
+
+        ``trans`` is not clipped to the workspace here (a clip would stop the gradient of
+        any output beyond it); :meth:`predict_action` clips the decoded action."""
         out = self.head(feat)
         b = out.shape[0]
         nb = keys.ROT_BINS
-        trans = out[:, :3].clamp(-1, 1) * self.scale + self.centre
+        trans = out[:, :3] * self.scale + self.centre
         rot = out[:, 3:3 + 3 * nb].reshape(b, 3, nb)
         o = 3 + 3 * nb
         return {"trans": trans, "rot": rot, "open": out[:, o:o + 2], "collide": out[:, o + 2:o + 4]}
@@ -162,7 +174,8 @@ class KeyframePolicy(nn.Module, abc.ABC):
         try:
             batch, batched = self.prepare_observation(obs)
             out = self.head_outputs(self.encode(batch))
-            a = act.decode_logits(out["trans"], out["rot"], out["open"], out["collide"]).numpy()
+            trans = torch.maximum(torch.minimum(out["trans"], self.bounds[3:]), self.bounds[:3])
+            a = act.decode_logits(trans, out["rot"], out["open"], out["collide"]).numpy()
         finally:
             self.train(was_training)
         return a if batched else a[0]

@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", default="cpu", choices=PRESETS)
     ap.add_argument("--iters", type=int, help="total optimizer steps (default: the preset's)")
     ap.add_argument("--save-every", type=int, help="checkpoint every K steps (default: the preset's)")
+    ap.add_argument("--warmup", type=int, help="linear warm-up steps before the cosine decay "
+                                               "(default: the preset's, at most a tenth of the iterations)")
     ap.add_argument("--out", required=True, help="run directory")
     ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
@@ -166,6 +168,7 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
     t.lr = a.lr if a.lr is not None else (1e-3 if multi else 3e-4)
     if a.iters is not None:
         t.iters = a.iters
+    t.warmup = a.warmup if a.warmup is not None else min(t.warmup, t.iters // 10)
     if a.save_every is not None:
         t.save_every = a.save_every
     if a.batch_size is not None:

@@ -111,11 +111,14 @@ class FrozenEncoder(nn.Module, abc.ABC):
         return super().train(False)
 
     def fingerprint(self) -> str:
-        """Short checksum of every weight and buffer (cache keys, checkpoint checks)."""
+        """Short checksum of the bytes of every weight and buffer (cache keys, checkpoint checks).
+
+        Exact bytes, not sums: a float sum depends on how many threads reduce it, so a
+        pool worker with one torch thread would disagree with the process that trained."""
         h = hashlib.sha1(self.name.encode())
         h.update(str(self.image_size).encode())
         for k, v in sorted(self.state_dict().items()):
-            t = v.detach().float().cpu()
-            h.update(k.encode())
-            h.update(f"{tuple(t.shape)}:{float(t.sum()):.6e}:{float(t.abs().sum()):.6e}".encode())
+            t = v.detach().cpu().contiguous()
+            h.update(f"{k}:{tuple(t.shape)}:{t.dtype}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
         return h.hexdigest()[:16]

@@ -84,3 +84,30 @@ def test_two_workers(smoke_run, tmp_path, executor):
     recs = load_episodes(dst / "episodes.jsonl")
     assert len(set(_keys(recs))) == len(recs) == len(load_episodes(run / "episodes.jsonl"))
     assert {r["phase"] for r in recs} == {"select", "final"}
+
+
+def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tmp_path, capsys):
+    from eval import bench
+
+    run, _ = smoke_run
+    before = (run / "episodes.jsonl").read_text()
+    out = tmp_path / "bench.json"
+    assert bench.main(["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["workers"] for r in rows] == [1, 2] and all(r["episodes"] == 2 for r in rows)
+    assert all(r["episodes_per_minute"] > 0 for r in rows) and rows[0]["speedup"] == 1.0
+    assert rows[1]["speedup"] == round(rows[1]["episodes_per_minute"] / rows[0]["episodes_per_minute"], 2)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and lines[1].startswith("workers 2: 2 episodes in")
+    assert (run / "episodes.jsonl").read_text() == before
+    assert bench.main(["--run", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no protocol.json" in err[0]
+
+
+def test_preset_overrides_are_validated(capsys):
+    from eval.protocol import main
+
+    assert main(["--task", "ReachShape", "--iters", "3", "--save-every", "2", "--out", "/nonexistent/x"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fewer than last_k=2 checkpoints" in err[0]

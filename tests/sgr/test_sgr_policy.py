@@ -138,3 +138,31 @@ def test_every_method_trains_a_step_and_decodes(method):
 
     a = decode_logits(out["trans"], out["rot"], out["open"], out["collide"])
     assert a.quat.shape == (2, 4)
+
+
+def test_translation_outside_the_workspace_still_learns_and_decodes_inside(synth_ds):
+    cfg = small_cfg()
+    cfg.model.encoder_fingerprint = build_encoder("random", 64).fingerprint()
+    pol = build_policy(cfg)
+    last = pol.head[-1]
+    with torch.no_grad():
+        last.weight[:3].zero_()
+        last.bias[:3] = torch.tensor([3.0, -3.0, 3.0])  # 3 half-extents out: a clip would stop the gradient
+    batch = _batch(cfg, 2)
+    loss, _ = pol(batch)
+    loss.backward()
+    assert last.bias.grad[:3].abs().min() > 0
+    with h5py.File(synth_ds / keys.SAMPLES_FILE, "r") as f:
+        obs = {keys.obs_key(c, fld): f[keys.obs_key(c, fld)][0] for c in cfg.data.cameras for fld in keys.CAMERA_FIELDS}
+        obs[keys.PROPRIO] = f[keys.PROPRIO][0]
+        obs[keys.INSTRUCTION] = "reach the red ball"
+    pos = pol.predict_action(obs).pos
+    lo, hi = np.asarray(cfg.model.bounds[:3]), np.asarray(cfg.model.bounds[3:])
+    np.testing.assert_allclose(pos, [hi[0], lo[1], hi[2]], atol=1e-5)
+
+
+def test_constant_proprio_dims_are_centred_not_amplified():
+    pol = build_policy(small_cfg())
+    pol.set_proprio_stats(torch.tensor([1.0, 0.04, 0.04, 0.5]), torch.tensor([0.0, 2e-8, 0.01, 0.4]))
+    z = pol.normalize_proprio(torch.tensor([[0.0, 0.0, 0.0, -1.0]]))  # closed gripper, a later timestep
+    np.testing.assert_allclose(z[0].numpy(), [-1.0, -0.04, -4.0, -3.75], rtol=1e-5)

@@ -84,3 +84,21 @@ def test_clip_rn50_from_local_state_dict(tmp_path):
     ref = pool.c_proj(pool.v_proj(feat.permute(0, 2, 3, 1))).permute(0, 3, 1, 2)
     assert torch.allclose(g, ref, atol=1e-3)
     assert enc.encode_text(["open the fridge"]).shape == (1, 1024)
+
+
+def test_fingerprint_is_exact_and_independent_of_torch_threads():
+    """Pool workers run with one torch thread; their fingerprint must match the trainer's."""
+    import subprocess
+    import sys
+
+    code = ("import sys, torch; torch.set_num_threads(int(sys.argv[1])); from sgr.encoders import build_encoder; "
+            "print(build_encoder('effnet-lite0', 128).fingerprint())")
+    prints = {subprocess.run([sys.executable, "-c", code, str(n)], capture_output=True, text=True, check=True,
+                             timeout=300).stdout.strip() for n in (1, 2)}
+    assert len(prints) == 1
+    enc = build_encoder("effnet-lite0", 128)
+    assert prints == {enc.fingerprint()}
+    with torch.no_grad():
+        p = next(enc.parameters())
+        p.view(-1)[0] = torch.nextafter(p.view(-1)[0], torch.tensor(float("inf")))  # one ulp
+    assert enc.fingerprint() not in prints

@@ -124,6 +124,7 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
     assert res.stderr.strip().splitlines() == [f"error: dataset directory {tmp_path / 'missing'} does not exist"]
     for args, msg in [(["--dataset", str(tmp_path)], "no samples.h5"),
                       ([*base, "--iters", "0"], "train.iters"),
+                      ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
                       (["--dataset", str(synth_ds), "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt"),
                         "--preset", "smoke"], "--clip-weights")]:
         if "--out" not in args:
@@ -131,6 +132,18 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
         assert main(args) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:") and msg in err[0], err
+
+
+def test_warmup_follows_short_runs(synth_ds, tmp_path):
+    from sgr.train import build_parser, config_from_args
+
+    def warmup(*extra):
+        a = build_parser().parse_args(["--dataset", str(synth_ds), "--out", str(tmp_path), "--preset", "cpu", *extra])
+        return config_from_args(a).train.warmup
+
+    assert warmup() == 200  # the cpu preset's 2000 iterations keep its 200 warm-up steps
+    assert warmup("--iters", "200") == 20  # a short run is not all warm-up
+    assert warmup("--iters", "200", "--warmup", "50") == 50
 
 
 def test_ddp_two_gloo_processes(synth_ds, tmp_path):

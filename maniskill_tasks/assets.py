@@ -15,9 +15,13 @@ import numpy as np
 import trimesh
 
 
+def cache_root() -> Path:
+    """``$SGR_CACHE`` (default ``~/.cache/sgr``): generated meshes and robot descriptions."""
+    return Path(os.environ.get("SGR_CACHE", Path.home() / ".cache" / "sgr"))
+
+
 def cache_dir() -> Path:
-    root = Path(os.environ.get("SGR_CACHE", Path.home() / ".cache" / "sgr"))
-    path = root / "meshes"
+    path = cache_root() / "meshes"
     path.mkdir(parents=True, exist_ok=True)
     return path
 

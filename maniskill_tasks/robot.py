@@ -9,9 +9,9 @@ collision shapes and wrist camera) loaded from a copy of its URDF whose camera v
 is the box its collision shape already is (2 x 9.9 x 2.3 cm). The wrist camera sits
 inside that box and never sees it; the static cameras see a grey box.
 
-The URDF and SRDF copies are written once to ``$SGR_CACHE/robots/<hash of the ManiSkill install>``, beside links to
-ManiSkill's mesh folders, so SAPIEN and mplib (which reads ``<urdf>.srdf`` beside the
-URDF and resolves meshes against its folder) both load them.
+The URDF and SRDF copies are written once to ``$SGR_CACHE/robots/<hash of the ManiSkill
+install>``, beside links to ManiSkill's mesh folders, so SAPIEN and mplib (which reads
+``<urdf>.srdf`` beside the URDF and resolves meshes against its folder) both load them.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.panda.panda_wristcam import PandaWristCam
+
+from maniskill_tasks.assets import cache_root
 
 UID = "panda_wristcam_box"
 REST_QPOS = np.array([0.0, np.pi / 8, 0, -np.pi * 5 / 8, 0, np.pi * 3 / 4, -np.pi / 4, 0.04, 0.04])
@@ -40,8 +42,7 @@ turns onto these axes."""
 
 def _cache_dir(src: Path) -> Path:
     """One folder per ManiSkill install, so two environments sharing a cache never clash."""
-    root = Path(os.environ.get("SGR_CACHE", Path.home() / ".cache" / "sgr"))
-    path = root / "robots" / hashlib.sha1(str(src.resolve()).encode()).hexdigest()[:10]
+    path = cache_root() / "robots" / hashlib.sha1(str(src.resolve()).encode()).hexdigest()[:10]
     path.mkdir(parents=True, exist_ok=True)
     return path
 

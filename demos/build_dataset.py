@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
 from sgr import keys
+from sgr.threads import limit_blas, limit_threads, threads_per_worker
 
 TRAJ_H5 = "trajectories.h5"
 TRAJ_JSON = "trajectories.json"
@@ -282,10 +283,11 @@ def build(cfg: BuildConfig, progress: bool = True) -> dict:
                 bar.update(1)
                 bar.set_postfix(samples=n, s_per_sample=f"{s / max(n, 1):.3f}")
 
-            _, rendered, render_s = _render_worker((demo, cfg, todo), on_episode)
+            with limit_blas(1):
+                _, rendered, render_s = _render_worker((demo, cfg, todo), on_episode)
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers) as pool:
+            with ctx.Pool(workers, initializer=limit_threads, initargs=(threads_per_worker(workers),)) as pool:
                 results = pool.map_async(_render_worker, [(demo, cfg, c) for c in chunks])
                 while not results.ready():
                     done = sum(1 for ep in todo if _part_path(parts, ep).exists())

@@ -31,6 +31,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from sgr.threads import limit_blas, limit_threads, threads_per_worker
+
 TRAJ_NAME = "trajectories"
 
 
@@ -73,6 +75,12 @@ def make_env(env_id: str, split: str, record_dir: str | None = None, name: str =
                             save_on_reset=False, record_reward=False, source_type="motionplanning",
                             source_desc="sgr-maniskill demos.solutions (mplib screw + RRTConnect)")
     return env
+
+
+def _process_worker(threads: int, *args) -> None:
+    """``_worker`` in a process of its own, with ``threads`` threads per thread pool."""
+    limit_threads(threads)
+    _worker(*args)
 
 
 def _worker(cfg: GenerateConfig, part_dir: str, name: str, counters, lock, events) -> None:
@@ -161,13 +169,16 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
 
     try:
         if cfg.workers == 1:
-            _worker(cfg, str(tmp), names[0], [0, 0], _NoLock(), _Callback(on_event))
+            with limit_blas(1):
+                _worker(cfg, str(tmp), names[0], [0, 0], _NoLock(), _Callback(on_event))
         else:
             ctx = mp.get_context("spawn")
             counters = ctx.Array("i", [0, 0])
             lock = ctx.Lock()
             queue = ctx.Queue()
-            procs = [ctx.Process(target=_worker, args=(cfg, str(tmp), n, counters, lock, queue)) for n in names]
+            threads = threads_per_worker(cfg.workers)
+            procs = [ctx.Process(target=_process_worker, args=(threads, cfg, str(tmp), n, counters, lock, queue))
+                     for n in names]
             for p in procs:
                 p.start()
             while any(p.is_alive() for p in procs) or not queue.empty():

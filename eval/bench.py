@@ -1,19 +1,23 @@
 """Episodes per minute with 1, 2, ... evaluation workers, on a protocol run's checkpoint.
 
     python -m eval.bench --run runs/demo-ReachShape [--method sgr] [--episodes 16] [--workers 1 2]
+        [--repeats 3] [--out bench.json]
 
 Runs the same episodes (seeds from 3,000,000, disjoint from the protocol's) through the
-protocol's own ``Runner`` once per worker count and prints, per count, the wall-clock
+protocol's own ``Runner`` once per worker count and repeat, the counts taking turns so
+that a machine's drift touches them alike. Per measurement it prints the wall-clock
 episodes per minute including the start-up (processes, env, policy), the rate after the
-first episode of every worker finished (steady state), and the speed-up over the first
-count. The episodes are not added to the run's ``episodes.jsonl``; ``--out FILE`` writes
-the figures as JSON.
+first episode of every worker finished (steady state), and the cores one episode kept
+busy (its process's CPU time over its wall time); then, per count, the medians over the
+repeats and their speed-up over the first count. The episodes are not added to the
+run's ``episodes.jsonl``; ``--out FILE`` writes every measurement and the medians as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -36,10 +40,12 @@ def measure(run: Path, method: str, seed: int, episodes: int, workers: int, devi
     protocol._CACHE.clear()  # every count pays its own start-up
     runner = protocol.Runner("local", workers, None)
     t0 = time.perf_counter()
-    done, successes = [], 0
+    done, seconds, cpu, successes = [], [], [], 0
     try:
         for rec in runner.map(units, meta["env_id"], run, meta["cameras"], device):
             done.append(time.perf_counter() - t0)
+            seconds.append(rec["seconds"])
+            cpu.append(rec["cpu_seconds"])
             successes += rec["success"]
     finally:
         runner.close()
@@ -50,7 +56,27 @@ def measure(run: Path, method: str, seed: int, episodes: int, workers: int, devi
                 episodes_per_minute=round(60 * episodes / wall, 2),
                 steady_episodes_per_minute=round(60 * steady_n / (wall - first), 2) if steady_n and wall > first
                 else None,
+                seconds_per_episode=round(sum(seconds) / episodes, 3),
+                cores_per_episode=round(sum(cpu) / max(sum(seconds), 1e-9), 2),
                 successes=successes)
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    """Per worker count (in first-seen order): medians over repeats and speed-ups over the first count."""
+    out = []
+    for w in dict.fromkeys(r["workers"] for r in rows):
+        mine = [r for r in rows if r["workers"] == w]
+        steady = [r["steady_episodes_per_minute"] for r in mine if r["steady_episodes_per_minute"] is not None]
+        out.append(dict(workers=w, repeats=len(mine),
+                        episodes_per_minute=round(statistics.median(r["episodes_per_minute"] for r in mine), 2),
+                        steady_episodes_per_minute=round(statistics.median(steady), 2) if steady else None,
+                        cores_per_episode=round(statistics.median(r["cores_per_episode"] for r in mine), 2)))
+    for s in out:
+        s["speedup"] = round(s["episodes_per_minute"] / out[0]["episodes_per_minute"], 2)
+        base = out[0]["steady_episodes_per_minute"]
+        s["steady_speedup"] = (round(s["steady_episodes_per_minute"] / base, 2)
+                               if base and s["steady_episodes_per_minute"] is not None else None)
+    return out
 
 
 def main(argv=None) -> int:
@@ -61,28 +87,36 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--repeats", type=int, default=1, help="measure every count this many times, taking turns")
     ap.add_argument("--out", help="write the figures to this JSON file")
     a = ap.parse_args(argv)
     run = Path(a.run)
     try:
         if not (run / "protocol.json").is_file():
             raise ValueError(f"{run}: no protocol.json; pass a directory written by eval.protocol")
-        if a.episodes < 1 or any(w < 1 for w in a.workers):
-            raise ValueError("--episodes and --workers must be >= 1")
+        if a.episodes < 1 or a.repeats < 1 or any(w < 1 for w in a.workers):
+            raise ValueError("--episodes, --repeats and --workers must be >= 1")
         rows = []
-        for w in a.workers:
-            r = measure(run, a.method, a.seed, a.episodes, w, a.device)
-            r["speedup"] = round(r["episodes_per_minute"] / rows[0]["episodes_per_minute"], 2) if rows else 1.0
-            rows.append(r)
-            steady = r["steady_episodes_per_minute"]
-            print(f"workers {w}: {r['episodes']} episodes in {r['wall_s']} s = {r['episodes_per_minute']} episodes/min "
-                  f"(steady state {steady if steady is not None else '-'}), speed-up {r['speedup']}x, "
-                  f"{r['successes']} successes", flush=True)
+        for rep in range(a.repeats):
+            for w in a.workers:
+                r = measure(run, a.method, a.seed, a.episodes, w, a.device)
+                r["repeat"] = rep
+                rows.append(r)
+                steady = r["steady_episodes_per_minute"]
+                print(f"workers {w}: {r['episodes']} episodes in {r['wall_s']} s = {r['episodes_per_minute']} "
+                      f"episodes/min (steady state {steady if steady is not None else '-'}), "
+                      f"{r['seconds_per_episode']} s and {r['cores_per_episode']} cores an episode, "
+                      f"{r['successes']} successes", flush=True)
     except ValueError as e:
         print(f"eval.bench: {e}", file=sys.stderr)
         return 2
+    summary = summarize(rows)
+    for s in summary:
+        print(f"median of {s['repeats']}, workers {s['workers']}: {s['episodes_per_minute']} episodes/min "
+              f"({s['speedup']}x), steady state {s['steady_episodes_per_minute']} ({s['steady_speedup']}x), "
+              f"{s['cores_per_episode']} cores an episode")
     if a.out:
-        Path(a.out).write_text(json.dumps(rows, indent=2))
+        Path(a.out).write_text(json.dumps(dict(measurements=rows, medians=summary), indent=2))
     return 0
 
 

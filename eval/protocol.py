@@ -164,15 +164,6 @@ def _evaluate_unit(args) -> dict:
     return {**asdict(unit), **res.to_dict()}
 
 
-def _init_worker(threads: int) -> None:
-    """Share the cores between pool workers: torch's threads and lavapipe's render threads
-    (``LP_NUM_THREADS``, read when the worker's renderer starts)."""
-    os.environ["LP_NUM_THREADS"] = str(threads)
-    import torch
-
-    torch.set_num_threads(threads)
-
-
 def _ray_evaluate(units, env_id, run, cameras, device):
     return [_evaluate_unit((u, env_id, run, cameras, device)) for u in units]
 
@@ -191,14 +182,20 @@ class Runner:
         if self.executor == "ray":
             yield from self._ray(units, env_id, run, cameras, device)
         elif self.workers <= 1:
+            from sgr.threads import limit_blas
+
             for a in args:
-                yield _evaluate_unit(a)
+                with limit_blas(1):
+                    rec = _evaluate_unit(a)
+                yield rec
         else:
             if self._pool is None:
                 import multiprocessing as mp
 
-                threads = max(1, (os.cpu_count() or 1) // self.workers)
-                self._pool = mp.get_context("spawn").Pool(self.workers, initializer=_init_worker, initargs=(threads,))
+                from sgr.threads import limit_threads, threads_per_worker
+
+                self._pool = mp.get_context("spawn").Pool(self.workers, initializer=limit_threads,
+                                                          initargs=(threads_per_worker(self.workers),))
             yield from self._pool.imap_unordered(_evaluate_unit, args)
 
     def _ray(self, units, env_id, run, cameras, device):

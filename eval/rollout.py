@@ -39,6 +39,10 @@ class EpisodeResult:
     decisions: int
     failure_reason: str | None
     seconds: float
+    """wall clock of the episode"""
+    cpu_seconds: float
+    """CPU time of the process during the episode, all its threads (torch, the renderer):
+    ``cpu_seconds / seconds`` is the number of cores the episode kept busy"""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -91,7 +95,7 @@ class Evaluator:
         """One episode from ``seed``."""
         from demos.solutions.common import PlanningFailed
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         base = self.env.unwrapped
         self.env.reset(seed=seed)
         self.solver.begin()
@@ -115,7 +119,8 @@ class Evaluator:
             reason = f"{type(e).__name__} at decision {decisions}: {e}"
         if self.recording:
             self.env.env.flush_video(name=video_name or f"seed{seed}")
-        return EpisodeResult(int(seed), bool(success), decisions, reason, round(time.perf_counter() - t0, 3))
+        return EpisodeResult(int(seed), bool(success), decisions, reason, round(time.perf_counter() - t0, 3),
+                             round(time.process_time() - c0, 3))
 
     def execute(self, act: KeyframeAction) -> None:
         """Move to the action's pose (screw or RRTConnect), then set the gripper."""

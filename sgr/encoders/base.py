@@ -65,6 +65,7 @@ class FrozenEncoder(nn.Module, abc.ABC):
         self.image_size = int(image_size)
         self.register_buffer("mean", torch.tensor(self.MEAN, dtype=torch.float32))
         self.register_buffer("std", torch.tensor(self.STD, dtype=torch.float32))
+        self._text_memo: dict[str, torch.Tensor] = {}
 
     # ------------------------------------------------------------------ interface
     @classmethod
@@ -85,13 +86,27 @@ class FrozenEncoder(nn.Module, abc.ABC):
         x = preprocess_images(rgb.to(self.mean.device), self.mean, self.std, self.image_size)
         return self._dense(x, grounded).float()
 
+    TEXT_MEMO_SIZE = 4096
+    """sentence embeddings kept per encoder (the weights are frozen, so a sentence's embedding
+    never changes; a rollout asks for the same instruction at every decision)"""
+
     @torch.no_grad()
     def encode_text(self, texts: list[str]) -> torch.Tensor:
-        """Sentence embeddings: list of B strings -> (B, text_dim) float32, L2-normalised."""
+        """Sentence embeddings: list of B strings -> (B, text_dim) float32, L2-normalised.
+
+        Embeddings are memoised per sentence (``TEXT_MEMO_SIZE``, oldest dropped first);
+        sentences not seen yet are encoded together in one call."""
         if not texts:
             return torch.zeros(0, self.text_dim)
-        e = self._text(list(texts)).float()
-        return F.normalize(e, dim=-1)
+        memo = self._text_memo
+        new = [t for t in dict.fromkeys(texts) if t not in memo]
+        if new:
+            e = F.normalize(self._text(new).float(), dim=-1).cpu()
+            for t, v in zip(new, e):
+                memo[t] = v.clone()
+            for t in list(memo)[: max(0, len(memo) - self.TEXT_MEMO_SIZE)]:
+                del memo[t]
+        return torch.stack([memo[t] for t in texts]).to(self.mean.device)
 
     @abc.abstractmethod
     def _dense(self, x: torch.Tensor, grounded: bool) -> torch.Tensor:

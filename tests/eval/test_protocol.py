@@ -3,6 +3,7 @@
 import json
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -45,7 +46,7 @@ def test_smoke_protocol_outputs(smoke_run):
     assert len(recs) == n_select + n_final and len(set(_keys(recs))) == len(recs)
     for r in recs:
         assert set(r) >= {"method", "seed", "checkpoint", "split", "episode_seed", "success", "decisions",
-                          "failure_reason", "seconds"}
+                          "failure_reason", "seconds", "cpu_seconds"}
     proto = json.loads((run / "protocol.json").read_text())
     demo_lo, demo_hi = proto["demo_seeds"]
     assert all(not demo_lo <= r["episode_seed"] < demo_hi for r in recs)  # evaluation seeds are not demo seeds
@@ -92,13 +93,18 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     run, _ = smoke_run
     before = (run / "episodes.jsonl").read_text()
     out = tmp_path / "bench.json"
-    assert bench.main(["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--out", str(out)]) == 0
-    rows = json.loads(out.read_text())
-    assert [r["workers"] for r in rows] == [1, 2] and all(r["episodes"] == 2 for r in rows)
-    assert all(r["episodes_per_minute"] > 0 for r in rows) and rows[0]["speedup"] == 1.0
-    assert rows[1]["speedup"] == round(rows[1]["episodes_per_minute"] / rows[0]["episodes_per_minute"], 2)
+    assert bench.main(["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--repeats", "2",
+                       "--out", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    rows, med = figures["measurements"], figures["medians"]
+    assert [(r["workers"], r["repeat"]) for r in rows] == [(1, 0), (2, 0), (1, 1), (2, 1)]  # counts take turns
+    assert all(r["episodes"] == 2 and r["episodes_per_minute"] > 0 and r["cores_per_episode"] > 0 for r in rows)
+    assert [m["workers"] for m in med] == [1, 2] and med[0]["speedup"] == 1.0
+    assert med[1]["episodes_per_minute"] == round(statistics.median(r["episodes_per_minute"] for r in rows[1::2]), 2)
+    assert med[1]["speedup"] == round(med[1]["episodes_per_minute"] / med[0]["episodes_per_minute"], 2)
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 2 and lines[1].startswith("workers 2: 2 episodes in")
+    assert len(lines) == 6 and lines[1].startswith("workers 2: 2 episodes in")
+    assert lines[5].startswith("median of 2, workers 2:")
     assert (run / "episodes.jsonl").read_text() == before
     assert bench.main(["--run", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

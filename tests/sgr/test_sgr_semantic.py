@@ -49,6 +49,22 @@ def test_registry_and_random_encoder_is_frozen():
     assert enc.fingerprint() == build_encoder("random", 64).fingerprint()
 
 
+def test_text_embeddings_are_memoised_per_sentence(monkeypatch):
+    enc = build_encoder("random", 64)
+    fresh = enc.encode_text(["open the door", "reach the red ball"])
+    calls = []
+    real = enc._text
+    monkeypatch.setattr(enc, "_text", lambda texts: calls.append(list(texts)) or real(texts))
+    again = enc.encode_text(["reach the red ball", "open the door", "reach the red ball"])
+    assert calls == []  # every sentence came from the memo
+    assert torch.equal(again[0], fresh[1]) and torch.equal(again[1], fresh[0])
+    enc.encode_text(["close the fridge", "close the fridge", "open the door"])
+    assert calls == [["close the fridge"]]  # only the new sentence, once
+    monkeypatch.setattr(type(enc), "TEXT_MEMO_SIZE", 2)
+    enc.encode_text(["turn the tap"])
+    assert list(enc._text_memo) == ["close the fridge", "turn the tap"]  # the oldest were dropped
+
+
 def test_effnet_lite0_loads_offline():
     enc = build_encoder("effnet-lite0", 128)
     d = enc.dense(torch.zeros(1, 64, 64, 3, dtype=torch.uint8))

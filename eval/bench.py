@@ -1,7 +1,7 @@
 """Episodes per minute with 1, 2, ... evaluation workers, on a protocol run's checkpoint.
 
     python -m eval.bench --run runs/demo-ReachShape [--method sgr] [--episodes 16] [--workers 1 2]
-        [--repeats 3] [--out bench.json]
+        [--repeats 3] [--threads 1] [--out bench.json]
 
 Runs the same episodes (seeds from 3,000,000, disjoint from the protocol's) through the
 protocol's own ``Runner`` once per worker count and repeat, the counts taking turns so
@@ -9,7 +9,10 @@ that a machine's drift touches them alike. Per measurement it prints the wall-cl
 episodes per minute including the start-up (processes, env, policy), the rate after the
 first episode of every worker finished (steady state), and the cores one episode kept
 busy (its process's CPU time over its wall time); then, per count, the medians over the
-repeats and their speed-up over the first count. The episodes are not added to the
+repeats and their speed-up over the first count. By default the counts run as
+``eval.protocol`` runs them (1 worker in-process with every core, N workers with
+cores / N threads each); ``--threads T`` runs every count in a pool with T threads per
+worker, which shows how the pool itself scales. The episodes are not added to the
 run's ``episodes.jsonl``; ``--out FILE`` writes every measurement and the medians as JSON.
 """
 
@@ -26,7 +29,8 @@ BENCH_SEED_START = 3_000_000
 """episode seeds of the benchmark (the protocol uses 1,000,000 and 2,000,000 upwards)"""
 
 
-def measure(run: Path, method: str, seed: int, episodes: int, workers: int, device: str = "cpu") -> dict:
+def measure(run: Path, method: str, seed: int, episodes: int, workers: int, device: str = "cpu",
+            threads: int | None = None) -> dict:
     """Evaluate ``episodes`` episodes of ``method``'s last checkpoint with ``workers`` workers."""
     from eval import protocol
     from sgr import train as trainer
@@ -38,7 +42,7 @@ def measure(run: Path, method: str, seed: int, episodes: int, workers: int, devi
     step = ckpts[-1][0]
     units = [protocol.Unit(method, seed, step, "seen", BENCH_SEED_START + i, "bench") for i in range(episodes)]
     protocol._CACHE.clear()  # every count pays its own start-up
-    runner = protocol.Runner("local", workers, None)
+    runner = protocol.Runner("local", workers, None, threads)
     t0 = time.perf_counter()
     done, seconds, cpu, successes = [], [], [], 0
     try:
@@ -52,7 +56,7 @@ def measure(run: Path, method: str, seed: int, episodes: int, workers: int, devi
     wall = done[-1]
     first = done[min(workers, episodes) - 1]
     steady_n = episodes - min(workers, episodes)
-    return dict(workers=workers, episodes=episodes, method=method, checkpoint=step, wall_s=round(wall, 2),
+    return dict(workers=workers, threads=threads, episodes=episodes, method=method, checkpoint=step, wall_s=round(wall, 2),
                 episodes_per_minute=round(60 * episodes / wall, 2),
                 steady_episodes_per_minute=round(60 * steady_n / (wall - first), 2) if steady_n and wall > first
                 else None,
@@ -87,6 +91,9 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="threads per worker, every count in a process pool (default: as eval.protocol runs: "
+                         "1 worker in-process with every core, N workers with cores/N each)")
     ap.add_argument("--repeats", type=int, default=1, help="measure every count this many times, taking turns")
     ap.add_argument("--out", help="write the figures to this JSON file")
     a = ap.parse_args(argv)
@@ -94,12 +101,13 @@ def main(argv=None) -> int:
     try:
         if not (run / "protocol.json").is_file():
             raise ValueError(f"{run}: no protocol.json; pass a directory written by eval.protocol")
-        if a.episodes < 1 or a.repeats < 1 or any(w < 1 for w in a.workers):
-            raise ValueError("--episodes, --repeats and --workers must be >= 1")
+        if a.episodes < 1 or a.repeats < 1 or any(w < 1 for w in a.workers) or (a.threads is not None
+                                                                                 and a.threads < 1):
+            raise ValueError("--episodes, --repeats, --workers and --threads must be >= 1")
         rows = []
         for rep in range(a.repeats):
             for w in a.workers:
-                r = measure(run, a.method, a.seed, a.episodes, w, a.device)
+                r = measure(run, a.method, a.seed, a.episodes, w, a.device, a.threads)
                 r["repeat"] = rep
                 rows.append(r)
                 steady = r["steady_episodes_per_minute"]

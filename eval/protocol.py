@@ -169,10 +169,18 @@ def _ray_evaluate(units, env_id, run, cameras, device):
 
 
 class Runner:
-    """Runs units locally (in-process or a process pool) or on Ray; yields episode records."""
+    """Runs units locally (in-process or a process pool) or on Ray; yields episode records.
 
-    def __init__(self, executor: str, workers: int, ray_address: str | None):
-        self.executor, self.workers, self.ray_address = executor, workers, ray_address
+    threads: threads per worker process. ``None`` (the protocol): one worker runs in this
+    process with all its threads, several share the cores (``threads_per_worker``). A
+    number runs every count, 1 included, in a pool with that many threads per worker
+    (``eval.bench --threads 1``: how the pool scales when every worker has one core).
+    """
+
+    def __init__(self, executor: str, workers: int, ray_address: str | None, threads: int | None = None):
+        if threads is not None and threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads!r}")
+        self.executor, self.workers, self.ray_address, self.threads = executor, workers, ray_address, threads
         self._pool = None
 
     def map(self, units: list[Unit], env_id: str, run: Path, cameras, device: str):
@@ -181,7 +189,7 @@ class Runner:
             return
         if self.executor == "ray":
             yield from self._ray(units, env_id, run, cameras, device)
-        elif self.workers <= 1:
+        elif self.workers <= 1 and self.threads is None:
             from sgr.threads import limit_blas
 
             for a in args:
@@ -194,8 +202,9 @@ class Runner:
 
                 from sgr.threads import limit_threads, threads_per_worker
 
-                self._pool = mp.get_context("spawn").Pool(self.workers, initializer=limit_threads,
-                                                          initargs=(threads_per_worker(self.workers),))
+                threads = self.threads or threads_per_worker(self.workers)
+                self._pool = mp.get_context("spawn").Pool(max(1, self.workers), initializer=limit_threads,
+                                                          initargs=(threads,))
             yield from self._pool.imap_unordered(_evaluate_unit, args)
 
     def _ray(self, units, env_id, run, cameras, device):

@@ -88,7 +88,7 @@ def test_two_workers(smoke_run, tmp_path, executor):
 
 
 def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tmp_path, capsys):
-    from eval import bench
+    from eval import bench, protocol
 
     run, _ = smoke_run
     before = (run / "episodes.jsonl").read_text()
@@ -106,6 +106,12 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     assert len(lines) == 6 and lines[1].startswith("workers 2: 2 episodes in")
     assert lines[5].startswith("median of 2, workers 2:")
     assert (run / "episodes.jsonl").read_text() == before
+    protocol._CACHE.clear()
+    assert bench.main(["--run", str(run), "--episodes", "1", "--workers", "1", "--threads", "1",
+                       "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["measurements"][0]["threads"] == 1
+    assert not protocol._CACHE  # with --threads even one worker ran in a pool process, not here
+    capsys.readouterr()
     assert bench.main(["--run", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no protocol.json" in err[0]

@@ -7,7 +7,9 @@ Runs the same episodes (seeds from 3,000,000, disjoint from the protocol's) thro
 protocol's own ``Runner`` once per worker count and repeat, the counts taking turns so
 that a machine's drift touches them alike. Per measurement it prints the wall-clock
 episodes per minute including the start-up (processes, env, policy), the rate after the
-first episode of every worker finished (steady state), and the cores one episode kept
+first ``workers`` episodes finished (the steady state; records do not say which worker
+ran them, so a slow-starting worker can still be inside that window, which only lowers
+the rate), and the cores one episode kept
 busy (its process's CPU time over its wall time); then, per count, the medians over the
 repeats and their speed-up over the first count. By default the counts run as
 ``eval.protocol`` runs them (1 worker in-process with every core, N workers with

@@ -36,10 +36,11 @@ test-all: setup
 	$(PY) -m pytest -q -m ""
 
 # The main job on the embedded defaults: the paper's protocol on ReachShape, cpu preset,
-# SGR against the PointNeXt-from-scratch baseline, offline encoder; prints the leaderboard.
+# SGRv2 against the PointNeXt-from-scratch baseline, offline encoder, with the planner's
+# keyframes as the oracle row; prints the leaderboard.
 DEMO_OUT ?= runs/demo-ReachShape
 demo: setup
-	$(PY) -m eval.protocol --task ReachShape --preset cpu --methods sgr pointnext-lfs --workers 2 --out $(DEMO_OUT)
+	$(PY) -m eval.protocol --task ReachShape --preset cpu --methods sgrv2 pointnext-lfs --workers 2 --out $(DEMO_OUT)
 
 lint: setup
 	$(PY) -m ruff check .

@@ -53,7 +53,8 @@ class BuildConfig:
     out: str
     """dataset directory to write"""
     every_n: int = 10
-    """render every n-th step between keyframes (demo_augmentation_every_n)"""
+    """render every n-th step between keyframes (demo_augmentation_every_n); 0: only the decision
+    states (step 0 and every keyframe: the arm at rest, as closed-loop evaluation decides)"""
     cameras: tuple[str, ...] = keys.DEFAULT_CAMERAS
     camera_size: int = 128
     workers: int = 1
@@ -61,8 +62,8 @@ class BuildConfig:
     """use only the first episodes (all by default)"""
 
     def __post_init__(self):
-        if self.every_n < 1:
-            raise ValueError(f"--every-n {self.every_n}: must be >= 1")
+        if self.every_n < 0:
+            raise ValueError(f"--every-n {self.every_n}: must be >= 0 (0 = decision states only)")
         if self.workers < 1:
             raise ValueError(f"--workers {self.workers}: must be >= 1")
         if self.camera_size < 16:
@@ -82,6 +83,8 @@ class DemoSet:
     keyframes: dict[str, list[dict]]
     h5_path: Path
     max_decisions: int = field(default=0)
+    workspace_bounds: tuple[float, ...] = ()
+    """the task's ``WORKSPACE_BOUNDS`` (written to ``meta.json``; training crops to it)"""
 
 
 def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
@@ -130,8 +133,9 @@ def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
         raise DemoError(f"{kf_path}: no planner keyframes for seeds {unlogged[:5]}")
     from mani_skill.utils.registration import REGISTERED_ENVS
 
-    return DemoSet(env_id, meta["env_info"].get("env_kwargs", {}), episodes, log, h5_path,
-                   REGISTERED_ENVS[env_id].cls.MAX_DECISIONS)
+    cls = REGISTERED_ENVS[env_id].cls
+    return DemoSet(env_id, meta["env_info"].get("env_kwargs", {}), episodes, log, h5_path, cls.MAX_DECISIONS,
+                   tuple(float(v) for v in cls.WORKSPACE_BOUNDS))
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -309,6 +313,7 @@ def build(cfg: BuildConfig, progress: bool = True) -> dict:
                            "label = next planner keyframe after the step", every_n=cfg.every_n,
                       keyframes="planner log (keyframes.json)"),
         cameras=list(cfg.cameras), camera_size=cfg.camera_size, max_decisions=demo.max_decisions,
+        workspace_bounds=list(demo.workspace_bounds),
         source=str(Path(cfg.demos).resolve()), resumed_episodes=resumed, rendered_samples=rendered,
         seconds=round(seconds, 2),
         seconds_per_sample=round(render_s / rendered, 4) if rendered else None,
@@ -324,7 +329,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m demos.build_dataset", description=__doc__.splitlines()[0])
     parser.add_argument("--demos", required=True, help="demos.generate output for one task, e.g. DIR/ReachShape-v1")
     parser.add_argument("--out", required=True, help="dataset directory")
-    parser.add_argument("--every-n", type=int, default=10)
+    parser.add_argument("--every-n", type=int, default=10,
+                        help="render every n-th step between keyframes; 0 = only the decision states (arm at rest)")
     parser.add_argument("--cameras", nargs="+", default=list(keys.DEFAULT_CAMERAS))
     parser.add_argument("--camera-size", type=int, default=128)
     parser.add_argument("--workers", type=int, default=1)

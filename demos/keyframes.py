@@ -91,11 +91,13 @@ def heuristic_keyframes(arr: TrajectoryArrays, stop_velocity: float = STOP_VELOC
 
 def sample_steps(keyframe_steps: list[int], every_n: int = 10) -> list[int]:
     """Steps rendered into a dataset: 0, every keyframe step except the last, and every
-    ``every_n``-th step between them (the paper's demo augmentation)."""
-    if every_n < 1:
-        raise ValueError(f"every_n={every_n}: must be >= 1")
+    ``every_n``-th step between them (the paper's demo augmentation). ``every_n = 0`` keeps
+    only the decision states (step 0 and the keyframes): the arm at rest, as evaluation sees it."""
+    if every_n < 0:
+        raise ValueError(f"every_n={every_n}: must be >= 0")
     last = keyframe_steps[-1]
-    steps = set(range(0, last, every_n)) | {0} | {k for k in keyframe_steps if k < last}
+    between = set(range(0, last, every_n)) if every_n else set()
+    steps = between | {0} | {k for k in keyframe_steps if k < last}
     return sorted(steps)
 
 

@@ -53,8 +53,13 @@ class ProtocolPreset:
     top_k: int
     final_episodes: int
     seeds: tuple[int, ...]
+    every_n: int = 10
+    """dataset sampling (``demos.build_dataset --every-n``): 10 = the paper's demo augmentation
+    (mid-motion states too); 0 = only the decision states, the arm at rest as evaluation decides"""
 
     def __post_init__(self):
+        if self.every_n < 0:
+            raise ValueError(f"every_n={self.every_n}: must be >= 0")
         for name in ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
@@ -71,16 +76,18 @@ PRESETS = {
     # the paper: 100 demos, 40k iterations, a checkpoint every 1k, last 20 x 25 episodes, top 3 x 100, 3 seeds
     "paper": ProtocolPreset(demos=100, train_preset="paper", iters=40_000, save_every=1_000, last_k=20,
                             select_episodes=25, top_k=3, final_episodes=100, seeds=(0, 1, 2)),
-    # make demo (SGR and one baseline) within half an hour on 2 CPU cores; figures in the README
-    "cpu": ProtocolPreset(demos=20, train_preset="cpu", iters=600, save_every=200, last_k=2,
-                          select_episodes=6, top_k=1, final_episodes=10, seeds=(0,)),
+    # make demo (SGRv2 and one baseline) within half an hour on 2 CPU cores; figures in the README.
+    # Demos are cheap and rendered decision states are what evaluation sees, so: many demos, one
+    # sample per decision (every_n=0), rather than the paper's mid-motion augmentation.
+    "cpu": ProtocolPreset(demos=240, train_preset="cpu", iters=600, save_every=200, last_k=2,
+                          select_episodes=8, top_k=1, final_episodes=24, seeds=(0,), every_n=0),
     # end to end in a few minutes, for tests
     "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,
                             select_episodes=1, top_k=1, final_episodes=1, seeds=(0,)),
 }
 
 
-PRESET_OVERRIDES = ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes")
+PRESET_OVERRIDES = ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes", "every_n")
 """Preset fields the command line can override (``--iters 1000`` etc.)."""
 
 
@@ -101,7 +108,12 @@ class Unit:
 
 
 # ----------------------------------------------------------------------------- data and training
-def ensure_dataset(env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool) -> Path:
+ORACLE = "oracle"
+"""the planner's own keyframes through the same rollout loop: the upper bound of a keyframe policy"""
+
+
+def ensure_dataset(env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool,
+                   every_n: int = 10) -> Path:
     """Demos under ``root/demos``, the dataset under ``root/data/<env_id>``; made when missing."""
     from demos.build_dataset import BuildConfig, build
     from demos.generate import GenerateConfig, generate
@@ -113,7 +125,8 @@ def ensure_dataset(env_id: str, root: Path, num_demos: int, workers: int, camera
                                 workers=workers, split="seen"), root / "demos", overwrite=True, progress=progress)
     ds = root / "data" / env_id
     if not (ds / "samples.h5").exists():
-        build(BuildConfig(str(demo_dir), str(ds), cameras=tuple(cameras), workers=workers), progress=progress)
+        build(BuildConfig(str(demo_dir), str(ds), every_n=every_n, cameras=tuple(cameras), workers=workers),
+              progress=progress)
     return ds
 
 
@@ -152,6 +165,14 @@ def _evaluate_unit(args) -> dict:
     ev_key = ("ev", env_id, unit.split)
     if ev_key not in _CACHE:
         _CACHE[ev_key] = Evaluator(env_id, split=unit.split, cameras=cameras)
+    if unit.method == ORACLE:
+        from eval.rollout import PlannerKeyframePolicy
+
+        key = ("oracle", env_id, unit.split)
+        if key not in _CACHE:
+            _CACHE[key] = PlannerKeyframePolicy(env_id, split=unit.split)
+        res = _CACHE[ev_key].run(_CACHE[key], unit.episode_seed)
+        return {**asdict(unit), **res.to_dict()}
     pol_key = ("pol", unit.method, unit.seed, unit.checkpoint)
     if pol_key not in _CACHE:
         for k in [k for k in _CACHE if k[0] == "pol"]:
@@ -248,7 +269,7 @@ def _rate(records: list[dict]) -> float:
 
 class Protocol:
     def __init__(self, env_id: str, methods: list[str], preset: ProtocolPreset, run: Path, runner: Runner,
-                 device: str = "auto", cameras=None, progress: bool = True, videos: int = 0):
+                 device: str = "auto", cameras=None, progress: bool = True, videos: int = 0, oracle: bool = True):
         from maniskill_tasks import GENERALIZATION_TASKS
         from sgr import keys
 
@@ -261,6 +282,7 @@ class Protocol:
         self.cameras = tuple(cameras or keys.DEFAULT_CAMERAS)
         self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
         self.episodes_path = self.run / "episodes.jsonl"
+        self.oracle = oracle
 
     def _record(self, recs: list[dict], units: list[Unit], desc: str) -> None:
         done = {(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"]) for r in recs}
@@ -291,7 +313,8 @@ class Protocol:
             select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
             final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes]), indent=2))
         t0 = time.perf_counter()
-        ds = ensure_dataset(self.env_id, self.run, p.demos, self.runner.workers, self.cameras, self.progress)
+        ds = ensure_dataset(self.env_id, self.run, p.demos, self.runner.workers, self.cameras, self.progress,
+                            every_n=p.every_n)
         ckpts = {(m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras)
                  for m in self.methods for s in p.seeds}
         recs = load_episodes(self.episodes_path)
@@ -306,6 +329,9 @@ class Protocol:
             chosen[(m, s)] = sorted(steps, key=lambda st: (-rate[st], -st))[:p.top_k]
         final = [Unit(m, s, st, split, FINAL_SEED_START + i, "final")
                  for (m, s), sts in chosen.items() for st in sts for split in self.splits for i in range(p.final_episodes)]
+        if self.oracle:  # the same final episodes, keyframes from the planner
+            final += [Unit(ORACLE, 0, 0, split, FINAL_SEED_START + i, "final")
+                      for split in self.splits for i in range(p.final_episodes)]
         self._record(recs, final, f"{self.env_id} final")
         self.runner.close()
         results = self.aggregate(recs, chosen)
@@ -322,12 +348,16 @@ class Protocol:
 
     def aggregate(self, recs: list[dict], chosen: dict) -> dict:
         out = {"env_id": self.env_id, "preset": asdict(self.preset), "splits": list(self.splits), "methods": {}}
-        for m in self.methods:
+        if self.oracle:
+            chosen = {**chosen, **{(ORACLE, s): [0] for s in self.preset.seeds[:1]}}
+        for m in self.methods + ([ORACLE] if self.oracle else []):
+            seeds = self.preset.seeds[:1] if m == ORACLE else self.preset.seeds
             per_split = {}
             for split in self.splits:
                 seed_rates = []
-                for s in self.preset.seeds:
-                    rates = [_rate([r for r in recs if r["method"] == m and r["seed"] == s and r["checkpoint"] == st
+                for s in seeds:
+                    s_rec = 0 if m == ORACLE else s
+                    rates = [_rate([r for r in recs if r["method"] == m and r["seed"] == s_rec and r["checkpoint"] == st
                                     and r["split"] == split and r["phase"] == "final"]) for st in chosen[(m, s)]]
                     seed_rates.append(statistics.fmean(rates))
                 per_split[split] = dict(
@@ -336,7 +366,7 @@ class Protocol:
                     per_seed=[round(x, 2) for x in seed_rates])
             eps = [r for r in recs if r["method"] == m]
             out["methods"][m] = dict(
-                splits=per_split, chosen_checkpoints={str(s): chosen[(m, s)] for s in self.preset.seeds},
+                splits=per_split, chosen_checkpoints={str(s): chosen[(m, s)] for s in seeds},
                 episodes=len(eps), episodes_per_minute=round(60 * len(eps) / max(sum(r["seconds"] for r in eps), 1e-9), 1),
                 failure_reasons=_top_reasons(eps))
         return out
@@ -383,11 +413,15 @@ def main(argv=None) -> int:
     parser.add_argument("--videos", type=int, default=0, help="save this many rollouts per method as mp4")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--cameras", nargs="+", default=None)
+    parser.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
+                        help="score the planner's own keyframes on the final episodes too (the 'oracle' row)")
     args = parser.parse_args(argv)
     try:
         env_id = maniskill_tasks.resolve_task(args.task)
         from sgr.methods import method_names
 
+        if ORACLE in args.methods:
+            raise ValueError(f"{ORACLE!r} is not a trained method; its row is on by default (--no-oracle drops it)")
         unknown = [m for m in args.methods if m not in method_names()]
         if unknown:
             raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
@@ -404,7 +438,7 @@ def main(argv=None) -> int:
         return 2
     run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
     proto = Protocol(env_id, args.methods, preset, run, Runner(args.executor, args.workers, args.ray_address),
-                     device=args.device, cameras=args.cameras, videos=args.videos)
+                     device=args.device, cameras=args.cameras, videos=args.videos, oracle=args.oracle)
     results = proto.execute()
     print((run / "leaderboard.md").read_text())
     print(f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "

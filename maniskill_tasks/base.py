@@ -28,6 +28,8 @@ WRIST_CAMERA = "hand_camera"
 """ManiSkill's name for the Panda wrist camera (of ``panda_wristcam``)."""
 CAMERAS = ("front", "left_shoulder", "right_shoulder", WRIST_CAMERA)
 """The paper's four views, in the order datasets and policies use."""
+TABLE_TOP_Z = 0.0
+"""height of the table top (m): points below it (table legs, floor) are never part of a task's box"""
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,13 @@ class SGRTaskEnv(BaseEnv):
     """Instruction templates; ``{}`` is replaced by the target attribute name."""
     MAX_DECISIONS: int = 5
     """Keyframe decisions a policy gets in closed-loop evaluation."""
+    WORKSPACE_BOUNDS: tuple[float, float, float, float, float, float] = (-0.7, -0.5, TABLE_TOP_Z - 0.01, 0.3, 0.5, 0.98)
+    """Task-fitted crop (x0, y0, z0, x1, y1, z1), metres, world frame: where the task's objects and
+    keyframes lie. ``demos.build_dataset`` writes it to ``meta.json`` and policies crop their point
+    clouds to it (the official SGR crops to scene bounds). ``z0`` sits just under the table top, so
+    nothing below the table is kept; tasks whose objects stand on the table raise it above the top
+    to drop the table too.
+    The default is a 1 m box over the table in front of the Panda."""
 
     def __init__(self, *args, robot_uids=ROBOT_UID, camera_size: int = 128, cameras=CAMERAS,
                  split: str = "seen", robot_init_qpos_noise: float = 0.02, **kwargs):

@@ -73,6 +73,8 @@ class ReachShapeEnv(SGRTaskEnv):
 
     INSTRUCTION_TEMPLATES = SHAPE_TEMPLATES
     MAX_DECISIONS = 3
+    # the shapes' region plus their footprint, 0.2 m of air above them; the table (z = 0) is cut
+    WORKSPACE_BOUNDS = (-0.30, -0.30, 0.005, 0.20, 0.30, 0.25)
     cfg = ReachShapeConfig()
 
     def _load_objects(self, options: dict):

@@ -47,6 +47,8 @@ class ReachTargetEnv(SGRTaskEnv):
 
     INSTRUCTION_TEMPLATES = ("reach the {} ball", "touch the {} ball", "move the gripper to the {} sphere")
     MAX_DECISIONS = 3
+    # the balls' region plus their radius and a margin; the table (z = 0) is cut
+    WORKSPACE_BOUNDS = (-0.32, -0.32, 0.005, 0.22, 0.32, 0.48)
     cfg = ReachTargetConfig()
 
     def _load_objects(self, options: dict):

@@ -9,7 +9,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.attributes import COLOR_RGB, SEEN_COLORS, sample_colors
-from maniskill_tasks.base import SGRTaskEnv, set_actor_color
+from maniskill_tasks.base import TABLE_TOP_Z, SGRTaskEnv, set_actor_color
 
 # unit directions of the four targets around the block, in the layout's frame
 TARGET_DIRECTIONS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
@@ -59,6 +59,9 @@ class SlideBlockToColorTargetEnv(SGRTaskEnv):
     INSTRUCTION_TEMPLATES = ("slide the block to the {} target", "push the block onto the {} square",
                              "move the block to the {} target")
     MAX_DECISIONS = 5
+    # block, the four targets 0.15 m around it and the pushing poses; the flat targets lie on the
+    # table, so the table top stays in the box
+    WORKSPACE_BOUNDS = (-0.36, -0.30, TABLE_TOP_Z - 0.005, 0.20, 0.30, 0.25)
     cfg = SlideBlockConfig()
 
     def _load_objects(self, options: dict):

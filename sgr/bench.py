@@ -107,13 +107,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--voxels", type=int, default=100, help="peract: voxels per side (PerAct: 100)")
     ap.add_argument("--weights", help="local pretrained checkpoint for r3m / pointnext-ulip")
     ap.add_argument("--naive", metavar="PATH", help="also time the naive reference script at the same sizes")
+    ap.add_argument("--preset", default="paper", choices=("smoke", "cpu", "paper"),
+                    help="model sizes (sgrv2: PointNeXt-XL at paper, PointNeXt-S at cpu; peract's grid is --voxels)")
     a = ap.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
     dev_name = "cuda" if (a.device == "auto" and torch.cuda.is_available()) else ("cpu" if a.device == "auto" else a.device)
     device = torch.device(dev_name)
     try:
-        cfg = preset("paper")
+        cfg = preset(a.preset)
         cfg.model.method = a.method
         cfg.model.encoder.name = a.encoder
         cfg.model.language = a.language
@@ -129,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(machine_line(device))
     res = bench(cfg, a.batch, a.iters, a.warmup, device)
     sizes = f"voxels={a.voxels}" if a.method == "peract" else f"points={a.points}"
-    print(f"method={a.method} batch={a.batch} {sizes} encoder={a.encoder} params={res['params']} "
+    print(f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} params={res['params']} "
           f"plan_s={res['plan_s']:.3f}")
     if a.naive:
         naive = run_naive(a.naive, a.batch, a.points, a.iters, a.threads)

@@ -66,7 +66,8 @@ class PointNetConfig:
     strides: tuple[int, ...] = (1, 2, 2, 2, 2, 1)
     """Per-stage downsampling; the first 1 is the stem, a trailing 1 the global (all-point) stage."""
     blocks: tuple[int, ...] = (1, 1, 1, 1, 1, 1)
-    """Blocks per stage; PointNeXt-S has only the set-abstraction block in each stage."""
+    """Blocks per stage: the set abstraction, then ``blocks - 1`` InvResMLP blocks (PointNeXt-S: all 1;
+    PointNeXt-XL, SGRv2's paper size: 1, 4, 7, 4, 4). The stem (stage 0) has one."""
     radius: float = 0.15
     """Ball-query radius of the first stride-2 stage, in normalised coordinates (workspace half-extent = 1)."""
     radius_scaling: float = 1.5
@@ -79,8 +80,12 @@ class PointNetConfig:
     """Residual (skip-conv) connection in the stride-2 set abstractions."""
     proprio_dim: int = 32
     """Proprioception is embedded by a linear layer to this many channels and tiled over the points."""
-    rgb_dim: int = 64
-    """Point colours are embedded by a linear layer 3 -> this (0 = no colour in the geometric branch)."""
+    rgb_dim: int = 0
+    """Point colours are embedded by a linear layer 3 -> this (0 = no colour in the geometric branch: the
+    paper's SGR; ``sgr-rgb-points`` and ``pointnext-lfs`` use 64)."""
+    lang_dim: int = 32
+    """With ``model.language`` the sentence embedding is embedded by a linear layer to this many channels
+    and tiled over the points, beside the proprioception (language at the points)."""
     fuse_stage: int = 2
     """Semantic features are concatenated after this stage (stage 2 = the 128-channel stage)."""
     head_mlps: tuple[int, ...] = (512, 256)
@@ -96,13 +101,16 @@ class PointNetConfig:
         _check(all(s in (1, 2, 4) for s in self.strides), f"pointnet.strides must be 1, 2 or 4, got {self.strides!r}")
         _check(all(s > 1 for s in self.strides[1:-1]),
                f"pointnet.strides: only the first and last stage may have stride 1, got {self.strides!r}")
-        _check(len(self.blocks) == len(self.strides) and all(b == 1 for b in self.blocks),
-               f"pointnet.blocks must be one 1 per stage (PointNeXt-S), got {self.blocks!r}")
+        _check(len(self.blocks) == len(self.strides) and all(b >= 1 for b in self.blocks) and self.blocks[0] == 1,
+               f"pointnet.blocks must be one count >= 1 per stage, 1 for the stem, got {self.blocks!r}")
+        _check(self.strides[-1] != 1 or self.blocks[-1] == 1,
+               f"pointnet.blocks: the global (stride 1) stage takes no InvResMLP blocks, got {self.blocks!r}")
         _check(self.radius > 0, f"pointnet.radius must be > 0, got {self.radius!r}")
         _check(self.radius_scaling > 0, f"pointnet.radius_scaling must be > 0, got {self.radius_scaling!r}")
         _positive_int("pointnet.nsample", self.nsample)
         _positive_int("pointnet.sa_layers", self.sa_layers)
         _positive_int("pointnet.proprio_dim", self.proprio_dim)
+        _positive_int("pointnet.lang_dim", self.lang_dim)
         _check(isinstance(self.rgb_dim, int) and self.rgb_dim >= 0, f"pointnet.rgb_dim must be >= 0, got {self.rgb_dim!r}")
         _check(1 <= self.fuse_stage < len(self.strides) - (self.strides[-1] == 1),
                f"pointnet.fuse_stage must name a downsampling stage, got {self.fuse_stage!r}")
@@ -139,6 +147,62 @@ class PointNetConfig:
             n = n // s if s != 1 else n
             out.append(n)
         return out
+
+
+def _sgrv2_pointnet() -> PointNetConfig:
+    return PointNetConfig(strides=(1, 2, 2, 2, 2), blocks=(1, 1, 1, 1, 1), rgb_dim=64)
+
+
+@dataclass
+class LocalityConfig:
+    """SGRv2 (``--method sgrv2``): an encoder-decoder point network and the locality head.
+
+    Every point predicts an offset from its own position, rotation / gripper / collision
+    distributions and two attention logits; the action is their softmax-weighted pooling.
+    Training adds dense supervision: per-point losses weighted by ``softmax(-d / T)``, d the
+    point's distance to the target position (SGRv2, Zhang et al. 2024)."""
+
+    pointnet: PointNetConfig = field(default_factory=_sgrv2_pointnet)
+    """Encoder sizes (no global stage: the decoder brings every stage back to the points)."""
+    head_dim: int = 128
+    """Hidden width of the per-point head (official pointnext-xl_seg: 256)."""
+    temperature_trans: float = 0.1
+    """T (metres) of the per-point translation loss weights."""
+    temperature_rot: float = 0.3
+    """T (metres) of the per-point rotation / gripper / collision loss weights."""
+    dense_loss: float = 1.0
+    """Weight of the per-point (dense) losses relative to the pooled ones (0 = no dense supervision)."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.pointnet, dict):
+            self.pointnet = PointNetConfig(**self.pointnet)
+        _check(self.pointnet.strides[-1] != 1,
+               f"sgrv2.pointnet.strides must not end in a global stage (1), got {self.pointnet.strides!r}")
+        _positive_int("sgrv2.head_dim", self.head_dim)
+        for name in ("temperature_trans", "temperature_rot"):
+            v = getattr(self, name)
+            _check(isinstance(v, (int, float)) and v > 0, f"sgrv2.{name} must be > 0, got {v!r}")
+        _check(isinstance(self.dense_loss, (int, float)) and self.dense_loss >= 0,
+               f"sgrv2.dense_loss must be >= 0, got {self.dense_loss!r}")
+
+
+#: SGRv2 sizes of the presets: CPU-sized PointNeXt-S encoder-decoder (smoke, cpu) and the official
+#: ``pointnext-xl_seg`` configuration (paper: blocks 1 4 7 4 4, strides 1 4 4 4 4, width 64, head 256).
+SGRV2_PRESETS: dict[str, dict[str, Any]] = {
+    "smoke": {"head_dim": 32},
+    "cpu": {},
+    "paper": {"pointnet": {"width": 64, "strides": (1, 4, 4, 4, 4), "blocks": (1, 4, 7, 4, 4), "rgb_dim": 64,
+                           "radius": 0.1, "radius_scaling": 2.0, "sa_layers": 1, "sa_use_res": False},
+              "head_dim": 256},
+}
+
+
+def sgrv2_preset(name: str) -> LocalityConfig:
+    """The SGRv2 sizes of a preset (see :data:`SGRV2_PRESETS`)."""
+    d = dict(SGRV2_PRESETS[name])
+    pn = dataclasses.asdict(_sgrv2_pointnet())
+    pn.update(d.pop("pointnet", {}))
+    return LocalityConfig(pointnet=PointNetConfig(**pn), **d)
 
 
 @dataclass
@@ -195,6 +259,7 @@ class ModelConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     pointnet: PointNetConfig = field(default_factory=PointNetConfig)
     peract: PerActConfig = field(default_factory=PerActConfig)
+    sgrv2: LocalityConfig = field(default_factory=LocalityConfig)
     pretrained_weights: str | None = None
     """Local checkpoint of a method's pretrained backbone (``r3m``: R3M's ``model.pt``; ``pointnext-ulip``)."""
     semantic_dim: int = 128
@@ -217,6 +282,8 @@ class ModelConfig:
             self.pointnet = PointNetConfig(**self.pointnet)
         if isinstance(self.peract, dict):
             self.peract = PerActConfig(**self.peract)
+        if isinstance(self.sgrv2, dict):
+            self.sgrv2 = LocalityConfig(**self.sgrv2)
         _check(self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
                f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}")
         from sgr.methods import method_names
@@ -230,6 +297,10 @@ class ModelConfig:
         for name in ("loss_trans", "loss_rot", "loss_open", "loss_collide"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and v >= 0, f"model.{name} must be >= 0, got {v!r}")
+
+    def point_net(self) -> PointNetConfig:
+        """The point network configuration the method uses (sampling plans and caches follow it)."""
+        return self.sgrv2.pointnet if self.method == "sgrv2" else self.pointnet
 
 
 @dataclass
@@ -273,7 +344,10 @@ class AugmentConfig:
     translation: float = 0.125
     """Uniform translation range per axis, +- metres."""
     yaw_deg: float = 45.0
-    """Uniform yaw range about the workspace centre, +- degrees."""
+    """Uniform yaw range about the keyframe position, +- degrees (0 = off; the trainer turns it off for
+    generalization datasets, whose keyframes point down with a fixed yaw that a rotated scene hides)."""
+    yaw_step_deg: float = 5.0
+    """Yaws are multiples of this (official SGR: 5 degrees, the rotation bins); 0 = continuous."""
     color_drop: float = 0.2
     """Probability that a sample's colours are all replaced by zeros (0.2 single, 0.4 multi, 0 generalization)."""
     resample: bool = True
@@ -282,6 +356,7 @@ class AugmentConfig:
     def __post_init__(self) -> None:
         _check(self.translation >= 0, f"augment.translation must be >= 0, got {self.translation!r}")
         _check(0 <= self.yaw_deg <= 180, f"augment.yaw_deg must be in [0, 180], got {self.yaw_deg!r}")
+        _check(0 <= self.yaw_step_deg <= 180, f"augment.yaw_step_deg must be in [0, 180], got {self.yaw_step_deg!r}")
         _prob("augment.color_drop", self.color_drop)
 
 
@@ -293,7 +368,7 @@ class TrainConfig:
     iters: int = 2000
     batch_size: int = 8
     lr: float = 3e-4
-    """3e-4 single-task, 1e-3 multi-task (resolved by the trainer unless given)."""
+    """3e-4 single-task, 1e-3 multi-task and for the short cpu preset (resolved by the trainer unless given)."""
     weight_decay: float = 1e-6
     warmup: int = 200
     """Linear warm-up steps before the cosine decay."""
@@ -336,9 +411,10 @@ class RunConfig:
             self.augment = AugmentConfig(**self.augment)
         if isinstance(self.train, dict):
             self.train = TrainConfig(**self.train)
-        stages = self.model.pointnet.stage_sizes(self.data.num_points)
+        pn = self.model.point_net()
+        stages = pn.stage_sizes(self.data.num_points)
         _check(min(stages) >= 1, f"data.num_points={self.data.num_points!r} is too small for strides "
-               f"{self.model.pointnet.strides!r}")
+               f"{pn.strides!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -365,18 +441,18 @@ def preset(name: str) -> RunConfig:
 
     The ``peract`` grid follows the preset: 16^3 (smoke), 40^3 (cpu), PerAct's 100^3 (paper).
     """
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {PRESETS}")
+    model = ModelConfig(peract=PerActConfig(**PERACT_PRESETS[name]), sgrv2=sgrv2_preset(name))
     if name == "smoke":
-        return RunConfig(model=ModelConfig(peract=PerActConfig(**PERACT_PRESETS["smoke"])), data=DataConfig(num_points=256, resamples=2),
+        return RunConfig(model=model, data=DataConfig(num_points=256, resamples=2),
                          train=TrainConfig(preset="smoke", iters=20, batch_size=2, save_every=10, log_every=1,
                                            warmup=5))
     if name == "cpu":
-        return RunConfig(model=ModelConfig(peract=PerActConfig(**PERACT_PRESETS["cpu"])), data=DataConfig(num_points=1024, resamples=4),
+        return RunConfig(model=model, data=DataConfig(num_points=1024, resamples=4),
                          train=TrainConfig(preset="cpu", iters=2000, batch_size=8, save_every=500, log_every=10))
-    if name == "paper":
-        return RunConfig(data=DataConfig(num_points=4096, resamples=4, num_workers=4),
-                         train=TrainConfig(preset="paper", iters=40000, batch_size=32, save_every=2000,
-                                           log_every=50))
-    raise ValueError(f"unknown preset {name!r}; choose from {PRESETS}")
+    return RunConfig(model=model, data=DataConfig(num_points=4096, resamples=4, num_workers=4),
+                     train=TrainConfig(preset="paper", iters=40000, batch_size=32, save_every=2000, log_every=50))
 
 
 def replace(cfg: Any, **changes: Any) -> Any:

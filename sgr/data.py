@@ -15,7 +15,8 @@ Both are written to a temporary name and renamed; they are rebuilt when their ke
 changes. A step then only reads, augments and gathers.
 
 Augmentation (training): the SE(3) perturbation (translation +-0.125 m per axis, yaw
-+-45 degrees about the workspace centre) moves points and action together and keeps
++-45 degrees in 5 degree steps about the keyframe position, as the official code) moves
+points and action together and keeps
 the FPS / ball-query indices valid (it is rigid); colour drop zeroes a sample's
 colours; resampling picks one of the R cached FPS resamplings.
 """
@@ -271,7 +272,7 @@ def _digest(obj: Any) -> str:
 
 
 def point_cache_path(ds: Path, cfg: RunConfig) -> Path:
-    pn = cfg.model.pointnet
+    pn = cfg.model.point_net()
     key = {"v": CACHE_VERSION, "samples": _file_identity(ds / keys.SAMPLES_FILE), "cams": list(cfg.data.cameras),
            "n": cfg.data.num_points, "ratio": cfg.data.candidates_ratio, "r": cfg.data.resamples,
            "seed": cfg.data.seed, "bounds": list(cfg.model.bounds), "strides": list(pn.strides),
@@ -279,12 +280,17 @@ def point_cache_path(ds: Path, cfg: RunConfig) -> Path:
     return ds / f"{keys.POINT_CACHE_PREFIX}-{_digest(key)}.h5"
 
 
-def feature_cache_path(ds: Path, cfg: RunConfig) -> Path:
+def feature_cache_path(ds: Path, cfg: RunConfig, dense: bool = True) -> Path:
+    """The frozen encoder's cache: dense maps and sentence embeddings, or (``dense=False``, for
+    methods that take the instruction but no image features) the sentence embeddings alone."""
     e = cfg.model.encoder
     weights = os.path.abspath(e.clip_weights) if e.clip_weights else None
     key = {"v": CACHE_VERSION, "samples": _file_identity(ds / keys.SAMPLES_FILE), "cams": list(cfg.data.cameras),
            "enc": e.name, "size": e.image_size, "weights": weights, "grounded": cfg.model.language}
-    return ds / f"{keys.FEATURE_CACHE_PREFIX}-{e.name}-{_digest(key)}.h5"
+    if not dense:
+        key = {"v": CACHE_VERSION, "samples": key["samples"], "enc": e.name, "weights": weights, "text_only": True}
+    prefix = keys.FEATURE_CACHE_PREFIX if dense else keys.TEXT_CACHE_PREFIX
+    return ds / f"{prefix}-{e.name}-{_digest(key)}.h5"
 
 
 def _index_dtype(n: int) -> type:
@@ -296,7 +302,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
     from tqdm import tqdm
 
     n, r = cfg.data.num_points, cfg.data.resamples
-    pn = cfg.model.pointnet
+    pn = cfg.model.point_net()
     centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
     sizes = pn.stage_sizes(n)
     downs = pn.down_stages()
@@ -326,17 +332,13 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
             extr = np.stack([src[keys.obs_key(c, keys.EXTRINSIC)][a:e] for c in cfg.data.cameras], 1)
             xyz_l, rgb_l, pix_l = [], [], []
             for i in range(e - a):
-                gen = torch.Generator().manual_seed(cfg.data.seed * 1_000_003 + a + i)
-                pts, pix, valid = geometry.multiview_points(torch.from_numpy(depth[i]).float(),
-                                                            torch.from_numpy(intr[i]).float(),
-                                                            torch.from_numpy(extr[i]).float())
-                sel = geometry.sample_point_indices(pts, valid, n, cfg.model.bounds,
-                                                    candidates_ratio=cfg.data.candidates_ratio, num_draws=r,
-                                                    generator=gen)  # (R, N)
-                p_sel = pix[sel]  # (R, N, 3)
-                xyz_l.append(pts[sel].numpy())
-                pix_l.append(p_sel.numpy().astype(np.int16))
-                rgb_l.append(rgb[i][p_sel[..., 0].numpy(), p_sel[..., 1].numpy(), p_sel[..., 2].numpy()])
+                xyz_i, rgb_i, pix_i = geometry.observation_points(
+                    torch.from_numpy(depth[i]), torch.from_numpy(intr[i]), torch.from_numpy(extr[i]),
+                    torch.from_numpy(rgb[i]), cfg.model.bounds, n, candidates_ratio=cfg.data.candidates_ratio,
+                    num_draws=r, seed=geometry.resample_seed(cfg.data.seed, a + i))
+                xyz_l.append(xyz_i.numpy())
+                pix_l.append(pix_i.numpy().astype(np.int16))
+                rgb_l.append(rgb_i.numpy())
             xyz = np.stack(xyz_l)
             flat = torch.from_numpy(xyz).reshape(-1, n, 3)
             plan = build_plan((flat - centre) / scale, pn)
@@ -353,11 +355,12 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
 
 
 def build_feature_cache(ds: Path, cfg: RunConfig, out: Path, encoder: Any, progress: bool = False,
-                        chunk: int = 4) -> Path:
-    """Dense maps of every camera image (float16) and instruction embeddings of ``ds`` into ``out``."""
+                        chunk: int = 4, dense: bool = True) -> Path:
+    """Dense maps of every camera image (float16) and instruction embeddings of ``ds`` into ``out``
+    (``dense=False``: the instruction embeddings only)."""
     from tqdm import tqdm
 
-    lang = cfg.model.language
+    lang = cfg.model.language or not dense
     cams = cfg.data.cameras
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     dev = encoder.mean.device
@@ -365,16 +368,18 @@ def build_feature_cache(ds: Path, cfg: RunConfig, out: Path, encoder: Any, progr
         s_total = int(src[keys.ACTION_POS].shape[0])
         c = encoder.dense_dim(lang)
         fh, fw = encoder.feature_hw(encoder.image_size)
-        dense = dst.create_dataset("dense", (s_total, len(cams), c, fh, fw), np.float16,
-                                   chunks=(1, len(cams), c, fh, fw))
-        for a in tqdm(range(0, s_total, chunk), desc=f"features {ds.name}", disable=not progress, leave=False):
+        if dense:
+            maps = dst.create_dataset("dense", (s_total, len(cams), c, fh, fw), np.float16,
+                                      chunks=(1, len(cams), c, fh, fw))
+        for a in tqdm(range(0, s_total if dense else 0, chunk), desc=f"features {ds.name}", disable=not progress,
+                      leave=False):
             e = min(a + chunk, s_total)
             rgb = np.stack([src[keys.obs_key(cam, keys.RGB)][a:e] for cam in cams], 1)  # (b, K, H, W, 3)
             imgs = torch.from_numpy(rgb.reshape(-1, *rgb.shape[2:])).to(dev)
             d = encoder.dense(imgs, grounded=lang).cpu()
             if d.shape[-2:] != (fh, fw):
                 raise RuntimeError(f"encoder {encoder.name} gave a {tuple(d.shape[-2:])} map, expected {(fh, fw)}")
-            dense[a:e] = d.view(e - a, len(cams), c, fh, fw).numpy().astype(np.float16)
+            maps[a:e] = d.view(e - a, len(cams), c, fh, fw).numpy().astype(np.float16)
         instr = _str_list(src[keys.INSTRUCTION]) if keys.INSTRUCTION in src else [""] * s_total
         uniq = sorted(set(instr))
         lookup = {t: i for i, t in enumerate(uniq)}
@@ -401,7 +406,7 @@ def ensure_caches(datasets: Sequence[str | os.PathLike], cfg: RunConfig, spec: M
     out = []
     for d in datasets:
         ds = check_dataset_dir(d)
-        entry: dict[str, Path | None] = {"points": None, "features": None}
+        entry: dict[str, Path | None] = {"points": None, "features": None, "text": None}
         if spec.points:
             pc = point_cache_path(ds, cfg)
             if not pc.exists():
@@ -418,6 +423,15 @@ def ensure_caches(datasets: Sequence[str | os.PathLike], cfg: RunConfig, spec: M
                     encoder = encoder_factory()
                 build_feature_cache(ds, cfg, fc, encoder, progress=progress)
             entry["features"] = fc
+        elif cfg.model.language:  # the instruction without image features: sentence embeddings only
+            tc = feature_cache_path(ds, cfg, dense=False)
+            if not tc.exists():
+                if not build:
+                    raise DatasetError(f"text cache {tc} is missing")
+                if encoder is None:
+                    encoder = encoder_factory()
+                build_feature_cache(ds, cfg, tc, encoder, progress=progress, dense=False)
+            entry["text"] = tc
         out.append(entry)
     return out
 
@@ -426,20 +440,26 @@ def cache_fingerprint(caches: Sequence[dict[str, Path | None]]) -> str:
     """The encoder fingerprint shared by the feature caches ('' if none); differing ones are an error."""
     prints = set()
     for c in caches:
-        if c.get("features") is not None:
-            with h5py.File(c["features"], "r") as f:
-                prints.add(str(f.attrs["fingerprint"]))
+        for kind in ("features", "text"):
+            if c.get(kind) is not None:
+                with h5py.File(c[kind], "r") as f:
+                    prints.add(str(f.attrs["fingerprint"]))
     if len(prints) > 1:
         raise DatasetError(f"feature caches were made with different encoder weights: {sorted(prints)}")
     return prints.pop() if prints else ""
 
 
 # =========================================================================== augmentation
-def se3_perturbation(rng: np.random.Generator, translation: float, yaw_deg: float) -> tuple[np.ndarray, float]:
-    """Random (shift (3,), yaw radians) uniform in +-translation and +-yaw_deg."""
+def se3_perturbation(rng: np.random.Generator, translation: float, yaw_deg: float,
+                     yaw_step_deg: float = 0.0) -> tuple[np.ndarray, float]:
+    """Random (shift (3,), yaw radians): shift uniform in +-translation per axis, yaw uniform in
+    +-yaw_deg, rounded to a multiple of ``yaw_step_deg`` when that is > 0 (official SGR: 5 degrees,
+    the rotation bins' resolution, so the rotated label stays on the bin grid)."""
     shift = rng.uniform(-translation, translation, 3) if translation > 0 else np.zeros(3)
-    yaw = math.radians(rng.uniform(-yaw_deg, yaw_deg)) if yaw_deg > 0 else 0.0
-    return shift, yaw
+    yaw = float(rng.uniform(-yaw_deg, yaw_deg)) if yaw_deg > 0 else 0.0
+    if yaw_step_deg > 0:
+        yaw = round(yaw / yaw_step_deg) * yaw_step_deg
+    return shift, math.radians(yaw)
 
 
 def apply_se3(points: np.ndarray, pos: np.ndarray, quat: np.ndarray, shift: np.ndarray, yaw: float,
@@ -538,19 +558,19 @@ class SGRDataset(Dataset):
             pc = self._file(d, "points")
             r = int(rng.integers(self.cfg.data.resamples)) if (self.training and aug.resample) else 0
             xyz = pc["xyz"][i, r]
-            colors = pc["rgb"][i, r].astype(np.float32) / 127.5 - 1.0
+            colors = geometry.colors_to_unit(torch.from_numpy(pc["rgb"][i, r])).numpy()
             out[keys.B_PIXELS] = torch.from_numpy(pc["pix"][i, r].astype(np.int64))
-            for s in self.cfg.model.pointnet.down_stages():
+            for s in self.cfg.model.point_net().down_stages():
                 out[keys.fps_key(s)] = torch.from_numpy(pc[keys.fps_key(s)][i, r].astype(np.int64))
                 nbr = torch.from_numpy(pc[keys.nbr_key(s)][i, r].astype(np.int64))
                 out[keys.nbr_key(s)] = nbr
                 out[keys.order_key(s)] = transpose_order(nbr[None])[0]
             if self.training and aug.se3:
                 bounds = np.asarray(self.cfg.model.bounds)
-                centre = self.centre.numpy().astype(np.float64)
+                pivot = pos.astype(np.float64)  # official SGR: rotate about the keyframe position
                 for _ in range(10):  # PerAct: keep the perturbed action inside the workspace
-                    shift, yaw = se3_perturbation(rng, aug.translation, aug.yaw_deg)
-                    xyz2, pos2, quat2 = apply_se3(xyz, pos, quat, shift, yaw, centre)
+                    shift, yaw = se3_perturbation(rng, aug.translation, aug.yaw_deg, aug.yaw_step_deg)
+                    xyz2, pos2, quat2 = apply_se3(xyz, pos, quat, shift, yaw, pivot)
                     if np.all(pos2 >= bounds[:3]) and np.all(pos2 <= bounds[3:]):
                         xyz, pos, quat = xyz2, pos2, quat2
                         break
@@ -561,8 +581,9 @@ class SGRDataset(Dataset):
         if self.spec.image_features:
             fc = self._file(d, "features")
             out[keys.B_IMAGE_FEATS] = torch.from_numpy(fc["dense"][i].astype(np.float32))
-            if self.cfg.model.language:
-                out[keys.B_TEXT_EMB] = torch.from_numpy(fc["text"][int(fc["text_index"][i])])
+        if self.cfg.model.language and (self.spec.image_features or self.caches[d].get("text") is not None):
+            fc = self._file(d, "features" if self.spec.image_features else "text")
+            out[keys.B_TEXT_EMB] = torch.from_numpy(fc["text"][int(fc["text_index"][i])])
         if self.spec.images:
             f = self._file(d, "samples")
             cams = self.cfg.data.cameras
@@ -689,7 +710,7 @@ def synthetic_batch(cfg: RunConfig, spec: MethodSpec, batch_size: int, *, seed: 
             batch_size, k, 3, 4).clone()
     if spec.points:
         centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
-        batch.update(build_plan((points - centre) / scale, cfg.model.pointnet))
+        batch.update(build_plan((points - centre) / scale, cfg.model.point_net()))
     return batch
 
 

@@ -60,8 +60,16 @@ class SGRFusion(nn.Module):
         Returns:
             (B, out_dim).
         """
+        return self.encoder(p, f, plan, self._hook(pixels, image_feats, text_emb, image_hw))
+
+    def stages(self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor], pixels: torch.Tensor,
+               image_feats: torch.Tensor | None, text_emb: torch.Tensor | None, image_hw: tuple[int, int]) -> list:
+        """As :meth:`forward`, but every stage's ``(p_s, f_s)`` (channels-last), for a decoder."""
+        return self.encoder.forward_stages(p, f, plan, self._hook(pixels, image_feats, text_emb, image_hw))
+
+    def _hook(self, pixels, image_feats, text_emb, image_hw):
         if self.semantic is None:
-            return self.encoder(p, f, plan)
+            return None
 
         def hook(stage: int, p_s: torch.Tensor, f_s: torch.Tensor, chain: list[torch.Tensor]) -> torch.Tensor | None:
             if stage != self.fuse_stage:
@@ -71,4 +79,4 @@ class SGRFusion(nn.Module):
                 pix = pointops.gather_points(pix, fps)
             return self.semantic(image_feats, text_emb, pix, image_hw).transpose(1, 2)
 
-        return self.encoder(p, f, plan, hook)
+        return hook

@@ -347,6 +347,41 @@ class SetAbstraction(nn.Module):
         return q, F.relu(x + self.skip(pointops.gather_points(f, fps)), inplace=True)
 
 
+class InvResMLP(nn.Module):
+    """PointNeXt's inverted-residual block at a fixed resolution (the blocks after a stage's set abstraction).
+
+    Local aggregation (ball query among the stage's own points, ``[dp / r, f_j]`` -> linear -> BN ->
+    ReLU -> max), then a pointwise MLP ``C -> 4C -> C`` with BN, a residual connection and ReLU.
+
+    Args:
+        channels: C. radius: ball-query radius. nsample: neighbours. expansion: MLP width factor.
+    """
+
+    def __init__(self, channels: int, radius: float, nsample: int, expansion: int = 4) -> None:
+        super().__init__()
+        self.radius, self.nsample = float(radius), int(nsample)
+        self.local = nn.Linear(channels + 3, channels, bias=False)
+        self.bn_local = nn.BatchNorm1d(channels)
+        self.pw1 = nn.Linear(channels, channels * expansion, bias=False)
+        self.bn1 = nn.BatchNorm1d(channels * expansion)
+        self.pw2 = nn.Linear(channels * expansion, channels, bias=False)
+        self.bn2 = nn.BatchNorm1d(channels)
+
+    def forward(self, p: torch.Tensor, f: torch.Tensor, nbr: torch.Tensor | None = None) -> torch.Tensor:
+        """p (B, M, 3), f (B, M, C) channels-last, nbr (B, M, k) or None (ball query here) -> (B, M, C)."""
+        if nbr is None:
+            with torch.no_grad():
+                nbr = pointops.ball_query(p, p, self.radius, self.nsample)
+        w = self.local.weight
+        support = torch.baddbmm(F.linear(f, w[:, 3:]), p, (w[:, :3] / self.radius).t().expand(p.shape[0], -1, -1))
+        centre = F.linear(p, w[:, :3] / self.radius)
+        x = pointops.gather_points(support, nbr) - centre.unsqueeze(2)  # (B, M, k, C)
+        x = _bn_act(x, self.bn_local, act=True).max(dim=2).values
+        x = _bn_act(F.linear(x, self.pw1.weight), self.bn1, act=True)
+        x = _bn_act(F.linear(x, self.pw2.weight), self.bn2, act=False)
+        return F.relu(x + f)
+
+
 class GlobalSetAbstraction(nn.Module):
     """The all-point stage (stride 1): shared MLP on ``[p, f]`` of every point, then a global max.
 
@@ -369,24 +404,31 @@ class GlobalSetAbstraction(nn.Module):
 
 
 class PointFeatures(nn.Module):
-    """Per-point input features of the geometric branch: RGB (3 -> rgb_dim) and proprioception (4 -> 32).
+    """Per-point input features of the geometric branch: RGB (3 -> rgb_dim), proprioception (4 -> 32)
+    and, with language, the sentence embedding (D -> lang_dim).
 
-    Both are single linear layers without activation (official ``preprocess``); the
-    proprioception embedding is tiled over every point.
+    All are single linear layers without activation (official ``preprocess``); the
+    proprioception and sentence embeddings are tiled over every point.
     """
 
-    def __init__(self, rgb_dim: int, proprio_dim: int, proprio_in: int = keys.PROPRIO_DIM) -> None:
+    def __init__(self, rgb_dim: int, proprio_dim: int, proprio_in: int = keys.PROPRIO_DIM, text_dim: int = 0,
+                 lang_dim: int = 0) -> None:
         super().__init__()
         self.rgb = nn.Linear(3, rgb_dim) if rgb_dim > 0 else None
         self.proprio = nn.Linear(proprio_in, proprio_dim)
-        self.out_dim = rgb_dim + proprio_dim
+        self.text = nn.Linear(text_dim, lang_dim) if (text_dim > 0 and lang_dim > 0) else None
+        self.out_dim = rgb_dim + proprio_dim + (lang_dim if self.text is not None else 0)
 
-    def forward(self, colors: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
-        """colors (B, N, 3) in [-1, 1], proprio (B, P) normalised -> (B, out_dim, N)."""
+    def forward(self, colors: torch.Tensor, proprio: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
+        """colors (B, N, 3) in [-1, 1], proprio (B, P) normalised, text (B, D) or None -> (B, out_dim, N)."""
         n = colors.shape[1]
-        z = self.proprio(proprio).unsqueeze(1).expand(-1, n, -1)
-        x = torch.cat([self.rgb(colors), z], -1) if self.rgb is not None else z
-        return x.transpose(1, 2)
+        parts = [self.rgb(colors)] if self.rgb is not None else []
+        parts.append(self.proprio(proprio).unsqueeze(1).expand(-1, n, -1))
+        if self.text is not None:
+            if text is None:
+                raise ValueError("this policy takes the instruction: the batch needs its sentence embedding")
+            parts.append(self.text(text.to(colors.dtype)).unsqueeze(1).expand(-1, n, -1))
+        return torch.cat(parts, -1).transpose(1, 2)
 
 
 class PointNeXtEncoder(nn.Module):
@@ -405,15 +447,20 @@ class PointNeXtEncoder(nn.Module):
         self.cfg = cfg
         chans, radii = cfg.channels(), cfg.radii()
         self.stem = nn.Linear(in_channels, chans[0])
-        stages = []
+        stages, blocks = [], [nn.ModuleList()]
         c_prev = chans[0] + extra.get(0, 0)
+        self.stage_channels = [c_prev]
+        """channels of every stage's output, extra channels included"""
         for i in range(1, len(cfg.strides)):
             if cfg.strides[i] != 1:
                 stages.append(SetAbstraction(c_prev, chans[i], radii[i], cfg.sa_layers, cfg.sa_use_res))
             else:
                 stages.append(GlobalSetAbstraction(c_prev, chans[i], cfg.sa_layers))
+            blocks.append(nn.ModuleList(InvResMLP(chans[i], radii[i], cfg.nsample) for _ in range(cfg.blocks[i] - 1)))
             c_prev = chans[i] + extra.get(i, 0)
+            self.stage_channels.append(c_prev)
         self.stages = nn.ModuleList(stages)
+        self.blocks = nn.ModuleList(blocks)
         self.out_dim = chans[-1] if cfg.strides[-1] == 1 else c_prev
         self.global_stage = cfg.strides[-1] == 1
 
@@ -430,21 +477,108 @@ class PointNeXtEncoder(nn.Module):
         Returns:
             (B, out_dim) global feature.
         """
+        stages = self.forward_stages(p, f, plan, hook)
+        last = stages[-1]
+        return last if isinstance(last, torch.Tensor) else last[1].max(dim=1).values
+
+    def forward_stages(self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor],
+                       hook: object | None = None) -> list:
+        """Every stage's output: ``[(p_s (B, M_s, 3), f_s (B, M_s, C_s)), ...]`` channels-last, from the
+        stem to the last downsampling stage; with a global stage its (B, out_dim) vector comes last."""
         x = self.stem(f.transpose(1, 2))
         chain: list[torch.Tensor] = []
         if hook is not None:
             extra = hook(0, p, x, chain)
             if extra is not None:
                 x = torch.cat([x, extra], -1)
+        out: list = [(p, x)]
         for i, stage in enumerate(self.stages, start=1):
             if isinstance(stage, SetAbstraction):
                 fps = plan[keys.fps_key(i)]
                 p, x = stage(p, x, fps, plan[keys.nbr_key(i)], plan.get(keys.order_key(i)))
                 chain.append(fps)
+                for block in self.blocks[i]:
+                    x = block(p, x)
             else:
-                return stage(p, x)
+                out.append(stage(p, x))
+                return out
             if hook is not None:
                 extra = hook(i, p, x, chain)
                 if extra is not None:
                     x = torch.cat([x, extra], -1)
-        return x.max(dim=1).values
+            out.append((p, x))
+        return out
+
+
+def three_nn_interpolate(p_to: torch.Tensor, p_from: torch.Tensor, f_from: torch.Tensor) -> torch.Tensor:
+    """Inverse-distance interpolation from the 3 nearest points (PointNet++ feature propagation).
+
+    p_to (B, N, 3), p_from (B, M, 3), f_from (B, M, C) -> (B, N, C)."""
+    k = min(3, p_from.shape[1])
+    with torch.no_grad():
+        d, idx = torch.cdist(p_to, p_from).topk(k, dim=-1, largest=False)  # (B, N, k)
+        w = 1.0 / (d + 1e-8)
+        w = w / w.sum(-1, keepdim=True)
+    return (pointops.gather_points(f_from, idx) * w.unsqueeze(-1)).sum(2)
+
+
+class FeaturePropagation(nn.Module):
+    """One decoder stage: interpolate the coarser stage to the finer points, concatenate the skip
+    features, two linear-BN-ReLU layers (openpoints ``FeaturePropogation``)."""
+
+    def __init__(self, c_coarse: int, c_skip: int, c_out: int) -> None:
+        super().__init__()
+        self.lin1 = nn.Linear(c_coarse + c_skip, c_out, bias=False)
+        self.bn1 = nn.BatchNorm1d(c_out)
+        self.lin2 = nn.Linear(c_out, c_out, bias=False)
+        self.bn2 = nn.BatchNorm1d(c_out)
+
+    def forward(self, p_fine: torch.Tensor, f_fine: torch.Tensor, p_coarse: torch.Tensor,
+                f_coarse: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3), (B, N, C_skip), (B, M, 3), (B, M, C_coarse) -> (B, N, c_out)."""
+        x = torch.cat([three_nn_interpolate(p_fine, p_coarse, f_coarse), f_fine], -1)
+        x = _bn_act(F.linear(x, self.lin1.weight), self.bn1, act=True)
+        return _bn_act(F.linear(x, self.lin2.weight), self.bn2, act=True)
+
+
+class PointNeXtDecoder(nn.Module):
+    """Feature propagation from the deepest stage back to the input points (PointNeXt segmentation).
+
+    Args:
+        stage_channels: channels of every encoder stage output (:attr:`PointNeXtEncoder.stage_channels`).
+        film_dim: size of a conditioning vector (the sentence embedding) that FiLM-modulates every
+            decoder stage (``x * (1 + gamma) + beta``, initialised to the identity); 0 = none.
+    Output: (B, N, stage_channels[0]) features of the input points.
+    """
+
+    def __init__(self, stage_channels: list[int], film_dim: int = 0) -> None:
+        super().__init__()
+        chans = list(stage_channels)
+        self.fps = nn.ModuleList()
+        self.films = nn.ModuleList()
+        c = chans[-1]
+        for i in range(len(chans) - 2, -1, -1):
+            self.fps.append(FeaturePropagation(c, chans[i], chans[i]))
+            film = nn.Linear(film_dim, 2 * chans[i]) if film_dim else None
+            if film is not None:
+                nn.init.zeros_(film.weight)
+                nn.init.zeros_(film.bias)
+            self.films.append(film if film is not None else nn.Identity())
+            c = chans[i]
+        self.film_dim = film_dim
+        self.out_dim = chans[0]
+
+    def forward(self, stages: list[tuple[torch.Tensor, torch.Tensor]], cond: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """stages: encoder outputs, finest first. cond: (B, film_dim) or None -> (B, N, C_0)."""
+        p_c, x = stages[-1]
+        for j, (fp, film) in enumerate(zip(self.fps, self.films)):
+            p_f, f_f = stages[len(stages) - 2 - j]
+            x = fp(p_f, f_f, p_c, x)
+            if self.film_dim:
+                if cond is None:
+                    raise ValueError("this decoder is language-conditioned: it needs the sentence embedding")
+                gamma, beta = film(cond).unsqueeze(1).chunk(2, dim=-1)
+                x = x * (1 + gamma) + beta
+            p_c = p_f
+        return x

@@ -161,3 +161,39 @@ def sample_point_indices(points: torch.Tensor, valid: torch.Tensor, num_points: 
             extra = torch.randint(idx.numel(), (num_points - idx.numel(),), generator=generator).to(dev)
             draws.append(torch.cat([idx, idx[extra]]))
     return torch.stack(draws)
+
+
+def resample_seed(data_seed: int, sample_index: int) -> int:
+    """Seed of the resampling draws of one sample (the dataset's cache; inference uses sample 0 of seed 0)."""
+    return int(data_seed) * 1_000_003 + int(sample_index)
+
+
+def colors_to_unit(rgb: torch.Tensor) -> torch.Tensor:
+    """(..., 3) uint8 colours -> float32 in [-1, 1], the point networks' colour input."""
+    return rgb.float() / 127.5 - 1.0
+
+
+def observation_points(depth: torch.Tensor, intrinsic_cv: torch.Tensor, extrinsic_cv: torch.Tensor,
+                       rgb: torch.Tensor, bounds: Sequence[float] | torch.Tensor, num_points: int, *,
+                       candidates_ratio: float, num_draws: int, seed: int
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The one observation -> points function of training (the point cache) and inference.
+
+    Back-projects the K views, crops to ``bounds`` and draws ``num_draws`` FPS resamplings
+    (:func:`sample_point_indices`) with a generator seeded by ``seed``.
+
+    Args:
+        depth: (K, H, W) metres. intrinsic_cv: (K, 3, 3). extrinsic_cv: (K, 3, 4).
+        rgb: (K, H, W, 3) uint8. bounds: (6,) workspace box. num_points: N.
+    Returns:
+        xyz (R, N, 3) float32 world frame, colours (R, N, 3) uint8, pixels (R, N, 3) int64
+        (camera, row, col) of every point.
+    """
+    gen = torch.Generator().manual_seed(int(seed))
+    pts, pix, valid = multiview_points(depth.float(), intrinsic_cv.float(), extrinsic_cv.float())
+    sel = sample_point_indices(pts, valid, num_points, bounds, candidates_ratio=candidates_ratio,
+                               num_draws=num_draws, generator=gen)  # (R, N)
+    p_sel = pix[sel]
+    rgb = torch.as_tensor(rgb)
+    cols = rgb[p_sel[..., 0], p_sel[..., 1], p_sel[..., 2]]
+    return pts[sel].float(), cols, p_sel

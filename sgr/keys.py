@@ -33,6 +33,9 @@ META_FILE = "meta.json"
 #: Prefix of the per-encoder feature cache written beside ``samples.h5``
 #: (``features-<encoder>-<hash>.h5``), see :mod:`sgr.data`.
 FEATURE_CACHE_PREFIX = "features"
+#: Prefix of the sentence-embedding cache of methods that take the instruction but no image
+#: features (``text-<encoder>-<hash>.h5``).
+TEXT_CACHE_PREFIX = "text"
 #: Prefix of the geometry cache (cropped/resampled points, FPS and ball-query indices).
 POINT_CACHE_PREFIX = "points"
 

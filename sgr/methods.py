@@ -105,3 +105,17 @@ register_method(MethodSpec(
     build=_build_sgr,
     description="SGR: frozen 2D features lifted to points + PointNeXt-S, fused at the 128-channel stage",
 ))
+
+
+def _build_sgrv2(cfg: RunConfig) -> KeyframePolicy:
+    from sgr.locality import SGRv2Policy
+
+    return SGRv2Policy(cfg)
+
+
+register_method(MethodSpec(
+    name="sgrv2",
+    build=_build_sgrv2,
+    description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
+                "softmax point weights, dense supervision)",
+))

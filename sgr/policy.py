@@ -54,10 +54,10 @@ class KeyframePolicy(nn.Module, abc.ABC):
 
     Args:
         cfg: the run configuration (model part used; cameras and point count from data).
-        feature_dim: size of the vector :meth:`encode` returns.
+        feature_dim: size of the vector :meth:`encode` returns (None: the subclass builds its own head).
     """
 
-    def __init__(self, cfg: RunConfig, feature_dim: int) -> None:
+    def __init__(self, cfg: RunConfig, feature_dim: int | None) -> None:
         super().__init__()
         self.cfg = cfg
         m = cfg.model
@@ -67,7 +67,8 @@ class KeyframePolicy(nn.Module, abc.ABC):
         self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
         self.register_buffer("proprio_mean", torch.zeros(keys.PROPRIO_DIM))
         self.register_buffer("proprio_std", torch.ones(keys.PROPRIO_DIM))
-        self.head = _mlp([feature_dim, *m.pointnet.head_mlps, HEAD_DIM])
+        if feature_dim is not None:  # the global head (SGRv2 brings its own per-point head)
+            self.head = _mlp([feature_dim, *m.pointnet.head_mlps, HEAD_DIM])
 
     # ------------------------------------------------------------------ normalisation
     def set_proprio_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
@@ -188,22 +189,28 @@ class SGRPolicy(KeyframePolicy):
     (B, D)); without them the policy runs its frozen encoder on ``B_RGB`` (B, K, H, W, 3)
     (built on first use, see :meth:`attach_encoder`).
 
+    With ``model.language`` the sentence embedding reaches the points (projected and tiled beside
+    the proprioception, :class:`~sgr.geometric.PointFeatures`) and, with the semantic branch, the
+    grounding score map too.
+
     Args:
         cfg: the run configuration.
         semantic: whether the semantic branch is used (False: PointNeXt alone).
+        global_head: build the v1 head on the global vector (False: a subclass brings its head).
     """
 
-    def __init__(self, cfg: RunConfig, semantic: bool = True) -> None:
+    def __init__(self, cfg: RunConfig, semantic: bool = True, global_head: bool = True) -> None:
         m = cfg.model
-        pn = m.pointnet
+        pn = m.point_net()
         enc_cls = encoder_class(m.encoder.name)
-        point_features = PointFeatures(pn.rgb_dim, pn.proprio_dim)
+        point_features = PointFeatures(pn.rgb_dim, pn.proprio_dim, text_dim=enc_cls.text_dim if m.language else 0,
+                                       lang_dim=pn.lang_dim)
         sem = None
         if semantic:
             sem = SemanticBranch(enc_cls.dense_dim(m.language), enc_cls.text_dim, m.semantic_dim,
                                  m.language, enc_cls.text_projection)
         fusion = SGRFusion(pn, point_features.out_dim, sem, m.semantic_dim)
-        super().__init__(cfg, fusion.out_dim)
+        super().__init__(cfg, fusion.out_dim if global_head else None)
         self.point_features = point_features
         self.fusion = fusion
         self.uses_semantics = semantic
@@ -234,27 +241,47 @@ class SGRPolicy(KeyframePolicy):
         self.encoder = enc.to(self.centre.device)
         return self.encoder
 
+    def _text_embedding(self, batch: Mapping[str, Any]) -> torch.Tensor | None:
+        """(B, D) sentence embeddings: cached in the batch, else from the frozen encoder; None without language."""
+        if not self.cfg.model.language:
+            return None
+        text = batch.get(keys.B_TEXT_EMB)
+        if text is None:
+            enc = self.encoder if self.encoder is not None else self.attach_encoder()
+            with torch.no_grad():
+                text = enc.encode_text(list(batch[keys.B_INSTRUCTION]))
+        return text.to(self.centre.device, torch.float32)
+
     def _image_features(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor | None]:
         dev = self.centre.device
         feats = batch.get(keys.B_IMAGE_FEATS)
-        text = batch.get(keys.B_TEXT_EMB)
-        lang = self.cfg.model.language
-        if feats is None or (lang and text is None):
+        if feats is None:
             enc = self.encoder if self.encoder is not None else self.attach_encoder()
-            if feats is None:
-                rgb = batch[keys.B_RGB]  # (B, K, H, W, 3) uint8
-                b, k = rgb.shape[:2]
-                with torch.no_grad():
-                    d = enc.dense(rgb.reshape(b * k, *rgb.shape[2:]).to(dev), grounded=lang)
-                feats = d.view(b, k, *d.shape[1:])
-            if lang and text is None:
-                with torch.no_grad():
-                    text = enc.encode_text(list(batch[keys.B_INSTRUCTION])).to(dev)
-        feats = feats.to(dev, torch.float32)
-        text = text.to(dev, torch.float32) if (lang and text is not None) else None
-        return feats, text
+            rgb = batch[keys.B_RGB]  # (B, K, H, W, 3) uint8
+            b, k = rgb.shape[:2]
+            with torch.no_grad():
+                d = enc.dense(rgb.reshape(b * k, *rgb.shape[2:]).to(dev), grounded=self.cfg.model.language)
+            feats = d.view(b, k, *d.shape[1:])
+        return feats.to(dev, torch.float32), self._text_embedding(batch)
 
     # ------------------------------------------------------------------ encode
+    def network_inputs(self, batch: Mapping[str, Any]) -> dict[str, Any]:
+        """What the point network consumes: ``p`` (B, N, 3) normalised, ``f`` (B, C_in, N), ``plan``,
+        ``pixels`` (B, N, 3), ``image_feats`` (B, K, C, h, w) or None, ``text`` (B, D) or None, ``image_hw``."""
+        dev = self.centre.device
+        text = self._text_embedding(batch)
+        p = self.normalize_points(batch[keys.B_POINTS].to(dev, torch.float32))
+        f = self.point_features(batch[keys.B_COLORS].to(dev, torch.float32),
+                                self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)), text)
+        plan = {k: v.to(dev) for k, v in batch.items()
+                if isinstance(k, str) and k.startswith((keys.B_FPS_PREFIX, keys.B_NBR_PREFIX, keys.B_ORDER_PREFIX))}
+        feats, hw = None, (1, 1)
+        if self.uses_semantics:
+            feats, _ = self._image_features(batch)
+            hw = self._image_hw(batch)
+        return {"p": p, "f": f, "plan": plan, "pixels": batch[keys.B_PIXELS].to(dev), "image_feats": feats,
+                "text": text, "image_hw": hw}
+
     def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """The SGR vector (B, 512).
 
@@ -262,19 +289,8 @@ class SGRPolicy(KeyframePolicy):
         ``pixels (B, N, 3)``, ``proprio (B, 4)``, the plan (``fps_<s>``, ``nbr_<s>``,
         optional ``nbrt_<s>``), and ``image_feats``/``text_emb`` or ``rgb``/``instruction``.
         """
-        dev = self.centre.device
-        p = self.normalize_points(batch[keys.B_POINTS].to(dev, torch.float32))
-        f = self.point_features(batch[keys.B_COLORS].to(dev, torch.float32),
-                                self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)))
-        plan = {k: v.to(dev) for k, v in batch.items()
-                if isinstance(k, str) and k.startswith((keys.B_FPS_PREFIX, keys.B_NBR_PREFIX, keys.B_ORDER_PREFIX))}
-        pixels = batch[keys.B_PIXELS].to(dev)
-        if self.uses_semantics:
-            feats, text = self._image_features(batch)
-            hw = self._image_hw(batch)
-        else:
-            feats, text, hw = None, None, (1, 1)
-        return self.fusion(p, f, plan, pixels, feats, text, hw)
+        x = self.network_inputs(batch)
+        return self.fusion(x["p"], x["f"], x["plan"], x["pixels"], x["image_feats"], x["text"], x["image_hw"])
 
     @staticmethod
     def _image_hw(batch: Mapping[str, Any]) -> tuple[int, int]:
@@ -304,22 +320,18 @@ class SGRPolicy(KeyframePolicy):
         instr = obs.get(keys.INSTRUCTION, "")
         instructions = list(instr) if batched and not isinstance(instr, str) else [str(instr)] * rgb.shape[0]
         b, _, h, w = depth.shape
-        n = self.cfg.data.num_points
         pts, cols, pixs = [], [], []
-        gen = torch.Generator().manual_seed(0)
-        for i in range(b):
-            p_all, pix_all, valid = geometry.multiview_points(depth[i], intr[i], extr[i])
-            sel = geometry.sample_point_indices(p_all, valid, n, self.cfg.model.bounds,
-                                                candidates_ratio=self.cfg.data.candidates_ratio,
-                                                num_draws=1, generator=gen)[0]
-            pix = pix_all[sel]
-            pts.append(p_all[sel])
-            pixs.append(pix)
-            cols.append(rgb[i][pix[:, 0], pix[:, 1], pix[:, 2]].float() / 127.5 - 1.0)
+        for i in range(b):  # the point cache's function, its first draw of sample 0 at seed 0
+            xyz, col, pix = geometry.observation_points(
+                depth[i], intr[i], extr[i], rgb[i], self.cfg.model.bounds, self.cfg.data.num_points,
+                candidates_ratio=self.cfg.data.candidates_ratio, num_draws=1, seed=geometry.resample_seed(0, 0))
+            pts.append(xyz[0])
+            pixs.append(pix[0])
+            cols.append(geometry.colors_to_unit(col[0]))
         points = torch.stack(pts)
         batch: dict[str, Any] = {
             keys.B_POINTS: points, keys.B_COLORS: torch.stack(cols), keys.B_PIXELS: torch.stack(pixs),
             keys.B_PROPRIO: proprio, keys.B_RGB: rgb, keys.B_INSTRUCTION: instructions, keys.B_IMAGE_HW: (h, w),
         }
-        batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.cfg.model.pointnet))
+        batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.cfg.model.point_net()))
         return batch, batched

@@ -106,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-size", type=int)
-    ap.add_argument("--lr", type=float, help="default 3e-4 single-task, 1e-3 multi-task")
+    ap.add_argument("--lr", type=float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
     ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
     ap.add_argument("--encoder", default=None, help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)")
     ap.add_argument("--encoder-size", type=int, help="encoder input side (default 256)")
@@ -116,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--language", choices=("auto", "on", "off"), default="auto",
                     help="instruction grounding; auto = on for multi-task or varying instructions")
     ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
+    ap.add_argument("--yaw", type=float, help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
+                                               "steps (default 45, 0 for generalization tasks)")
     ap.add_argument("--cameras", nargs="+", help=f"camera names (default {' '.join(keys.DEFAULT_CAMERAS)})")
     ap.add_argument("--bounds", nargs=6, type=float, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
                     help="workspace box in metres (default: meta.json 'workspace_bounds', else the built-in box)")
@@ -165,7 +167,10 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
     else:
         m.language = a.language == "on"
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
-    t.lr = a.lr if a.lr is not None else (1e-3 if multi else 3e-4)
+    aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
+    # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:
+    # held-out median error 2.5 cm at 1e-3; 3e-4 was still at 6.8 cm on its training batches at step 280)
+    t.lr = a.lr if a.lr is not None else (1e-3 if (multi or a.preset == "cpu") else 3e-4)
     if a.iters is not None:
         t.iters = a.iters
     t.warmup = a.warmup if a.warmup is not None else min(t.warmup, t.iters // 10)

@@ -77,6 +77,7 @@ class Clip2DPolicy(TwoDPolicy):
 
     attach_encoder = SGRPolicy.attach_encoder
     _image_features = SGRPolicy._image_features
+    _text_embedding = SGRPolicy._text_embedding
 
     def __init__(self, cfg: RunConfig) -> None:
         m = cfg.model

@@ -39,14 +39,7 @@ class DenseFusionPolicy(SGRPolicy):
         rgb = batch[keys.B_RGB].to(dev)
         b, k = rgb.shape[:2]
         maps = self.scratch(rgb.reshape(b * k, *rgb.shape[2:]))
-        text = None
-        if self.cfg.model.language:
-            text = batch.get(keys.B_TEXT_EMB)
-            if text is None:
-                enc = self.encoder if self.encoder is not None else self.attach_encoder()
-                text = enc.encode_text(list(batch[keys.B_INSTRUCTION]))
-            text = text.to(dev, torch.float32)
-        return maps.view(b, k, *maps.shape[1:]), text
+        return maps.view(b, k, *maps.shape[1:]), self._text_embedding(batch)
 
 
 def build(cfg: RunConfig) -> DenseFusionPolicy:

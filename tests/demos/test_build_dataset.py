@@ -25,6 +25,9 @@ def test_schema(dataset, demo_root):
     out, meta = dataset
     assert (out / keys.META_FILE).exists() and not (out / PARTS_DIR).exists()
     assert meta["samples"] > 2 * 5 and meta["episodes"] == 2 and meta["sampling"]["every_n"] == 10
+    from maniskill_tasks.slide_block import SlideBlockToColorTargetEnv
+
+    assert meta["workspace_bounds"] == list(SlideBlockToColorTargetEnv.WORKSPACE_BOUNDS)
     with h5py.File(out / keys.SAMPLES_FILE) as f:
         s = len(f[keys.STEP])
         assert s == meta["samples"]

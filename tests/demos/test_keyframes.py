@@ -80,6 +80,9 @@ def test_every_keyframe_of_a_real_demo_round_trips(demo_root):
 def test_sample_steps_and_next_keyframe():
     steps = sample_steps([6, 30, 41], every_n=10)
     assert steps == [0, 6, 10, 20, 30, 40]
+    assert sample_steps([6, 30, 41], every_n=0) == [0, 6, 30]  # decision states only: the arm at rest
+    with pytest.raises(ValueError):
+        sample_steps([6, 30, 41], every_n=-1)
     assert [next_keyframe([6, 30, 41], s) for s in steps] == [0, 1, 1, 1, 2, 2]
     with pytest.raises(ValueError):
         next_keyframe([6, 30, 41], 41)

@@ -43,7 +43,14 @@ def test_smoke_protocol_outputs(smoke_run):
     recs = load_episodes(run / "episodes.jsonl")
     n_select = p.last_k * p.select_episodes
     n_final = p.top_k * 2 * p.final_episodes  # seen and unseen
-    assert len(recs) == n_select + n_final and len(set(_keys(recs))) == len(recs)
+    n_oracle = 2 * p.final_episodes  # the planner's keyframes on the same final episodes
+    assert len(recs) == n_select + n_final + n_oracle and len(set(_keys(recs))) == len(recs)
+    oracle = [r for r in recs if r["method"] == "oracle"]
+    assert len(oracle) == n_oracle and all(r["phase"] == "final" for r in oracle)
+    assert sorted(r["episode_seed"] for r in oracle) == sorted(r["episode_seed"] for r in recs
+                                                             if r["method"] == "sgr" and r["phase"] == "final")
+    assert results["methods"]["oracle"]["splits"]["seen"]["mean"] == 100.0  # the planner solves its seeds
+    assert "| oracle |" in (run / "leaderboard.md").read_text()
     for r in recs:
         assert set(r) >= {"method", "seed", "checkpoint", "split", "episode_seed", "success", "decisions",
                           "failure_reason", "seconds", "cpu_seconds"}

@@ -188,7 +188,9 @@ def test_r3m_loads_a_checkpoint_in_r3m_format(tmp_path):
 def test_bench_covers_every_method(method, capsys):
     from sgr.bench import main
 
-    args = ["--method", method, "--batch", "1", "--points", "128", "--voxels", "10", "--iters", "1", "--warmup", "0",
+    # PointNeXt-XL's strides 4^4 leave one point of 256 (BatchNorm then needs two clouds)
+    points, batch = ("256", "2") if method == "sgrv2" else ("128", "1")
+    args = ["--method", method, "--batch", batch, "--points", points, "--voxels", "10", "--iters", "1", "--warmup", "0",
             "--encoder", "random", "--device", "cpu"]
     rc = main(args)
     out, err = capsys.readouterr()

@@ -107,3 +107,42 @@ def test_step_sampler_is_a_function_of_step():
     tasks = np.array([g >= 10 for st in range(50) for g, _ in s.batch(st)])
     assert 0.35 < tasks.mean() < 0.65  # task-balanced despite 10 vs 90 samples
     assert data.StepSampler([5], 4, 0, 0, 3, rank=1).batch(0) != data.StepSampler([5], 4, 0, 0, 3, rank=0).batch(0)
+
+
+@pytest.mark.parametrize("method", ["sgr", "sgrv2", "pointnext-lfs"])
+def test_dataset_and_predict_action_give_identical_network_inputs(synth_ds, method):
+    """One observation -> points function: the cached training sample and the raw observation
+    through ``predict_action``'s path reach the network as the same tensors."""
+    import h5py
+    from sgr_testutils import small_cfg
+
+    from sgr import keys as K
+    from sgr.data import SGRDataset, collate, ensure_caches
+    from sgr.encoders import build_encoder
+    from sgr.methods import build_policy, get_method
+
+    cfg = small_cfg()
+    cfg.model.method = method
+    cfg.model.language = True
+    cfg.model.bounds = (-0.6, -0.45, 0.01, 0.25, 0.45, 0.6)  # a task box that cuts the table
+    cfg.data.datasets = (str(synth_ds),)
+    spec = get_method(method)
+    caches = ensure_caches(cfg.data.datasets, cfg, spec, lambda: build_encoder("random", 64))
+    ds = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=False)
+    train_batch = collate([ds[(0, 0)]])
+    pol = build_policy(cfg).eval()
+    with h5py.File(synth_ds / K.SAMPLES_FILE, "r") as f:
+        obs = {K.obs_key(c, fld): f[K.obs_key(c, fld)][0] for c in cfg.data.cameras for fld in K.CAMERA_FIELDS}
+        obs[K.PROPRIO] = f[K.PROPRIO][0]
+        obs[K.INSTRUCTION] = f[K.INSTRUCTION][0].decode()
+    obs_batch, _ = pol.prepare_observation(obs)
+    for k in [K.B_POINTS, K.B_COLORS, K.B_PIXELS, K.B_PROPRIO] + [k for k in train_batch if k.startswith(("fps_", "nbr_"))]:
+        assert torch.equal(train_batch[k].to(obs_batch[k].dtype), obs_batch[k]), k
+    z = train_batch[K.B_POINTS][0, :, 2]
+    assert (z >= 0.01).all(), "points below the box floor (the table) must be cropped"
+    with torch.no_grad():
+        a, b = pol.network_inputs(train_batch), pol.network_inputs(obs_batch)
+    for k in ("p", "f", "pixels", "text"):
+        assert torch.allclose(a[k], b[k], atol=1e-6), k
+    if a["image_feats"] is not None:
+        assert torch.allclose(a["image_feats"], b["image_feats"], atol=2e-2)  # the cache stores float16

@@ -1,0 +1,171 @@
+"""SGRv2 (Zhang et al., CoRL 2024): the SGR representation with an encoder-decoder and the locality head.
+
+The semantic + geometric representation of SGR (frozen 2D features lifted to the
+points, fused into the point network at the 128-channel stage) is decoded back to
+every input point (PointNeXt feature propagation), so each point has a feature
+``h_i``. The locality head then acts point by point:
+
+* **translation**: every point predicts an offset from its own (normalised) position,
+  ``t_i = p_i + o_i`` clamped to the workspace box; the action is ``sum_i w_i t_i`` with
+  ``w = softmax`` over the points of a weight logit;
+* **rotation (3 x 72 bins), gripper, ignore-collisions**: every point predicts
+  distributions, pooled with a second softmax weight over the points;
+* **dense supervision**: besides the pooled losses (L1 x 300, cross-entropy), every point's
+  own prediction is supervised with weights ``softmax(-d_i / 0.1 m)`` (translation) and
+  ``softmax(-d_i / 0.3 m)`` (the rest), ``d_i`` the point's distance to the target position.
+
+Language (with ``model.language``) meets the points three ways: the projected sentence
+embedding is an input feature of every point (as in SGR here), it FiLM-modulates every
+decoder stage, and the weight logits have a bilinear term between the sentence and each
+point's feature, so that which points vote is decided where the instruction meets what
+identifies the target. The weight branch sees only the point features (not the global
+vector), the offsets see the point feature, its position and the global vector.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from sgr import keys
+from sgr.config import RunConfig
+from sgr.encoders import encoder_class
+from sgr.geometric import PointNeXtDecoder
+from sgr.policy import SGRPolicy
+
+NB = keys.ROT_BINS
+#: Per-point distribution channels: rotation 3 x 72 | open 2 | collide 2.
+RGC_DIM = 3 * NB + keys.NUM_OPEN_CLASSES + keys.NUM_COLLISION_CLASSES
+#: Per-point weight logits: translation, rotation/gripper/collision.
+NUM_WEIGHTS = 2
+
+
+class LocalityHead(nn.Module):
+    """Per-point offsets, distributions and attention logits.
+
+    Args:
+        point_dim: C of the decoder's point features. global_dim: G of the global vector.
+        text_dim: D of the sentence embedding (0: no language term in the weights). hidden: H.
+    """
+
+    def __init__(self, point_dim: int, global_dim: int, text_dim: int, hidden: int) -> None:
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(point_dim + 3 + global_dim, hidden), nn.ReLU(inplace=True),
+                                   nn.Linear(hidden, hidden), nn.ReLU(inplace=True))
+        self.offset = nn.Linear(hidden, 3)
+        self.rgc = nn.Linear(hidden, RGC_DIM)
+        self.weight = nn.Sequential(nn.Linear(point_dim, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, NUM_WEIGHTS))
+        self.text_dim = text_dim
+        if text_dim:
+            self.key = nn.Linear(point_dim, hidden)
+            self.query = nn.Linear(text_dim, NUM_WEIGHTS * hidden)
+        self.hidden = hidden
+
+    def forward(self, h: torch.Tensor, p: torch.Tensor, g: torch.Tensor, text: torch.Tensor | None
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """h (B, N, C), p (B, N, 3) normalised, g (B, G), text (B, D) or None ->
+        offsets (B, N, 3), distribution logits (B, N, RGC_DIM), weight logits (B, N, 2)."""
+        n = h.shape[1]
+        z = self.trunk(torch.cat([h, p, g.unsqueeze(1).expand(-1, n, -1)], -1))
+        w = self.weight(h)
+        if self.text_dim:
+            if text is None:
+                raise ValueError("this SGRv2 head is language-conditioned: the batch needs the sentence embedding")
+            q = self.query(text).view(-1, NUM_WEIGHTS, self.hidden)  # (B, 2, H)
+            w = w + torch.einsum("bnh,bkh->bnk", self.key(h), q) / math.sqrt(self.hidden)
+        return self.offset(z), self.rgc(z), w
+
+
+def _split_rgc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(..., RGC_DIM) -> rot (..., 3, 72), open (..., 2), collide (..., 2)."""
+    rot = x[..., :3 * NB].reshape(*x.shape[:-1], 3, NB)
+    o = 3 * NB
+    return rot, x[..., o:o + keys.NUM_OPEN_CLASSES], x[..., o + keys.NUM_OPEN_CLASSES:]
+
+
+class SGRv2Policy(SGRPolicy):
+    """SGRv2: SGR's representation, a PointNeXt decoder to every point, and the locality head.
+
+    ``encode(batch)`` returns the per-point predictions (a dict); ``head_outputs`` pools them
+    into the action (``trans (B, 3)`` world metres, ``rot (B, 3, 72)``, ``open (B, 2)``,
+    ``collide (B, 2)`` as log-probabilities), so decoding is the shared one.
+    """
+
+    def __init__(self, cfg: RunConfig) -> None:
+        super().__init__(cfg, semantic=True, global_head=False)
+        m = cfg.model
+        lc = m.sgrv2
+        text_dim = encoder_class(m.encoder.name).text_dim if m.language else 0
+        chans = self.fusion.encoder.stage_channels
+        self.decoder = PointNeXtDecoder(chans, film_dim=text_dim)
+        self.locality = LocalityHead(self.decoder.out_dim, chans[-1], text_dim, lc.head_dim)
+        lo = (self.bounds[:3] - self.centre) / self.scale
+        hi = (self.bounds[3:] - self.centre) / self.scale
+        self.register_buffer("box_lo", lo.clone())
+        self.register_buffer("box_hi", hi.clone())
+
+    def encode(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        """Per-point predictions: ``p`` (B, N, 3) normalised input points, ``point_trans`` (B, N, 3)
+        normalised and clamped to the box, ``rgc`` (B, N, RGC_DIM) logits, ``weights`` (B, N, 2)
+        softmax over the points (translation, the rest)."""
+        x = self.network_inputs(batch)
+        stages = self.fusion.stages(x["p"], x["f"], x["plan"], x["pixels"], x["image_feats"], x["text"],
+                                    x["image_hw"])
+        g = stages[-1][1].max(dim=1).values
+        h = self.decoder(stages, x["text"])
+        off, rgc, wlog = self.locality(h, x["p"], g, x["text"])
+        t = torch.maximum(torch.minimum(x["p"] + off, self.box_hi), self.box_lo)
+        return {"p": x["p"], "point_trans": t, "rgc": rgc, "weights": torch.softmax(wlog, dim=1)}
+
+    def head_outputs(self, enc: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Pool the per-point predictions: trans (B, 3) world, rot (B, 3, 72), open (B, 2), collide (B, 2)
+        as log-probabilities of the weighted mixtures."""
+        w_t, w_r = enc["weights"][..., 0], enc["weights"][..., 1]
+        trans = (w_t.unsqueeze(-1) * enc["point_trans"]).sum(1) * self.scale + self.centre
+        rot, opn, col = _split_rgc(enc["rgc"])
+
+        def pool(logits: torch.Tensor) -> torch.Tensor:  # (B, N, ..., C) -> (B, ..., C) log of the mixture
+            lw = torch.log(w_r.clamp_min(1e-30)).view(*w_r.shape, *([1] * (logits.dim() - 2)))
+            return torch.logsumexp(F.log_softmax(logits, -1) + lw, dim=1)
+
+        return {"trans": trans, "rot": pool(rot), "open": pool(opn), "collide": pool(col)}
+
+    def forward(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Pooled losses (as the v1 head) plus the dense per-point losses."""
+        enc = self.encode(batch)
+        out = self.head_outputs(enc)
+        loss, logs = self.compute_loss(out, batch)
+        lc, m = self.cfg.model.sgrv2, self.cfg.model
+        if lc.dense_loss > 0:
+            pos = batch[keys.B_ACT_POS].to(out["trans"])
+            p_world = enc["p"] * self.scale + self.centre
+            d = (p_world - pos.unsqueeze(1)).norm(dim=-1)  # (B, N)
+            a_t = torch.softmax(-d / lc.temperature_trans, dim=1)
+            a_r = torch.softmax(-d / lc.temperature_rot, dim=1)
+            t_world = enc["point_trans"] * self.scale + self.centre
+            l_trans = (a_t * (t_world - pos.unsqueeze(1)).abs().mean(-1)).sum(1).mean()
+            rot, opn, col = _split_rgc(enc["rgc"])
+            n = rot.shape[1]
+            bins = batch[keys.B_ACT_ROT_BINS].long().to(rot.device)  # (B, 3)
+            ce_rot = -torch.gather(F.log_softmax(rot, -1), 3, bins[:, None, :, None].expand(-1, n, -1, 1)).squeeze(-1).sum(-1)
+
+            def ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:  # (B, N, C), (B,) -> (B, N)
+                t = target.long().to(logits.device)[:, None, None].expand(-1, n, 1)
+                return -torch.gather(F.log_softmax(logits, -1), 2, t).squeeze(-1)
+
+            l_rot = (a_r * ce_rot).sum(1).mean()
+            l_open = (a_r * ce(opn, batch[keys.B_ACT_OPEN])).sum(1).mean()
+            l_col = (a_r * ce(col, batch[keys.B_ACT_COLLIDE])).sum(1).mean()
+            dense = m.loss_trans * l_trans + m.loss_rot * l_rot + m.loss_open * l_open + m.loss_collide * l_col
+            loss = loss + lc.dense_loss * dense
+            logs["loss"] = float(loss.detach())
+            logs["loss_dense"] = float(dense.detach())
+            logs["loss_point_trans"] = float(l_trans.detach())
+        return loss, logs
+
+
+def build(cfg: RunConfig) -> SGRv2Policy:
+    return SGRv2Policy(cfg)

@@ -1,0 +1,154 @@
+"""SGRv2: the locality head's shapes and losses, point weights, save/load, and overfitting real samples."""
+import json
+
+import numpy as np
+import pytest
+import torch
+from sgr_testutils import small_cfg
+
+from sgr import data, keys
+from sgr.locality import NUM_WEIGHTS, RGC_DIM, SGRv2Policy
+from sgr.methods import build_policy, get_method
+
+
+def _cfg(language=True, **kw):
+    cfg = small_cfg()
+    cfg.model.method = "sgrv2"
+    cfg.model.language = language
+    for k, v in kw.items():
+        setattr(cfg.model.sgrv2, k, v)
+    from sgr.config import RunConfig
+
+    return RunConfig.from_dict(cfg.to_dict())
+
+
+def _batch(cfg, b=3, seed=0):
+    return data.synthetic_batch(cfg, get_method("sgrv2"), b, seed=seed, image_hw=(64, 64))
+
+
+@pytest.mark.parametrize("language", [False, True])
+def test_per_point_outputs_and_weights_sum_to_one(language):
+    cfg = _cfg(language)
+    pol = build_policy(cfg)
+    assert isinstance(pol, SGRv2Policy)
+    batch = _batch(cfg)
+    enc = pol.encode(batch)
+    n = cfg.data.num_points
+    assert enc["point_trans"].shape == (3, n, 3)
+    assert enc["rgc"].shape == (3, n, RGC_DIM)
+    assert enc["weights"].shape == (3, n, NUM_WEIGHTS)
+    assert torch.allclose(enc["weights"].sum(1), torch.ones(3, NUM_WEIGHTS), atol=1e-5)
+    assert (enc["point_trans"] >= pol.box_lo - 1e-6).all() and (enc["point_trans"] <= pol.box_hi + 1e-6).all()
+    out = pol.head_outputs(enc)
+    assert out["trans"].shape == (3, 3) and out["rot"].shape == (3, 3, keys.ROT_BINS)
+    assert out["open"].shape == (3, 2) and out["collide"].shape == (3, 2)
+    # pooled outputs are log-probabilities of mixtures: they sum to one
+    for k in ("rot", "open", "collide"):
+        assert torch.allclose(out[k].exp().sum(-1), torch.ones(out[k].shape[:-1]), atol=1e-4), k
+    # the pooled translation is the weighted mean of the per-point ones, so it lies in their hull
+    t = enc["point_trans"] * pol.scale + pol.centre
+    assert ((out["trans"] >= t.min(1).values - 1e-5) & (out["trans"] <= t.max(1).values + 1e-5)).all()
+
+
+def test_instruction_changes_the_point_weights():
+    cfg = _cfg(True)
+    pol = build_policy(cfg).eval()
+    b1 = _batch(cfg, b=2)
+    b2 = dict(b1)
+    b2[keys.B_TEXT_EMB] = torch.nn.functional.normalize(torch.randn_like(b1[keys.B_TEXT_EMB]), dim=-1)
+    with torch.no_grad():
+        for p in pol.locality.query.parameters():
+            p.normal_(0, 0.5)
+        w1, w2 = pol.encode(b1)["weights"], pol.encode(b2)["weights"]
+    assert not torch.allclose(w1, w2)
+
+
+def test_dense_losses_weight_points_near_the_target():
+    cfg = _cfg(False)
+    pol = build_policy(cfg)
+    batch = _batch(cfg, b=2)
+    loss, logs = pol(batch)
+    assert torch.isfinite(loss) and logs["loss_dense"] > 0 and logs["loss_point_trans"] > 0
+    loss.backward()
+    assert all(p.grad is not None for n, p in pol.named_parameters() if n.startswith(("locality.", "decoder.")))
+    # without dense supervision the loss is the pooled one alone
+    cfg0 = _cfg(False, dense_loss=0.0)
+    pol0 = build_policy(cfg0)
+    pol0.load_state_dict(pol.state_dict())
+    pol.train(), pol0.train()
+    torch.manual_seed(0)
+    l_full, lg = pol(batch)
+    torch.manual_seed(0)
+    l_pooled, lg0 = pol0(batch)
+    assert "loss_dense" not in lg0
+    assert torch.allclose(l_full - l_pooled, torch.tensor(lg["loss_dense"]), rtol=1e-3, atol=1e-3)
+    # the per-point translation loss is the softmax(-d/T)-weighted L1: a hand computation agrees
+    with torch.no_grad():
+        enc = pol.encode(batch)
+        pos = batch[keys.B_ACT_POS]
+        pw = enc["p"] * pol.scale + pol.centre
+        a = torch.softmax(-(pw - pos[:, None]).norm(dim=-1) / cfg.model.sgrv2.temperature_trans, dim=1)
+        tw = enc["point_trans"] * pol.scale + pol.centre
+        want = (a * (tw - pos[:, None]).abs().mean(-1)).sum(1).mean()
+        _, lg2 = pol(batch)
+    assert abs(lg2["loss_point_trans"] - float(want)) < 1e-4
+
+
+def test_save_load_round_trip_is_exact(tmp_path):
+    cfg = _cfg(True)
+    pol = build_policy(cfg)
+    batch = _batch(cfg)
+    pol(batch)[0].backward()  # move BN statistics
+    torch.save(pol.checkpoint_state(), tmp_path / "w.pt")
+    pol2 = build_policy(cfg)
+    pol2.load_checkpoint_state(torch.load(tmp_path / "w.pt", weights_only=True))
+    pol.eval(), pol2.eval()
+    with torch.no_grad():
+        a, b = pol.head_outputs(pol.encode(batch)), pol2.head_outputs(pol2.encode(batch))
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_paper_size_builds_pointnext_xl_blocks():
+    from sgr.config import RunConfig, preset
+    from sgr.geometric import InvResMLP
+
+    cfg = preset("paper")
+    cfg.model.method = "sgrv2"
+    cfg.model.encoder.name = "random"
+    cfg = RunConfig.from_dict(cfg.to_dict())
+    pn = cfg.model.point_net()
+    assert pn.blocks == (1, 4, 7, 4, 4) and pn.strides == (1, 4, 4, 4, 4) and pn.width == 64
+    assert cfg.model.sgrv2.head_dim == 256
+    pol = build_policy(cfg)
+    n_blocks = sum(isinstance(m, InvResMLP) for m in pol.modules())
+    assert n_blocks == 3 + 6 + 3 + 3
+    # a forward at a reduced point count runs through every block
+    cfg.data.num_points = 512
+    batch = data.synthetic_batch(cfg, get_method("sgrv2"), 1, image_hw=(64, 64))
+    pol.eval()
+    with torch.no_grad():
+        out = pol.head_outputs(pol.encode(batch))
+    assert torch.isfinite(out["trans"]).all()
+
+
+def test_overfits_eight_real_samples_under_one_centimetre(real_reach_ds, tmp_path):
+    """sgrv2 fits 8 rendered ReachShape decisions to under 1 cm within 400 steps."""
+    from sgr.config import RunConfig
+    from sgr.train import train
+
+    cfg = _cfg(True)
+    cfg.data.datasets = (str(real_reach_ds),)
+    cfg.data.num_points = 512
+    cfg.model.bounds = tuple(json.loads((real_reach_ds / keys.META_FILE).read_text())["workspace_bounds"])
+    cfg.augment.se3 = False
+    cfg.augment.color_drop = 0.0
+    cfg.augment.resample = False
+    t = cfg.train
+    t.iters, t.batch_size, t.lr, t.warmup, t.log_every, t.save_every = 400, 8, 1e-3, 20, 1, 400
+    cfg = RunConfig.from_dict(cfg.to_dict())
+    run = tmp_path / "run"
+    train(cfg, run, progress=False)
+    recs = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
+    best = min(r["trans_err_m"] for r in recs[-50:])
+    assert best < 0.01, (recs[0]["trans_err_m"], best)

@@ -1,7 +1,6 @@
 """SGRv2: the locality head's shapes and losses, point weights, save/load, and overfitting real samples."""
 import json
 
-import numpy as np
 import pytest
 import torch
 from sgr_testutils import small_cfg

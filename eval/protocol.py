@@ -1,6 +1,6 @@
 """The paper's evaluation protocol, end to end, resumable, with a leaderboard.
 
-    python -m eval.protocol --task ReachShape [--methods sgr pointnext-lfs] [--preset cpu]
+    python -m eval.protocol --task ReachShape [--methods sgrv2 pointnext-lfs] [--preset cpu]
         [--seeds 0 1 2] [--out runs/ReachShape] [--workers 2] [--executor local|ray]
         [--ray-address auto] [--videos 2] [--device auto]
         [--demos N] [--iters N] [--save-every N] [--last-k K] [--select-episodes E1] [--top-k K]
@@ -401,7 +401,7 @@ def main(argv=None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m eval.protocol", description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True)
-    parser.add_argument("--methods", nargs="+", default=["sgr", "pointnext-lfs"])
+    parser.add_argument("--methods", nargs="+", default=["sgrv2", "pointnext-lfs"])
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
     for name in PRESET_OVERRIDES:

@@ -505,7 +505,6 @@ class SGRDataset(Dataset):
             self.meta.append(m)
             self.sizes.append(len(m[keys.ACTION_POS]))
         self.offsets = np.cumsum([0] + self.sizes)
-        self.centre, self.scale = geometry.bounds_centre_scale(cfg.model.bounds)
         self._files: dict[tuple[int, str], h5py.File] = {}
         self._pid = -1
         self.image_hw = (0, 0)

@@ -11,6 +11,16 @@ naive reference script (``naive_pointnet_step.py``) in a subprocess at the same
 sizes and thread count and prints the ratio. The last two lines are always
 ``step_s=<median seconds>`` and ``peak_mem_mb=<peak>`` (CUDA: peak allocated;
 CPU: peak resident set of this process).
+
+    python -m sgr.bench --count --method peract --batch 8 --voxels 100 [--check] [--target cuda]
+    python -m sgr.bench --table
+
+``--count`` does not run the step: it counts it on the meta device (:mod:`sgr.cost`) in
+seconds at any size and prints ``gflop_step=``, ``params_mb=``, ``grad_mb=``,
+``activation_mb=``, ``optimizer_mb=`` and ``total_mb=``. ``--check`` also runs it for
+real in a fresh process and prints ``measured_mb=``, the ratio, ``step_s=`` and
+``achieved_gflops=``. ``--table`` does both for every method at two small sizes, then
+counts the paper's sizes at batch 8 and 32 (the README's table).
 """
 from __future__ import annotations
 
@@ -22,11 +32,14 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from dataclasses import asdict
 from typing import Sequence
 
 import torch
 
+from sgr import cost
 from sgr.config import RunConfig, preset
 from sgr.data import synthetic_batch
 from sgr.encoders import encoder_names
@@ -93,6 +106,87 @@ def bench(cfg: RunConfig, batch_size: int, iters: int, warmup: int, device: torc
             "params": sum(p.numel() for p in policy.trainable_parameters())}
 
 
+def count_main(cfg: RunConfig, a: argparse.Namespace, device: torch.device) -> int:
+    """``--count [--check]``: the counted figures, one ``key=value`` per line."""
+    with tempfile.TemporaryDirectory(prefix="sgr-count-") as tmp:
+        if get_method(cfg.model.method).weights and not cfg.model.pretrained_weights:
+            if cfg.model.method != "r3m":
+                check_weights(cfg)  # raises: nothing to build the method from
+            cfg.model.pretrained_weights = cost.r3m_layout_weights(tmp)
+            print("note: r3m counted with random weights in R3M's layout (weights do not change the counts)")
+        target = a.target or device.type
+        t = time.perf_counter()
+        c = cost.count_step(cfg, a.batch, target=target)
+        count_s = time.perf_counter() - t
+        sizes = f"voxels={a.voxels}" if cfg.model.method == "peract" else f"points={a.points}"
+        print(f"method={cfg.model.method} preset={a.preset} batch={a.batch} {sizes} encoder={cfg.model.encoder.name} "
+              f"target={target}")
+        for key, value in asdict(c).items():
+            print(f"{key}={value:.3f}" if key.startswith("gflop") else f"{key}={value:.1f}")
+        print(f"count_s={count_s:.2f}")
+        if a.check:
+            print(machine_line(device))
+            real = cost.measure_in_subprocess(cfg, a.batch, str(device), iters=a.iters)
+            print(f"measured_mb={real['peak_mb']:.1f}")
+            print(f"counted_over_measured={c.total_mb / real['peak_mb']:.3f}")
+            print(f"step_s={real['step_s']:.3f}")
+            print(f"achieved_gflops={c.gflop_step / real['step_s']:.2f}")
+    return 0
+
+
+#: A100 (SXM) published dense fp32 rate, non-tensor-core: the GPU projection's divisor.
+A100_FP32_GFLOPS = 19_500.0
+#: ``--table``'s reality-check sizes (batch, points, voxels) and paper sizes (points, voxels).
+CHECK_SIZES = ((2, 1024, 20), (4, 2048, 40))
+PAPER_POINTS, PAPER_VOXELS = 4096, 100
+
+
+def _sized(base: RunConfig, method: str, points: int, voxels: int, weights: str | None) -> RunConfig:
+    cfg = RunConfig.from_dict(base.to_dict())
+    cfg.model.method = method
+    cfg.data.num_points = points
+    cfg.model.peract.voxel_size = voxels
+    cfg.model.pretrained_weights = weights if get_method(method).weights else None
+    return RunConfig.from_dict(cfg.to_dict())
+
+
+def table_main(base: RunConfig, a: argparse.Namespace, device: torch.device) -> int:
+    """``--table``: every buildable method checked at two small sizes, then counted at the paper's sizes
+    (batch 8 and 32), with projected step times; markdown on stdout, progress on stderr."""
+    methods = [m for m in method_names() if not (get_method(m).weights and m != "r3m")]
+    skipped = sorted(set(method_names()) - set(methods))
+    print(machine_line(device))
+    rates: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="sgr-count-") as tmp:
+        weights = cost.r3m_layout_weights(tmp)
+        print("\n| method | batch | size | counted MB | measured MB | counted / measured | step_s | GFLOP/s |")
+        print("|---|---|---|---|---|---|---|---|")
+        for m in methods:
+            for b, n, v in CHECK_SIZES:
+                b = min(b, 2) if m == "peract" else b
+                cfg = _sized(base, m, n, v, weights)
+                c = cost.count_step(cfg, b, target=device.type)
+                real = cost.measure_in_subprocess(cfg, b, str(device), iters=a.iters)
+                rates[m] = c.gflop_step / real["step_s"]
+                size = f"{v}^3 voxels" if m == "peract" else f"{n} points"
+                print(f"| `{m}` | {b} | {size} | {c.total_mb:.0f} | {real['peak_mb']:.0f} | "
+                      f"{c.total_mb / real['peak_mb']:.2f} | {real['step_s']:.2f} | {rates[m]:.1f} |", flush=True)
+        print("\n| method | batch | GFLOP / step | GB | FLOP / SGR's | memory / SGR's | "
+              "projected s / step, this CPU | projected s / step, A100 fp32 peak |")
+        print("|---|---|---|---|---|---|---|---|")
+        for b in (8, 32):
+            counts = {m: cost.count_step(_sized(base, m, PAPER_POINTS, PAPER_VOXELS, weights), b, target="cuda")
+                      for m in methods}
+            ref = counts["sgr"]
+            for m, c in counts.items():
+                print(f"| `{m}` | {b} | {c.gflop_step:,.0f} | {c.total_mb / 1024:.1f} | "
+                      f"{c.gflop_step / ref.gflop_step:.1f}x | {c.total_mb / ref.total_mb:.1f}x | "
+                      f"{c.gflop_step / rates[m]:,.0f} | {c.gflop_step / A100_FP32_GFLOPS:.3f} |", flush=True)
+    if skipped:
+        print(f"\nnot counted: {', '.join(skipped)} (cannot be built without its weights)")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sgr.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--method", default="sgr", help=f"one of {', '.join(method_names())}")
@@ -109,7 +203,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--naive", metavar="PATH", help="also time the naive reference script at the same sizes")
     ap.add_argument("--preset", default="paper", choices=("smoke", "cpu", "paper"),
                     help="model sizes (sgrv2: PointNeXt-XL at paper, PointNeXt-S at cpu; peract's grid is --voxels)")
+    ap.add_argument("--count", action="store_true",
+                    help="count the step's FLOPs and memory on the meta device instead of running it (seconds at "
+                         "any size)")
+    ap.add_argument("--check", action="store_true",
+                    help="with --count: also run the step for real in a fresh process and print the measured peak, "
+                         "the ratio and the achieved GFLOP/s")
+    ap.add_argument("--table", action="store_true",
+                    help="every method: the --check at two small sizes, then counted at the paper's sizes, batch 8 "
+                         "and 32, with projected step times (markdown; minutes)")
+    ap.add_argument("--target", choices=("cpu", "cuda"),
+                    help="with --count: make device-dependent choices as on this device (default: --device's)")
     a = ap.parse_args(argv)
+    for name in ("batch", "points", "iters", "voxels"):
+        if getattr(a, name) < 1:
+            print(f"error: --{name} must be at least 1, got {getattr(a, name)}", file=sys.stderr)
+            return 2
+    if a.check and not a.count:
+        print("error: --check compares a count with a real step; pass --count with it", file=sys.stderr)
+        return 2
     if a.threads:
         torch.set_num_threads(a.threads)
     dev_name = "cuda" if (a.device == "auto" and torch.cuda.is_available()) else ("cpu" if a.device == "auto" else a.device)
@@ -124,6 +236,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg.model.pretrained_weights = a.weights
         cfg.train.batch_size = a.batch
         cfg = RunConfig.from_dict(cfg.to_dict())
+        if a.table:
+            return table_main(cfg, a, device)
+        if a.count:
+            return count_main(cfg, a, device)
         check_weights(cfg)
     except (ValueError, WeightsUnavailable) as e:
         print(f"error: {e}", file=sys.stderr)

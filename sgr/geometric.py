@@ -64,6 +64,12 @@ def build_plan(p: torch.Tensor, cfg: PointNetConfig) -> dict[str, torch.Tensor]:
     return plan
 
 
+def chunk_elems(device: torch.device) -> int:
+    """Elements of one chunk of :func:`grouped_mlp_max`'s (rows x k x C) products on ``device``:
+    cache-sized on CPU, larger on GPUs (:mod:`sgr.cost` counts a step as it would run on either)."""
+    return CPU_CHUNK_ELEMS if device.type == "cpu" else GPU_CHUNK_ELEMS
+
+
 def _bn_act(x: torch.Tensor, bn: nn.BatchNorm1d, act: bool) -> torch.Tensor:
     shape = x.shape
     y = bn(x.reshape(-1, shape[-1])).view(shape)
@@ -331,8 +337,7 @@ class SetAbstraction(nn.Module):
         centre = F.linear(q, w_dp)  # (B, M, mid)
         if len(self.bns) == 2 and self.fused:
             x = grouped_mlp_max(support, centre, nbr, self.rest[0].weight, self.bns[0], self.bns[1], order,
-                                rows_per_chunk=max(1, (CPU_CHUNK_ELEMS if p.device.type == "cpu"
-                                                       else GPU_CHUNK_ELEMS) // self.rest[0].out_features))
+                                rows_per_chunk=max(1, chunk_elems(p.device) // self.rest[0].out_features))
         else:
             x = pointops.gather_points(support, nbr) - centre.unsqueeze(2)  # (B, M, k, mid)
             n_layers = len(self.bns)

@@ -56,10 +56,15 @@ class ProtocolPreset:
     every_n: int = 10
     """dataset sampling (``demos.build_dataset --every-n``): 10 = the paper's demo augmentation
     (mid-motion states too); 0 = only the decision states, the arm at rest as evaluation decides"""
+    yaw_deg: float | None = None
+    """yaw augmentation, +- degrees (``sgr.train --yaw``); None = the trainer's choice (off for
+    generalization tasks, 45 otherwise)"""
 
     def __post_init__(self):
         if self.every_n < 0:
             raise ValueError(f"every_n={self.every_n}: must be >= 0")
+        if self.yaw_deg is not None and not 0 <= self.yaw_deg <= 180:
+            raise ValueError(f"yaw_deg={self.yaw_deg}: must be in [0, 180]")
         for name in ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
@@ -145,6 +150,8 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
         argv = ["--dataset", str(ds), "--method", method, "--preset", preset.train_preset, "--iters", str(preset.iters),
                 "--save-every", str(preset.save_every), "--out", str(out), "--device", device, "--seed", str(seed),
                 "--cameras", *cameras]
+        if preset.yaw_deg is not None:
+            argv += ["--yaw", str(preset.yaw_deg)]
         code = trainer.main(argv)
         if code:
             raise RuntimeError(f"training {method} seed {seed} failed (exit {code}); see {out}")
@@ -406,6 +413,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
     for name in PRESET_OVERRIDES:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
+    parser.add_argument("--yaw", type=float, default=None,
+                        help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)")
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--executor", default="local", choices=["local", "ray"])
@@ -429,6 +438,8 @@ def main(argv=None) -> int:
         if args.seeds:
             preset = replace(preset, seeds=tuple(args.seeds))
         changes = {k: getattr(args, k) for k in PRESET_OVERRIDES if getattr(args, k) is not None}
+        if args.yaw is not None:
+            changes["yaw_deg"] = args.yaw
         if changes:
             preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:

@@ -130,3 +130,21 @@ def test_preset_overrides_are_validated(capsys):
     assert main(["--task", "ReachShape", "--iters", "3", "--save-every", "2", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "fewer than last_k=2 checkpoints" in err[0]
+
+
+def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys):
+    from dataclasses import replace
+
+    from eval.protocol import ensure_trained, main
+    from sgr import train as trainer
+
+    seen = []
+    monkeypatch.setattr(trainer, "main", lambda argv: seen.append(list(argv)) or 0)
+    monkeypatch.setattr(trainer, "checkpoint_paths", lambda out: [])
+    for yaw, expect in ((None, None), (30.0, "30.0")):
+        ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
+        argv = seen.pop()
+        assert (argv[argv.index("--yaw") + 1] if "--yaw" in argv else None) == expect
+    assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "yaw_deg=200.0" in err[0] and not (tmp_path / "x").exists()

@@ -84,7 +84,7 @@ PRESETS = {
     # make demo (SGRv2 and one baseline) within half an hour on 2 CPU cores; figures in the README.
     # Demos are cheap and rendered decision states are what evaluation sees, so: many demos, one
     # sample per decision (every_n=0), rather than the paper's mid-motion augmentation.
-    "cpu": ProtocolPreset(demos=240, train_preset="cpu", iters=1000, save_every=250, last_k=2,
+    "cpu": ProtocolPreset(demos=480, train_preset="cpu", iters=1000, save_every=250, last_k=2,
                           select_episodes=8, top_k=1, final_episodes=24, seeds=(0,), every_n=0),
     # end to end in a few minutes, for tests
     "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,

@@ -35,10 +35,10 @@ def measure(run: Path, method: str, seed: int, episodes: int, workers: int, devi
             threads: int | None = None) -> dict:
     """Evaluate ``episodes`` episodes of ``method``'s last checkpoint with ``workers`` workers."""
     from eval import protocol
-    from sgr import train as trainer
+    from sgr.checkpoint import checkpoint_paths
 
     meta = json.loads((run / "protocol.json").read_text())
-    ckpts = trainer.checkpoint_paths(protocol.train_dir(run, method, seed))
+    ckpts = checkpoint_paths(protocol.train_dir(run, method, seed))
     if not ckpts:
         raise ValueError(f"{protocol.train_dir(run, method, seed)}: no checkpoints; run eval.protocol first")
     step = ckpts[-1][0]

@@ -143,9 +143,10 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
                    cameras) -> list[tuple[int, Path]]:
     """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step."""
     from sgr import train as trainer
+    from sgr.checkpoint import checkpoint_paths
 
     out = train_dir(run, method, seed)
-    ckpts = trainer.checkpoint_paths(out)
+    ckpts = checkpoint_paths(out)
     if not ckpts or ckpts[-1][0] < preset.iters:
         argv = ["--dataset", str(ds), "--method", method, "--preset", preset.train_preset, "--iters", str(preset.iters),
                 "--save-every", str(preset.save_every), "--out", str(out), "--device", device, "--seed", str(seed),
@@ -155,7 +156,7 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
         code = trainer.main(argv)
         if code:
             raise RuntimeError(f"training {method} seed {seed} failed (exit {code}); see {out}")
-        ckpts = trainer.checkpoint_paths(out)
+        ckpts = checkpoint_paths(out)
     return ckpts
 
 
@@ -167,7 +168,7 @@ def _evaluate_unit(args) -> dict:
     """Run one episode (in a worker process; evaluators and policies are cached per process)."""
     unit, env_id, run, cameras, device = args
     from eval.rollout import Evaluator
-    from sgr.train import load_policy
+    from sgr.checkpoint import load_policy
 
     ev_key = ("ev", env_id, unit.split)
     if ev_key not in _CACHE:
@@ -184,9 +185,9 @@ def _evaluate_unit(args) -> dict:
     if pol_key not in _CACHE:
         for k in [k for k in _CACHE if k[0] == "pol"]:
             del _CACHE[k]  # keep one policy in memory
-        from sgr import train as trainer
+        from sgr.checkpoint import checkpoint_paths
 
-        path = dict(trainer.checkpoint_paths(train_dir(Path(run), unit.method, unit.seed)))[unit.checkpoint]
+        path = dict(checkpoint_paths(train_dir(Path(run), unit.method, unit.seed)))[unit.checkpoint]
         _CACHE[pol_key] = load_policy(path, device=device)
     res = _CACHE[ev_key].run(_CACHE[pol_key], unit.episode_seed)
     return {**asdict(unit), **res.to_dict()}
@@ -380,13 +381,12 @@ class Protocol:
 
     def record_videos(self, chosen: dict) -> None:
         from eval.rollout import Evaluator
-        from sgr import train as trainer
-        from sgr.train import load_policy
+        from sgr.checkpoint import checkpoint_paths, load_policy
 
         for m in self.methods:
             s = self.preset.seeds[0]
             step = chosen[(m, s)][0]
-            path = dict(trainer.checkpoint_paths(train_dir(self.run, m, s)))[step]
+            path = dict(checkpoint_paths(train_dir(self.run, m, s)))[step]
             policy = load_policy(path, device=self.device)
             for split in self.splits:
                 ev = Evaluator(self.env_id, split=split, cameras=self.cameras,

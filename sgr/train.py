@@ -18,7 +18,6 @@ import json
 import math
 import os
 import random
-import re
 import sys
 import time
 from pathlib import Path
@@ -28,6 +27,14 @@ import numpy as np
 import torch
 
 from sgr import keys
+from sgr.checkpoint import (
+    CKPT_DIR,
+    CheckpointError,
+    checkpoint_paths,
+    newest_readable,
+    save_checkpoint,
+    set_rng_state,
+)
 from sgr.config import PRESETS, RunConfig, preset
 from sgr.data import (
     DatasetError,
@@ -40,11 +47,6 @@ from sgr.data import (
 )
 from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
 from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method, method_names
-from sgr.policy import KeyframePolicy
-
-CKPT_DIR = "checkpoints"
-CKPT_RE = re.compile(r"^step_(\d{8})\.pt$")
-CKPT_FORMAT = 1
 
 
 class UserError(RuntimeError):
@@ -186,44 +188,6 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
 
 
 # =========================================================================== checkpoints
-def checkpoint_paths(run: Path) -> list[tuple[int, Path]]:
-    d = run / CKPT_DIR
-    if not d.is_dir():
-        return []
-    found = [(int(mt.group(1)), p) for p in d.iterdir() if (mt := CKPT_RE.match(p.name))]
-    return sorted(found)
-
-
-def save_checkpoint(run: Path, step: int, cfg: RunConfig, policy: KeyframePolicy, opt: torch.optim.Optimizer,
-                    sched: Any) -> Path:
-    d = run / CKPT_DIR
-    d.mkdir(parents=True, exist_ok=True)
-    state = {
-        "format": CKPT_FORMAT,
-        "step": step,
-        "config": cfg.to_dict(),
-        "model": policy.checkpoint_state(),
-        "optimizer": opt.state_dict(),
-        "scheduler": sched.state_dict(),
-        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []},
-    }
-    final = d / f"step_{step:08d}.pt"
-    tmp = d / f".step_{step:08d}.pt.tmp-{os.getpid()}"
-    torch.save(state, tmp)
-    os.replace(tmp, final)
-    return final
-
-
-def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> KeyframePolicy:
-    """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``."""
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    cfg = RunConfig.from_dict(state["config"])
-    policy = build_policy(cfg)
-    policy.load_checkpoint_state(state["model"])
-    return policy.to(device).eval()
-
-
 def lr_lambda(warmup: int, total: int):
     """Linear warm-up to 1 over ``warmup`` steps, then cosine decay to 0 at ``total``."""
     def f(step: int) -> float:
@@ -308,12 +272,7 @@ def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = No
         opt.load_state_dict(resume_state["optimizer"])
         sched.load_state_dict(resume_state["scheduler"])
         start = int(resume_state["step"])
-        rng = resume_state["rng"]
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
-        random.setstate(rng["python"])
-        if rng.get("cuda") and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(rng["cuda"])
+        set_rng_state(resume_state["rng"])
     model: torch.nn.Module = policy
     if dd.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
@@ -407,16 +366,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as e:
             raise UserError(str(e)) from e
         run = Path(a.out)
-        found = checkpoint_paths(run)
-        resume_state = None
-        cfg = fresh
-        if found:
-            step, path = found[-1]
-            resume_state = torch.load(path, map_location="cpu", weights_only=False)
-            cfg = _resume_config(resume_state["config"], a, fresh)
+        newest = newest_readable(run) if checkpoint_paths(run) else None
+        if checkpoint_paths(run) and newest is None:
+            raise UserError(f"no readable checkpoint in {run / CKPT_DIR}; pass a new --out (or delete the directory)")
+        resume_state = newest[2] if newest else None
+        cfg = _resume_config(resume_state["config"], a, fresh) if resume_state else fresh
         dd = init_distributed("cuda" if resolve_device(cfg.train.device, Dist()).type == "cuda" else "cpu")
-        if found and dd.main:
-            print(f"resuming from {found[-1][1]} (step {found[-1][0]})", file=sys.stderr)
+        if newest and dd.main:
+            print(f"resuming from {newest[1]} (step {newest[0]})", file=sys.stderr)
         if resume_state is not None and int(resume_state["step"]) >= cfg.train.iters:
             if dd.main:
                 print(f"done: step {resume_state['step']} already reached --iters {cfg.train.iters}")
@@ -425,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if dd.main:
             print(f"done: step {out['step']} loss {out['loss']:.4f} checkpoint {out['checkpoint']}")
         return 0
-    except (UserError, DatasetError, EncoderUnavailable, WeightsUnavailable) as e:
+    except (UserError, DatasetError, EncoderUnavailable, WeightsUnavailable, CheckpointError) as e:
         if dd.main:
             print(f"error: {e}", file=sys.stderr)
         return 2

@@ -63,8 +63,13 @@ def load_r3m_trunk(path: str) -> FrozenTrunk:
     try:
         import torchvision
 
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - reported as one line
+        from sgr.checkpoint import refuses_a_global
+
+        if refuses_a_global(str(e)):
+            raise WeightsUnavailable(f"r3m: {path} holds objects other than tensors and plain data; refusing to "
+                                     "unpickle it (it could run code); save its 'r3m' state dict alone") from e
         raise WeightsUnavailable(f"r3m: cannot read {path}: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
                                  ) from e
     sd = state.get("r3m", state) if isinstance(state, dict) else None

@@ -53,7 +53,7 @@ def _roundtrip(cfg, tmp_path):
         loss.backward()
         opt.step()
     torch.save({"config": cfg.to_dict(), "model": pol.checkpoint_state()}, tmp_path / "c.pt")
-    state = torch.load(tmp_path / "c.pt", weights_only=False)
+    state = torch.load(tmp_path / "c.pt", weights_only=True)
     pol2 = build_policy(RunConfig.from_dict(state["config"]))
     pol2.load_checkpoint_state(state["model"])
     pol.eval()
@@ -66,7 +66,8 @@ def _roundtrip(cfg, tmp_path):
 
 @pytest.mark.parametrize("method", TRAINABLE)
 def test_method_trains_saves_reloads_and_predicts(method, synth_ds, tmp_path):
-    from sgr.train import load_policy, train
+    from sgr.checkpoint import load_policy
+    from sgr.train import train
 
     cfg = _tiny(method, synth_ds, language=method in ("peract", "densefusion"))
     _roundtrip(cfg, tmp_path)

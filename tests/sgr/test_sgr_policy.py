@@ -82,7 +82,7 @@ def test_save_load_reproduces_outputs_exactly(tmp_path):
         opt.step()
     pol.set_proprio_stats(torch.tensor([0.5, 0.02, 0.02, 0.0]), torch.tensor([0.5, 0.01, 0.01, 0.6]))
     torch.save({"config": cfg.to_dict(), "model": pol.checkpoint_state()}, tmp_path / "c.pt")
-    state = torch.load(tmp_path / "c.pt", weights_only=False)
+    state = torch.load(tmp_path / "c.pt", weights_only=True)
     from sgr.config import RunConfig
 
     pol2 = build_policy(RunConfig.from_dict(state["config"]))

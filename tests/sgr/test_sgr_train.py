@@ -72,7 +72,8 @@ def test_loss_falls_on_ten_samples(synth_ds, tmp_path):
 
 
 def test_run_outputs_and_exact_resume(synth_ds, tmp_path):
-    from sgr.train import checkpoint_paths, load_policy, train
+    from sgr.checkpoint import checkpoint_paths, load_policy, read_checkpoint
+    from sgr.train import train
 
     straight = tmp_path / "straight"
     train(_tiny(synth_ds, 6, save_every=3, log_every=1), straight, progress=False)
@@ -90,12 +91,12 @@ def test_run_outputs_and_exact_resume(synth_ds, tmp_path):
     for p in list((split / "checkpoints").iterdir()):
         if p.name.endswith("6.pt"):
             p.unlink()
-    state = torch.load(checkpoint_paths(split)[-1][1], weights_only=False)
+    state = read_checkpoint(checkpoint_paths(split)[-1][1])
     assert state["step"] == 3 and {"optimizer", "scheduler", "rng", "model", "config"} <= set(state)
     cfg = RunConfig.from_dict(state["config"])
     train(cfg, split, resume_state=state, progress=False)
-    a = torch.load(checkpoint_paths(straight)[-1][1], weights_only=False)["model"]
-    b = torch.load(checkpoint_paths(split)[-1][1], weights_only=False)["model"]
+    a = read_checkpoint(checkpoint_paths(straight)[-1][1])["model"]
+    b = read_checkpoint(checkpoint_paths(split)[-1][1])["model"]
     assert a.keys() == b.keys()
     for k in a:
         assert torch.equal(a[k], b[k]), k
@@ -157,5 +158,5 @@ def test_ddp_two_gloo_processes(synth_ds, tmp_path):
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
     recs = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in recs] == [1, 2, 3]  # one writer (rank 0)
-    state = torch.load(run / "checkpoints" / "step_00000003.pt", weights_only=False)
+    state = torch.load(run / "checkpoints" / "step_00000003.pt", weights_only=True)
     assert not any(k.startswith("module.") for k in state["model"])

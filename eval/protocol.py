@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import sys
 import time
@@ -275,6 +276,10 @@ def _rate(records: list[dict]) -> float:
     return 100.0 * sum(r["success"] for r in records) / len(records) if records else float("nan")
 
 
+class ProtocolMismatch(ValueError):
+    """``--out`` holds a run of another task or preset; the message is one line."""
+
+
 class Protocol:
     def __init__(self, env_id: str, methods: list[str], preset: ProtocolPreset, run: Path, runner: Runner,
                  device: str = "auto", cameras=None, progress: bool = True, videos: int = 0, oracle: bool = True):
@@ -302,6 +307,7 @@ class Protocol:
         wins = n = 0
         with open(self.episodes_path, "a") as f:
             for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device):
+                rec = {"task": self.env_id, **rec}
                 f.write(json.dumps(rec) + "\n")
                 f.flush()
                 os.fsync(f.fileno())
@@ -312,11 +318,46 @@ class Protocol:
                 bar.set_postfix(success=f"{100 * wins / n:.0f}%")
         bar.close()
 
+    def identity(self) -> dict:
+        """What makes this run's records comparable: task, preset (but its seeds), cameras, splits.
+        Methods and seeds may be added to a run; anything else needs a new ``--out``."""
+        preset = {k: v for k, v in asdict(self.preset).items() if k != "seeds"}
+        return json.loads(json.dumps(dict(env_id=self.env_id, preset=preset, cameras=self.cameras,
+                                          splits=self.splits)))
+
+    def check_identity(self) -> list[str]:
+        """``'key: run value -> this value'`` for each difference from the run already in ``self.run``."""
+        path = self.run / "protocol.json"
+        if not path.exists():
+            return []
+        try:
+            old = json.loads(path.read_text())
+        except ValueError as e:
+            raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
+        old_id = dict(env_id=old.get("env_id"), preset={k: v for k, v in (old.get("preset") or {}).items()
+                                                          if k != "seeds"},
+                      cameras=old.get("cameras"), splits=old.get("splits"))
+        new_id = self.identity()
+        diff = [f"env_id: {old_id['env_id']!r} -> {new_id['env_id']!r}"] if old_id["env_id"] != new_id["env_id"] else []
+        diff += [f"{k}: {old_id['preset'].get(k)!r} -> {v!r}" for k, v in new_id["preset"].items()
+                 if old_id["preset"].get(k) != v]
+        diff += [f"{k}: {old_id[k]!r} -> {new_id[k]!r}" for k in ("cameras", "splits") if old_id[k] != new_id[k]]
+        return diff
+
     def execute(self) -> dict:
         p = self.preset
+        diff = self.check_identity()
+        if diff:
+            raise ProtocolMismatch(f"--out {self.run} holds another protocol run ({'; '.join(diff[:3])}); pass a "
+                                   "new --out, or --overwrite to discard it")
+        methods, recorded = self.methods, p
+        if (self.run / "protocol.json").exists():  # methods and seeds added to a run: record them all
+            old = json.loads((self.run / "protocol.json").read_text())
+            methods = list(dict.fromkeys([*old.get("methods", []), *self.methods]))
+            recorded = replace(p, seeds=tuple(dict.fromkeys([*old["preset"].get("seeds", []), *p.seeds])))
         self.run.mkdir(parents=True, exist_ok=True)
         (self.run / "protocol.json").write_text(json.dumps(dict(
-            env_id=self.env_id, methods=self.methods, preset=asdict(p), cameras=self.cameras, splits=self.splits,
+            env_id=self.env_id, methods=methods, preset=asdict(recorded), cameras=self.cameras, splits=self.splits,
             demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
             select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
             final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes]), indent=2))
@@ -416,6 +457,9 @@ def main(argv=None) -> int:
     parser.add_argument("--yaw", type=float, default=None,
                         help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)")
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="discard what --out holds and start again (default: resume the same run, refuse "
+                             "another task or preset)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--executor", default="local", choices=["local", "ray"])
     parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local one)")
@@ -448,9 +492,18 @@ def main(argv=None) -> int:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
+    if run.exists() and not run.is_dir():
+        print(f"eval.protocol: --out {run} is a file; pass a directory", file=sys.stderr)
+        return 2
+    if args.overwrite and run.is_dir():
+        shutil.rmtree(run)
     proto = Protocol(env_id, args.methods, preset, run, Runner(args.executor, args.workers, args.ray_address),
                      device=args.device, cameras=args.cameras, videos=args.videos, oracle=args.oracle)
-    results = proto.execute()
+    try:
+        results = proto.execute()  # checks the run's identity before anything else
+    except ProtocolMismatch as e:
+        print(f"eval.protocol: {e}", file=sys.stderr)
+        return 2
     print((run / "leaderboard.md").read_text())
     print(f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "
           f"{run / 'checkpoints.png'}  ({results['seconds']} s)")

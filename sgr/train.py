@@ -18,6 +18,7 @@ import json
 import math
 import os
 import random
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -105,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--warmup", type=int, help="linear warm-up steps before the cosine decay "
                                                "(default: the preset's, at most a tenth of the iterations)")
     ap.add_argument("--out", required=True, help="run directory")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="discard what --out holds and start again (default: resume the same run, refuse another)")
     ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-size", type=int)
@@ -332,15 +335,37 @@ def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = No
     return {"step": step, "loss": last_loss, "checkpoint": str(last_ckpt) if last_ckpt else None}
 
 
-def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfig) -> RunConfig:
-    """The saved config with the overrides that may change on resume (length, bookkeeping, device)."""
+#: Settings that may differ between a run and its resumption: length, bookkeeping, where it runs.
+RESUMABLE_CHANGES = frozenset({"train.iters", "train.warmup", "train.save_every", "train.log_every", "train.device",
+                               "data.num_workers", "model.encoder_fingerprint"})
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
+    """``'key: run value -> this command's value'`` for every setting that makes ``fresh`` another run."""
+    a, b = _flat(saved.to_dict()), _flat(fresh.to_dict())
+    return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b))
+            if k not in RESUMABLE_CHANGES and a.get(k) != b.get(k)]
+
+
+def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfig, run: Path) -> RunConfig:
+    """The saved config with the overrides that may change on resume (length, bookkeeping, device);
+    :class:`UserError` when the command describes another run."""
     cfg = RunConfig.from_dict(saved)
-    fresh.model.encoder_fingerprint = cfg.model.encoder_fingerprint
-    changed = [s for s in ("model", "data", "augment")
-               if dataclasses.asdict(getattr(fresh, s)) != dataclasses.asdict(getattr(cfg, s))]
-    if changed:
-        print(f"note: resuming with the checkpoint's {', '.join(changed)} settings, not the command line's",
-              file=sys.stderr)
+    diff = identity_difference(cfg, fresh)
+    if diff:
+        more = f"; and {len(diff) - 3} more" if len(diff) > 3 else ""
+        raise UserError(f"--out {run} holds another run ({'; '.join(diff[:3])}{more}); pass a new --out, or "
+                        "--overwrite to discard it")
     if a.iters is not None:
         cfg.train.iters = a.iters
     if a.save_every is not None:
@@ -366,11 +391,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as e:
             raise UserError(str(e)) from e
         run = Path(a.out)
+        if run.exists() and not run.is_dir():
+            raise UserError(f"--out {run} is a file; pass a directory")
+        if a.overwrite and run.is_dir():
+            shutil.rmtree(run)
         newest = newest_readable(run) if checkpoint_paths(run) else None
         if checkpoint_paths(run) and newest is None:
             raise UserError(f"no readable checkpoint in {run / CKPT_DIR}; pass a new --out (or delete the directory)")
         resume_state = newest[2] if newest else None
-        cfg = _resume_config(resume_state["config"], a, fresh) if resume_state else fresh
+        cfg = _resume_config(resume_state["config"], a, fresh, run) if resume_state else fresh
         dd = init_distributed("cuda" if resolve_device(cfg.train.device, Dist()).type == "cuda" else "cpu")
         if newest and dd.main:
             print(f"resuming from {newest[1]} (step {newest[0]})", file=sys.stderr)

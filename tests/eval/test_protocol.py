@@ -148,3 +148,21 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
     assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "yaw_deg=200.0" in err[0] and not (tmp_path / "x").exists()
+
+
+def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys):
+    """The same --out with another task (or preset value) gives one line and touches nothing."""
+    from eval.protocol import main
+
+    run = _fresh_copy(smoke_run[0], tmp_path / "run", keep=lambda r: True)
+    before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
+    for extra, needle in ((["--task", "ReachTarget"], "env_id: 'ReachShape-v1' -> 'ReachTarget-v1'"),
+                          (["--task", "ReachShape", "--final-episodes", "3"], "final_episodes: 1 -> 3")):
+        assert main([*extra, "--preset", "smoke", "--methods", "sgr", "--out", str(run)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == before
+    assert all(r["task"] == TASK for r in load_episodes(smoke_run[0] / "episodes.jsonl"))
+    (tmp_path / "f").write_text("")
+    assert main(["--task", "ReachShape", "--preset", "smoke", "--out", str(tmp_path / "f")]) == 2
+    assert "is a file" in capsys.readouterr().err

@@ -160,3 +160,28 @@ def test_ddp_two_gloo_processes(synth_ds, tmp_path):
     assert [r["step"] for r in recs] == [1, 2, 3]  # one writer (rank 0)
     state = torch.load(run / "checkpoints" / "step_00000003.pt", weights_only=True)
     assert not any(k.startswith("module.") for k in state["model"])
+
+
+def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
+    from sgr.train import main
+
+    run = tmp_path / "run"
+    base = ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64",
+            "--out", str(run), "--no-progress", "--threads", "1", "--iters", "2", "--save-every", "2"]
+    assert main([*base, "--points", "128"]) == 0
+    before = sorted(p.name for p in (run / "checkpoints").iterdir())
+    capsys.readouterr()
+    for extra, needle in ((["--points", "256"], "data.num_points: 128 -> 256"),
+                          (["--points", "128", "--method", "pointnext-lfs"], "model.method: 'sgr' -> 'pointnext-lfs'"),
+                          (["--points", "128", "--seed", "1"], "train.seed: 0 -> 1")):
+        assert main([*base, *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == before  # nothing touched
+    assert main([*base, "--points", "128", "--iters", "3"]) == 0  # a longer run of the same is a resume
+    assert main([*base, "--points", "256", "--overwrite"]) == 0
+    saved = RunConfig.from_json((run / "config.json").read_text())
+    assert saved.data.num_points == 256 and [p.name for p in (run / "checkpoints").iterdir()] == ["step_00000002.pt"]
+    (tmp_path / "file").write_text("x")
+    assert main([*base[:8], "--out", str(tmp_path / "file"), "--iters", "2"]) == 2
+    assert "is a file" in capsys.readouterr().err

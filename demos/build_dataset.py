@@ -18,6 +18,7 @@ and an interrupted build resumes where it stopped), then assembled into
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -68,6 +69,8 @@ class BuildConfig:
             raise ValueError(f"--workers {self.workers}: must be >= 1")
         if self.camera_size < 16:
             raise ValueError(f"--camera-size {self.camera_size}: must be >= 16")
+        if self.max_episodes is not None and self.max_episodes < 1:
+            raise ValueError(f"--max-episodes {self.max_episodes}: must be >= 1 (omit it for all episodes)")
         unknown = [c for c in self.cameras if c not in keys.DEFAULT_CAMERAS]
         if unknown or not self.cameras:
             raise ValueError(f"--cameras {list(self.cameras)}: choose from {list(keys.DEFAULT_CAMERAS)}")
@@ -265,14 +268,45 @@ def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) 
     return total
 
 
-def build(cfg: BuildConfig, progress: bool = True) -> dict:
-    """Build (or resume) the dataset; returns the meta dict also written to ``meta.json``."""
+PARTS_IDENTITY = "identity.json"
+
+
+def build_identity(cfg: BuildConfig) -> dict:
+    """What the rendered parts depend on: the input demos (a fingerprint of their metadata and keyframe
+    log) and the rendering settings. Parts of another identity are never mixed into a dataset."""
+    h = hashlib.sha256()
+    for name in (TRAJ_JSON, KEYFRAMES_JSON):
+        h.update((Path(cfg.demos) / name).read_bytes())
+    return dict(demos=str(Path(cfg.demos).resolve()), demos_fingerprint=h.hexdigest()[:16], every_n=cfg.every_n,
+                cameras=list(cfg.cameras), camera_size=cfg.camera_size)
+
+
+def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> dict:
+    """Build (or resume) the dataset; returns the meta dict also written to ``meta.json``.
+
+    An interrupted build resumes from its parts when the input and settings are the same
+    (``DS/.parts/identity.json``); other input is refused (``overwrite`` discards the parts)."""
     demo = load_demos(cfg.demos, cfg.max_episodes)
     out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out} is a file; pass a directory")
     if (out / keys.SAMPLES_FILE).exists():
         raise FileExistsError(f"{out / keys.SAMPLES_FILE} exists; choose another --out or delete it")
     parts = out / PARTS_DIR
+    identity = build_identity(cfg)
+    if parts.is_dir() and overwrite:
+        shutil.rmtree(parts)
+    if parts.is_dir():
+        try:
+            old = json.loads((parts / PARTS_IDENTITY).read_text())
+        except (OSError, ValueError):
+            old = {}
+        diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in identity.items() if old.get(k) != v]
+        if diff:
+            raise FileExistsError(f"{parts} holds an interrupted build of other input ({'; '.join(diff[:2])}); "
+                                  "pass a new --out, or --overwrite to discard it")
     parts.mkdir(parents=True, exist_ok=True)
+    (parts / PARTS_IDENTITY).write_text(json.dumps(identity, indent=2))
     todo = [ep for ep in demo.episodes if not _part_path(parts, ep).exists()]
     resumed = len(demo.episodes) - len(todo)
     t0 = time.perf_counter()
@@ -335,11 +369,13 @@ def main(argv=None) -> int:
     parser.add_argument("--camera-size", type=int, default=128)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--max-episodes", type=int, default=None)
+    parser.add_argument("--overwrite", action="store_true",
+                        help="discard the parts of an interrupted build of other input")
     args = parser.parse_args(argv)
     try:
         cfg = BuildConfig(args.demos, args.out, args.every_n, tuple(args.cameras), args.camera_size, args.workers,
                           args.max_episodes)
-        meta = build(cfg)
+        meta = build(cfg, overwrite=args.overwrite)
     except (DemoError, ValueError, FileExistsError) as e:
         print(f"demos.build_dataset: {e}", file=sys.stderr)
         return 2

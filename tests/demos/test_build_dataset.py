@@ -7,7 +7,15 @@ import h5py
 import numpy as np
 import pytest
 
-from demos.build_dataset import PARTS_DIR, BuildConfig, _render_worker, build, load_demos
+from demos.build_dataset import (
+    PARTS_DIR,
+    PARTS_IDENTITY,
+    BuildConfig,
+    _render_worker,
+    build,
+    build_identity,
+    load_demos,
+)
 from demos.keyframes import ROBOT_UID
 from sgr import keys
 
@@ -69,6 +77,7 @@ def test_resume_renders_only_missing_episodes(demo_root, dataset, tmp_path):
     cfg = BuildConfig(str(demo_root / "SlideBlockToColorTarget-v1"), str(out))
     demo = load_demos(cfg.demos)
     (out / PARTS_DIR).mkdir(parents=True)
+    (out / PARTS_DIR / PARTS_IDENTITY).write_text(json.dumps(build_identity(cfg)))
     _render_worker((demo, cfg, demo.episodes[:1]))  # as if the build was killed after one episode
     (out / PARTS_DIR / "ep000001.tmp").write_bytes(b"half-written")  # the episode in flight
     meta = build(cfg, progress=False)
@@ -77,6 +86,44 @@ def test_resume_renders_only_missing_episodes(demo_root, dataset, tmp_path):
     with h5py.File(out / keys.SAMPLES_FILE) as a, h5py.File(full_out / keys.SAMPLES_FILE) as b:
         for k in (keys.STEP, keys.ACTION_POS, keys.obs_key("front", keys.DEPTH)):
             assert np.allclose(a[k][:], b[k][:])
+
+
+def test_parts_of_other_input_are_refused_not_mixed(demo_root, dataset, tmp_path):
+    """An interrupted ReachShape build, then another task or camera size into the same --out: refused in one
+    line (the parts untouched); the original command then finishes as if never interrupted."""
+    full_out, full_meta = dataset
+    out = tmp_path / "ds"
+    reach = BuildConfig(str(demo_root / "ReachShape-v1"), str(out))
+    (out / PARTS_DIR).mkdir(parents=True)
+    (out / PARTS_DIR / PARTS_IDENTITY).write_text(json.dumps(build_identity(reach)))
+    _render_worker((load_demos(reach.demos), reach, load_demos(reach.demos).episodes[:1]))
+    before = sorted(p.name for p in (out / PARTS_DIR).iterdir())
+    for args, needle in ((["--demos", str(demo_root / "SlideBlockToColorTarget-v1")], "demos_fingerprint"),
+                         (["--demos", str(demo_root / "ReachShape-v1"), "--camera-size", "64"], "camera_size: 128 -> 64")):
+        res = _cli(*args, "--out", str(out))
+        err = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(err) == 1 and needle in err[0] and "--overwrite" in err[0], res.stderr
+        assert sorted(p.name for p in (out / PARTS_DIR).iterdir()) == before
+        assert not (out / keys.SAMPLES_FILE).exists()
+    meta = build(reach, progress=False)
+    assert meta["resumed_episodes"] == 1 and meta["env_id"] == "ReachShape-v1"
+    straight = build(BuildConfig(reach.demos, str(tmp_path / "straight")), progress=False)
+    assert meta["samples"] == straight["samples"]
+    with h5py.File(out / keys.SAMPLES_FILE) as a, h5py.File(tmp_path / "straight" / keys.SAMPLES_FILE) as b:
+        assert list(a[keys.INSTRUCTION].asstr()[:]) == list(b[keys.INSTRUCTION].asstr()[:])
+        assert np.array_equal(a[keys.obs_key("front", keys.RGB)][:], b[keys.obs_key("front", keys.RGB)][:])
+    # --overwrite discards another build's parts
+    slide = tmp_path / "ds2"
+    shutil.copytree(out, slide)
+    (slide / keys.SAMPLES_FILE).unlink()
+    (slide / PARTS_DIR).mkdir()
+    (slide / PARTS_DIR / PARTS_IDENTITY).write_text(json.dumps(build_identity(reach)))
+    res = _cli("--demos", str(demo_root / "SlideBlockToColorTarget-v1"), "--out", str(slide), "--overwrite")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((slide / keys.META_FILE).read_text())["samples"] == full_meta["samples"]
+    for bad, needle in ((["--max-episodes", "0"], "--max-episodes 0"), (["--max-episodes", "-1"], "--max-episodes -1")):
+        res = _cli("--demos", str(demo_root / "ReachShape-v1"), "--out", str(tmp_path / "x"), *bad)
+        assert res.returncode == 2 and needle in res.stderr and not (tmp_path / "x").exists()
 
 
 def _cli(*args):

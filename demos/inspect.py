@@ -105,9 +105,19 @@ def main(argv=None) -> int:
     if not path.is_file():
         print(f"demos.inspect: {path}: missing (build one with `python -m demos.build_dataset`)", file=sys.stderr)
         return 2
+    if args.samples < 1:
+        print(f"demos.inspect: --samples {args.samples}: must be at least 1", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else ds / "contact_sheet.png"
+    if out.suffix.lower() != ".png":
+        print(f"demos.inspect: --out {out}: the contact sheet is a PNG file; pass a path ending in .png", file=sys.stderr)
+        return 2
+    if not out.parent.is_dir():
+        print(f"demos.inspect: --out {out}: directory {out.parent} does not exist", file=sys.stderr)
+        return 2
     try:
         lines = summary(ds)
-        sheet = contact_sheet(ds, Path(args.out) if args.out else ds / "contact_sheet.png", args.samples)
+        sheet = contact_sheet(ds, out, args.samples)
     except (OSError, KeyError) as e:
         print(f"demos.inspect: {path}: not a readable SGR dataset ({e})", file=sys.stderr)
         return 2

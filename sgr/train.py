@@ -151,7 +151,9 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
             raise UserError(f"the datasets' meta.json give different workspace_bounds {sorted(metas)}; pass --bounds")
         if metas:
             m.bounds = metas.pop()
-    if a.points:
+    if a.points is not None:
+        if a.points < 1:
+            raise UserError(f"--points {a.points}: must be at least 1")
         d.num_points = a.points
     if a.workers is not None:
         d.num_workers = a.workers

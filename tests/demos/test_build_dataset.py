@@ -166,3 +166,16 @@ def test_inspect_prints_count_first_and_writes_sheet(dataset, tmp_path):
     assert res.returncode == 0, res.stderr
     assert res.stdout.splitlines()[0] == f"samples: {meta['samples']}"
     assert sheet.stat().st_size > 10_000
+
+
+def test_inspect_bad_arguments_one_line(dataset, tmp_path, capsys):
+    from demos.inspect import main
+
+    out, _ = dataset
+    for args, needle in ((["--samples", "0"], "--samples 0"),
+                         (["--out", str(tmp_path / "dir")], "ending in .png"),
+                         (["--out", str(tmp_path / "missing" / "s.png")], "does not exist")):
+        assert main([str(out), *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+    assert not list(tmp_path.iterdir())

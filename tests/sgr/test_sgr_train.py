@@ -125,6 +125,7 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
     assert res.stderr.strip().splitlines() == [f"error: dataset directory {tmp_path / 'missing'} does not exist"]
     for args, msg in [(["--dataset", str(tmp_path)], "no samples.h5"),
                       ([*base, "--iters", "0"], "train.iters"),
+                      ([*base, "--points", "0"], "--points 0"),
                       ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
                       (["--dataset", str(synth_ds), "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt"),
                         "--preset", "smoke"], "--clip-weights")]:

@@ -242,8 +242,13 @@ def main(argv=None) -> int:
     parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args(argv)
     try:
-        cfg = GenerateConfig(maniskill_tasks.resolve_task(args.task), args.num, args.seed_start, args.max_attempts,
-                             args.workers, args.split)
+        env_id = maniskill_tasks.resolve_task(args.task)
+        if args.split != "seen" and env_id not in maniskill_tasks.GENERALIZATION_TASKS:
+            raise ValueError(f"--split {args.split}: {env_id} has no attribute splits (only the generalization tasks "
+                             f"{', '.join(t[:-3] for t in maniskill_tasks.GENERALIZATION_TASKS)} do); drop --split")
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise ValueError(f"--out {args.out} is a file; pass a directory")
+        cfg = GenerateConfig(env_id, args.num, args.seed_start, args.max_attempts, args.workers, args.split)
         summary = generate(cfg, args.out, overwrite=args.overwrite)
     except (ValueError, FileExistsError) as e:
         print(f"demos.generate: {e}", file=sys.stderr)

@@ -141,8 +141,9 @@ def train_dir(run: Path, method: str, seed: int) -> Path:
 
 
 def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: ProtocolPreset, device: str,
-                   cameras) -> list[tuple[int, Path]]:
-    """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step."""
+                   cameras, extra: tuple[str, ...] = ()) -> list[tuple[int, Path]]:
+    """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step.
+    ``extra``: more ``sgr.train`` flags (encoder and weight options)."""
     from sgr import train as trainer
     from sgr.checkpoint import checkpoint_paths
 
@@ -154,6 +155,7 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
                 "--cameras", *cameras]
         if preset.yaw_deg is not None:
             argv += ["--yaw", str(preset.yaw_deg)]
+        argv += list(extra)
         code = trainer.main(argv)
         if code:
             raise RuntimeError(f"training {method} seed {seed} failed (exit {code}); see {out}")
@@ -282,7 +284,8 @@ class ProtocolMismatch(ValueError):
 
 class Protocol:
     def __init__(self, env_id: str, methods: list[str], preset: ProtocolPreset, run: Path, runner: Runner,
-                 device: str = "auto", cameras=None, progress: bool = True, videos: int = 0, oracle: bool = True):
+                 device: str = "auto", cameras=None, progress: bool = True, videos: int = 0, oracle: bool = True,
+                 train_options: dict[str, str] | None = None):
         from maniskill_tasks import GENERALIZATION_TASKS
         from sgr import keys
 
@@ -296,6 +299,8 @@ class Protocol:
         self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
         self.episodes_path = self.run / "episodes.jsonl"
         self.oracle = oracle
+        self.train_options = {k: v for k, v in (train_options or {}).items() if v is not None}
+        """``sgr.train`` options beyond the preset: ``encoder``, ``clip_weights``, ``weights``"""
 
     def _record(self, recs: list[dict], units: list[Unit], desc: str) -> None:
         done = {(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"]) for r in recs}
@@ -323,7 +328,7 @@ class Protocol:
         Methods and seeds may be added to a run; anything else needs a new ``--out``."""
         preset = {k: v for k, v in asdict(self.preset).items() if k != "seeds"}
         return json.loads(json.dumps(dict(env_id=self.env_id, preset=preset, cameras=self.cameras,
-                                          splits=self.splits)))
+                                          splits=self.splits, train_options=self.train_options)))
 
     def check_identity(self) -> list[str]:
         """``'key: run value -> this value'`` for each difference from the run already in ``self.run``."""
@@ -336,12 +341,14 @@ class Protocol:
             raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
         old_id = dict(env_id=old.get("env_id"), preset={k: v for k, v in (old.get("preset") or {}).items()
                                                           if k != "seeds"},
-                      cameras=old.get("cameras"), splits=old.get("splits"))
+                      cameras=old.get("cameras"), splits=old.get("splits"),
+                      train_options=old.get("train_options", {}))
         new_id = self.identity()
         diff = [f"env_id: {old_id['env_id']!r} -> {new_id['env_id']!r}"] if old_id["env_id"] != new_id["env_id"] else []
         diff += [f"{k}: {old_id['preset'].get(k)!r} -> {v!r}" for k, v in new_id["preset"].items()
                  if old_id["preset"].get(k) != v]
-        diff += [f"{k}: {old_id[k]!r} -> {new_id[k]!r}" for k in ("cameras", "splits") if old_id[k] != new_id[k]]
+        diff += [f"{k}: {old_id[k]!r} -> {new_id[k]!r}" for k in ("cameras", "splits", "train_options")
+                 if old_id[k] != new_id[k]]
         return diff
 
     def execute(self) -> dict:
@@ -358,13 +365,15 @@ class Protocol:
         self.run.mkdir(parents=True, exist_ok=True)
         (self.run / "protocol.json").write_text(json.dumps(dict(
             env_id=self.env_id, methods=methods, preset=asdict(recorded), cameras=self.cameras, splits=self.splits,
+            train_options=self.train_options,
             demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
             select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
             final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes]), indent=2))
         t0 = time.perf_counter()
         ds = ensure_dataset(self.env_id, self.run, p.demos, self.runner.workers, self.cameras, self.progress,
                             every_n=p.every_n)
-        ckpts = {(m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras)
+        extra = tuple(a for k, v in self.train_options.items() for a in (f"--{k.replace('_', '-')}", v))
+        ckpts = {(m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, extra)
                  for m in self.methods for s in p.seeds}
         recs = load_episodes(self.episodes_path)
         select = [Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
@@ -444,6 +453,30 @@ def _top_reasons(eps: list[dict], k: int = 3) -> dict:
     return dict(reasons.most_common(k))
 
 
+def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None,
+                        weights: str | None) -> None:
+    """Load what the methods will need (encoder, CLIP weights, backbone weights) before any demo is
+    recorded; ``ValueError`` with one line otherwise."""
+    from sgr.config import RunConfig, preset
+    from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
+    from sgr.methods import WeightsUnavailable, build_policy, get_method
+
+    if encoder is not None and encoder not in encoder_names():
+        raise ValueError(f"--encoder {encoder!r}: choose from {', '.join(encoder_names())}")
+    if clip_weights is not None and encoder != "clip-rn50":
+        raise ValueError("--clip-weights is for --encoder clip-rn50; pass both")
+    try:
+        if encoder is not None:
+            build_encoder(encoder, clip_weights=clip_weights)
+        for m in methods:
+            if get_method(m).weights:
+                cfg = preset("smoke")
+                cfg.model.method, cfg.model.pretrained_weights = m, weights
+                build_policy(RunConfig.from_dict(cfg.to_dict()))
+    except (EncoderUnavailable, WeightsUnavailable) as e:
+        raise ValueError(str(e)) from e
+
+
 def main(argv=None) -> int:
     import maniskill_tasks
 
@@ -454,6 +487,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
     for name in PRESET_OVERRIDES:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
+    parser.add_argument("--encoder", default=None, help="frozen 2D encoder of the methods that use one "
+                                                          "(sgr.train --encoder; default effnet-lite0)")
+    parser.add_argument("--clip-weights", default=None, help="local CLIP RN50 checkpoint for --encoder clip-rn50")
+    parser.add_argument("--weights", default=None, help="local pretrained backbone checkpoint for r3m")
     parser.add_argument("--yaw", type=float, default=None,
                         help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)")
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
@@ -488,6 +525,7 @@ def main(argv=None) -> int:
             preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:
             raise ValueError(f"--workers {args.workers}: must be >= 1")
+        check_train_options(args.methods, args.encoder, args.clip_weights, args.weights)
     except ValueError as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
@@ -498,7 +536,8 @@ def main(argv=None) -> int:
     if args.overwrite and run.is_dir():
         shutil.rmtree(run)
     proto = Protocol(env_id, args.methods, preset, run, Runner(args.executor, args.workers, args.ray_address),
-                     device=args.device, cameras=args.cameras, videos=args.videos, oracle=args.oracle)
+                     device=args.device, cameras=args.cameras, videos=args.videos, oracle=args.oracle,
+                     train_options=dict(encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights))
     try:
         results = proto.execute()  # checks the run's identity before anything else
     except ProtocolMismatch as e:

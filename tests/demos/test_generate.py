@@ -45,9 +45,15 @@ def test_generate_cli_bad_input(tmp_path):
     assert res.returncode == 2 and "unknown task" in res.stderr and "Traceback" not in res.stderr
     res = run("--task", "ReachShape", "--num", "0")
     assert res.returncode == 2 and "--num" in res.stderr
+    res = run("--task", "OpenDoor", "--split", "unseen")
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "no attribute splits" in res.stderr
     (tmp_path / "ReachShape-v1").mkdir()
     res = run("--task", "ReachShape", "--num", "1")
     assert res.returncode == 2 and "--overwrite" in res.stderr
+    (tmp_path / "file").write_text("")
+    res = subprocess.run([sys.executable, "-m", "demos.generate", "--task", "ReachShape", "--out",
+                          str(tmp_path / "file")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "is a file" in res.stderr and "Traceback" not in res.stderr
 
 
 @pytest.mark.slow

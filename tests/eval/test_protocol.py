@@ -166,3 +166,19 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
     (tmp_path / "f").write_text("")
     assert main(["--task", "ReachShape", "--preset", "smoke", "--out", str(tmp_path / "f")]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_missing_weights_and_encoders_fail_before_any_demo(tmp_path, capsys):
+    from eval.protocol import main
+
+    out = tmp_path / "run"
+    for extra, needle in ((["--methods", "r3m"], "--weights PATH"),
+                          (["--methods", "r3m", "--weights", str(tmp_path / "no.pt")], "does not exist"),
+                          (["--methods", "sgr", "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt")],
+                           "does not exist"),
+                          (["--methods", "sgr", "--encoder", "nope"], "--encoder 'nope'"),
+                          (["--methods", "sgr", "--clip-weights", str(tmp_path / "w.pt")], "--encoder clip-rn50")):
+        assert main(["--task", "ReachShape", "--preset", "smoke", "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+        assert not out.exists()

@@ -27,22 +27,39 @@ import sys
 import time
 from pathlib import Path
 
+from sgr.checkpoint import CheckpointError
+
 BENCH_SEED_START = 3_000_000
 """episode seeds of the benchmark (the protocol uses 1,000,000 and 2,000,000 upwards)"""
 
 
-def measure(run: Path, method: str, seed: int, episodes: int, workers: int, device: str = "cpu",
-            threads: int | None = None) -> dict:
+def measure(
+    run: Path,
+    method: str,
+    seed: int,
+    episodes: int,
+    workers: int,
+    device: str = "cpu",
+    threads: int | None = None,
+) -> dict:
     """Evaluate ``episodes`` episodes of ``method``'s last checkpoint with ``workers`` workers."""
     from eval import protocol
-    from sgr.checkpoint import checkpoint_paths
+    from sgr.checkpoint import checkpoint_paths, read_checkpoint
 
     meta = json.loads((run / "protocol.json").read_text())
     ckpts = checkpoint_paths(protocol.train_dir(run, method, seed))
     if not ckpts:
         raise ValueError(f"{protocol.train_dir(run, method, seed)}: no checkpoints; run eval.protocol first")
     step = ckpts[-1][0]
-    units = [protocol.Unit(method, seed, step, "seen", BENCH_SEED_START + i, "bench") for i in range(episodes)]
+    trained = read_checkpoint(ckpts[-1][1])["config"]["model"]["method"]
+    if trained != method:
+        raise ValueError(
+            f"{ckpts[-1][1]} is a {trained!r} checkpoint, not {method!r}; pass --method {trained} or "
+            "the run directory of that method"
+        )
+    units = [
+        protocol.Unit(method, seed, step, "seen", BENCH_SEED_START + i, "bench") for i in range(episodes)
+    ]
     protocol._CACHE.clear()  # every count pays its own start-up
     runner = protocol.Runner("local", workers, None, threads)
     t0 = time.perf_counter()
@@ -58,13 +75,21 @@ def measure(run: Path, method: str, seed: int, episodes: int, workers: int, devi
     wall = done[-1]
     first = done[min(workers, episodes) - 1]
     steady_n = episodes - min(workers, episodes)
-    return dict(workers=workers, threads=threads, episodes=episodes, method=method, checkpoint=step, wall_s=round(wall, 2),
-                episodes_per_minute=round(60 * episodes / wall, 2),
-                steady_episodes_per_minute=round(60 * steady_n / (wall - first), 2) if steady_n and wall > first
-                else None,
-                seconds_per_episode=round(sum(seconds) / episodes, 3),
-                cores_per_episode=round(sum(cpu) / max(sum(seconds), 1e-9), 2),
-                successes=successes)
+    return dict(
+        workers=workers,
+        threads=threads,
+        episodes=episodes,
+        method=method,
+        checkpoint=step,
+        wall_s=round(wall, 2),
+        episodes_per_minute=round(60 * episodes / wall, 2),
+        steady_episodes_per_minute=round(60 * steady_n / (wall - first), 2)
+        if steady_n and wall > first
+        else None,
+        seconds_per_episode=round(sum(seconds) / episodes, 3),
+        cores_per_episode=round(sum(cpu) / max(sum(seconds), 1e-9), 2),
+        successes=successes,
+    )
 
 
 def summarize(rows: list[dict]) -> list[dict]:
@@ -72,16 +97,26 @@ def summarize(rows: list[dict]) -> list[dict]:
     out = []
     for w in dict.fromkeys(r["workers"] for r in rows):
         mine = [r for r in rows if r["workers"] == w]
-        steady = [r["steady_episodes_per_minute"] for r in mine if r["steady_episodes_per_minute"] is not None]
-        out.append(dict(workers=w, repeats=len(mine),
-                        episodes_per_minute=round(statistics.median(r["episodes_per_minute"] for r in mine), 2),
-                        steady_episodes_per_minute=round(statistics.median(steady), 2) if steady else None,
-                        cores_per_episode=round(statistics.median(r["cores_per_episode"] for r in mine), 2)))
+        steady = [
+            r["steady_episodes_per_minute"] for r in mine if r["steady_episodes_per_minute"] is not None
+        ]
+        out.append(
+            dict(
+                workers=w,
+                repeats=len(mine),
+                episodes_per_minute=round(statistics.median(r["episodes_per_minute"] for r in mine), 2),
+                steady_episodes_per_minute=round(statistics.median(steady), 2) if steady else None,
+                cores_per_episode=round(statistics.median(r["cores_per_episode"] for r in mine), 2),
+            )
+        )
     for s in out:
         s["speedup"] = round(s["episodes_per_minute"] / out[0]["episodes_per_minute"], 2)
         base = out[0]["steady_episodes_per_minute"]
-        s["steady_speedup"] = (round(s["steady_episodes_per_minute"] / base, 2)
-                               if base and s["steady_episodes_per_minute"] is not None else None)
+        s["steady_speedup"] = (
+            round(s["steady_episodes_per_minute"] / base, 2)
+            if base and s["steady_episodes_per_minute"] is not None
+            else None
+        )
     return out
 
 
@@ -93,18 +128,28 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--threads", type=int, default=None,
-                    help="threads per worker, every count in a process pool (default: as eval.protocol runs: "
-                         "1 worker in-process with every core, N workers with cores/N each)")
-    ap.add_argument("--repeats", type=int, default=1, help="measure every count this many times, taking turns")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="threads per worker, every count in a process pool (default: as eval.protocol runs: "
+        "1 worker in-process with every core, N workers with cores/N each)",
+    )
+    ap.add_argument(
+        "--repeats", type=int, default=1, help="measure every count this many times, taking turns"
+    )
     ap.add_argument("--out", help="write the figures to this JSON file")
     a = ap.parse_args(argv)
     run = Path(a.run)
     try:
         if not (run / "protocol.json").is_file():
             raise ValueError(f"{run}: no protocol.json; pass a directory written by eval.protocol")
-        if a.episodes < 1 or a.repeats < 1 or any(w < 1 for w in a.workers) or (a.threads is not None
-                                                                                 and a.threads < 1):
+        if (
+            a.episodes < 1
+            or a.repeats < 1
+            or any(w < 1 for w in a.workers)
+            or (a.threads is not None and a.threads < 1)
+        ):
             raise ValueError("--episodes, --repeats, --workers and --threads must be >= 1")
         rows = []
         for rep in range(a.repeats):
@@ -113,18 +158,23 @@ def main(argv=None) -> int:
                 r["repeat"] = rep
                 rows.append(r)
                 steady = r["steady_episodes_per_minute"]
-                print(f"workers {w}: {r['episodes']} episodes in {r['wall_s']} s = {r['episodes_per_minute']} "
-                      f"episodes/min (steady state {steady if steady is not None else '-'}), "
-                      f"{r['seconds_per_episode']} s and {r['cores_per_episode']} cores an episode, "
-                      f"{r['successes']} successes", flush=True)
-    except ValueError as e:
+                print(
+                    f"workers {w}: {r['episodes']} episodes in {r['wall_s']} s = {r['episodes_per_minute']} "
+                    f"episodes/min (steady state {steady if steady is not None else '-'}), "
+                    f"{r['seconds_per_episode']} s and {r['cores_per_episode']} cores an episode, "
+                    f"{r['successes']} successes",
+                    flush=True,
+                )
+    except (ValueError, CheckpointError) as e:
         print(f"eval.bench: {e}", file=sys.stderr)
         return 2
     summary = summarize(rows)
     for s in summary:
-        print(f"median of {s['repeats']}, workers {s['workers']}: {s['episodes_per_minute']} episodes/min "
-              f"({s['speedup']}x), steady state {s['steady_episodes_per_minute']} ({s['steady_speedup']}x), "
-              f"{s['cores_per_episode']} cores an episode")
+        print(
+            f"median of {s['repeats']}, workers {s['workers']}: {s['episodes_per_minute']} episodes/min "
+            f"({s['speedup']}x), steady state {s['steady_episodes_per_minute']} ({s['steady_speedup']}x), "
+            f"{s['cores_per_episode']} cores an episode"
+        )
     if a.out:
         Path(a.out).write_text(json.dumps(dict(measurements=rows, medians=summary), indent=2))
     return 0

@@ -23,7 +23,9 @@ def _keys(recs):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("proto") / "run"
-    results = Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False).execute()
+    results = Protocol(
+        TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False
+    ).execute()
     return run, results
 
 
@@ -47,16 +49,29 @@ def test_smoke_protocol_outputs(smoke_run):
     assert len(recs) == n_select + n_final + n_oracle and len(set(_keys(recs))) == len(recs)
     oracle = [r for r in recs if r["method"] == "oracle"]
     assert len(oracle) == n_oracle and all(r["phase"] == "final" for r in oracle)
-    assert sorted(r["episode_seed"] for r in oracle) == sorted(r["episode_seed"] for r in recs
-                                                             if r["method"] == "sgr" and r["phase"] == "final")
+    assert sorted(r["episode_seed"] for r in oracle) == sorted(
+        r["episode_seed"] for r in recs if r["method"] == "sgr" and r["phase"] == "final"
+    )
     assert results["methods"]["oracle"]["splits"]["seen"]["mean"] == 100.0  # the planner solves its seeds
     assert "| oracle |" in (run / "leaderboard.md").read_text()
     for r in recs:
-        assert set(r) >= {"method", "seed", "checkpoint", "split", "episode_seed", "success", "decisions",
-                          "failure_reason", "seconds", "cpu_seconds"}
+        assert set(r) >= {
+            "method",
+            "seed",
+            "checkpoint",
+            "split",
+            "episode_seed",
+            "success",
+            "decisions",
+            "failure_reason",
+            "seconds",
+            "cpu_seconds",
+        }
     proto = json.loads((run / "protocol.json").read_text())
     demo_lo, demo_hi = proto["demo_seeds"]
-    assert all(not demo_lo <= r["episode_seed"] < demo_hi for r in recs)  # evaluation seeds are not demo seeds
+    assert all(
+        not demo_lo <= r["episode_seed"] < demo_hi for r in recs
+    )  # evaluation seeds are not demo seeds
     assert set(results["methods"]["sgr"]["splits"]) == {"seen", "unseen"}
     assert (run / "leaderboard.md").read_text().startswith("| method |")
     assert (run / "success.png").exists() and (run / "checkpoints.png").exists()
@@ -67,8 +82,19 @@ def test_smoke_protocol_outputs(smoke_run):
 def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path):
     run, _ = smoke_run
     dst = _fresh_copy(run, tmp_path / "run")
-    cmd = [sys.executable, "-m", "eval.protocol", "--task", "ReachShape", "--methods", "sgr", "--preset", "smoke",
-           "--out", str(dst)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "eval.protocol",
+        "--task",
+        "ReachShape",
+        "--methods",
+        "sgr",
+        "--preset",
+        "smoke",
+        "--out",
+        str(dst),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while time.time() < deadline and len(load_episodes(dst / "episodes.jsonl")) < 1:
@@ -100,28 +126,55 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     run, _ = smoke_run
     before = (run / "episodes.jsonl").read_text()
     out = tmp_path / "bench.json"
-    assert bench.main(["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--repeats", "2",
-                       "--out", str(out)]) == 0
+    assert (
+        bench.main(
+            ["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--repeats", "2", "--out", str(out)]
+        )
+        == 0
+    )
     figures = json.loads(out.read_text())
     rows, med = figures["measurements"], figures["medians"]
-    assert [(r["workers"], r["repeat"]) for r in rows] == [(1, 0), (2, 0), (1, 1), (2, 1)]  # counts take turns
-    assert all(r["episodes"] == 2 and r["episodes_per_minute"] > 0 and r["cores_per_episode"] > 0 for r in rows)
+    assert [(r["workers"], r["repeat"]) for r in rows] == [
+        (1, 0),
+        (2, 0),
+        (1, 1),
+        (2, 1),
+    ]  # counts take turns
+    assert all(
+        r["episodes"] == 2 and r["episodes_per_minute"] > 0 and r["cores_per_episode"] > 0 for r in rows
+    )
     assert [m["workers"] for m in med] == [1, 2] and med[0]["speedup"] == 1.0
-    assert med[1]["episodes_per_minute"] == round(statistics.median(r["episodes_per_minute"] for r in rows[1::2]), 2)
+    assert med[1]["episodes_per_minute"] == round(
+        statistics.median(r["episodes_per_minute"] for r in rows[1::2]), 2
+    )
     assert med[1]["speedup"] == round(med[1]["episodes_per_minute"] / med[0]["episodes_per_minute"], 2)
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 6 and lines[1].startswith("workers 2: 2 episodes in")
     assert lines[5].startswith("median of 2, workers 2:")
     assert (run / "episodes.jsonl").read_text() == before
     protocol._CACHE.clear()
-    assert bench.main(["--run", str(run), "--episodes", "1", "--workers", "1", "--threads", "1",
-                       "--out", str(out)]) == 0
+    assert (
+        bench.main(
+            ["--run", str(run), "--episodes", "1", "--workers", "1", "--threads", "1", "--out", str(out)]
+        )
+        == 0
+    )
     assert json.loads(out.read_text())["measurements"][0]["threads"] == 1
     assert not protocol._CACHE  # with --threads even one worker ran in a pool process, not here
     capsys.readouterr()
     assert bench.main(["--run", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no protocol.json" in err[0]
+    # an sgr checkpoint in the pointnext-lfs directory is not benchmarked as pointnext-lfs
+    mixed = tmp_path / "mixed"
+    shutil.copytree(run, mixed)
+    shutil.copytree(protocol.train_dir(mixed, "sgr", 0), protocol.train_dir(mixed, "pointnext-lfs", 0))
+    assert (
+        bench.main(["--run", str(mixed), "--method", "pointnext-lfs", "--episodes", "1", "--workers", "1"])
+        == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a 'sgr' checkpoint, not 'pointnext-lfs'" in err[0]
 
 
 def test_preset_overrides_are_validated(capsys):
@@ -142,7 +195,9 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
     monkeypatch.setattr(trainer, "main", lambda argv: seen.append(list(argv)) or 0)
     monkeypatch.setattr(trainer, "checkpoint_paths", lambda out: [])
     for yaw, expect in ((None, None), (30.0, "30.0")):
-        ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
+        ensure_trained(
+            tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"]
+        )
         argv = seen.pop()
         assert (argv[argv.index("--yaw") + 1] if "--yaw" in argv else None) == expect
     assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2
@@ -156,8 +211,10 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
 
     run = _fresh_copy(smoke_run[0], tmp_path / "run", keep=lambda r: True)
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
-    for extra, needle in ((["--task", "ReachTarget"], "env_id: 'ReachShape-v1' -> 'ReachTarget-v1'"),
-                          (["--task", "ReachShape", "--final-episodes", "3"], "final_episodes: 1 -> 3")):
+    for extra, needle in (
+        (["--task", "ReachTarget"], "env_id: 'ReachShape-v1' -> 'ReachTarget-v1'"),
+        (["--task", "ReachShape", "--final-episodes", "3"], "final_episodes: 1 -> 3"),
+    ):
         assert main([*extra, "--preset", "smoke", "--methods", "sgr", "--out", str(run)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err
@@ -172,12 +229,16 @@ def test_missing_weights_and_encoders_fail_before_any_demo(tmp_path, capsys):
     from eval.protocol import main
 
     out = tmp_path / "run"
-    for extra, needle in ((["--methods", "r3m"], "--weights PATH"),
-                          (["--methods", "r3m", "--weights", str(tmp_path / "no.pt")], "does not exist"),
-                          (["--methods", "sgr", "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt")],
-                           "does not exist"),
-                          (["--methods", "sgr", "--encoder", "nope"], "--encoder 'nope'"),
-                          (["--methods", "sgr", "--clip-weights", str(tmp_path / "w.pt")], "--encoder clip-rn50")):
+    for extra, needle in (
+        (["--methods", "r3m"], "--weights PATH"),
+        (["--methods", "r3m", "--weights", str(tmp_path / "no.pt")], "does not exist"),
+        (
+            ["--methods", "sgr", "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt")],
+            "does not exist",
+        ),
+        (["--methods", "sgr", "--encoder", "nope"], "--encoder 'nope'"),
+        (["--methods", "sgr", "--clip-weights", str(tmp_path / "w.pt")], "--encoder clip-rn50"),
+    ):
         assert main(["--task", "ReachShape", "--preset", "smoke", "--out", str(out), *extra]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err

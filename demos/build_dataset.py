@@ -111,8 +111,10 @@ def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
                     raise DemoError(f"{h5_path}: {n} has no env_states/actions; record demos with demos.generate")
                 robots = list(f[n]["env_states"].get("articulations", {}))
                 if ROBOT_UID not in robots:
-                    raise DemoError(f"{h5_path}: {n} records robot(s) {robots}, not {ROBOT_UID}; "
-                                    f"re-record the demos with this version's demos.generate")
+                    raise DemoError(
+                        f"{h5_path}: {n} records robot(s) {robots}, not {ROBOT_UID}; "
+                        f"re-record the demos with this version's demos.generate"
+                    )
                 f[n]["actions"][-1]  # touches the data: truncated files fail here
     except OSError as e:
         raise DemoError(f"{h5_path}: unreadable HDF5 file, truncated or corrupt ({e.__class__.__name__})") from None
@@ -137,8 +139,15 @@ def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
     from mani_skill.utils.registration import REGISTERED_ENVS
 
     cls = REGISTERED_ENVS[env_id].cls
-    return DemoSet(env_id, meta["env_info"].get("env_kwargs", {}), episodes, log, h5_path, cls.MAX_DECISIONS,
-                   tuple(float(v) for v in cls.WORKSPACE_BOUNDS))
+    return DemoSet(
+        env_id,
+        meta["env_info"].get("env_kwargs", {}),
+        episodes,
+        log,
+        h5_path,
+        cls.MAX_DECISIONS,
+        tuple(float(v) for v in cls.WORKSPACE_BOUNDS),
+    )
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -148,11 +157,22 @@ def _make_render_env(demo: DemoSet, cfg: BuildConfig):
     import maniskill_tasks  # noqa: F401
     from maniskill_tasks.observations import RenderOnDemand
 
-    kwargs = {k: v for k, v in demo.env_kwargs.items() if k not in ("obs_mode", "render_mode", "cameras",
-                                                                       "camera_size", "sensor_configs")}
+    kwargs = {
+        k: v
+        for k, v in demo.env_kwargs.items()
+        if k not in ("obs_mode", "render_mode", "cameras", "camera_size", "sensor_configs")
+    }
     # reset must not render: every observation comes from a recorded state (``observe``)
-    return RenderOnDemand(gym.make(demo.env_id, obs_mode="rgb+depth", render_mode=None, cameras=cfg.cameras,
-                                   camera_size=cfg.camera_size, **kwargs))
+    return RenderOnDemand(
+        gym.make(
+            demo.env_id,
+            obs_mode="rgb+depth",
+            render_mode=None,
+            cameras=cfg.cameras,
+            camera_size=cfg.camera_size,
+            **kwargs,
+        )
+    )
 
 
 def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[str, np.ndarray]:
@@ -178,17 +198,30 @@ def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[
         cams = camera_arrays(env.observe(), cfg.cameras)
         k = next_keyframe(kf_steps, t)
         target = log[k]
-        act = encode_action(np.asarray(target["pos"], np.float32), np.asarray(target["quat"], np.float32),
-                            np.int64(target["gripper_open"]), np.int64(target["ignore_collisions"]))
+        act = encode_action(
+            np.asarray(target["pos"], np.float32),
+            np.asarray(target["quat"], np.float32),
+            np.int64(target["gripper_open"]),
+            np.int64(target["ignore_collisions"]),
+        )
         row = {keys.obs_key(c, fld): v for c, d in cams.items() for fld, v in d.items()}
         row[keys.PROPRIO] = proprio_vector(arr.qpos[t], bool(arr.gripper_open[t]), k, demo.max_decisions)
         row.update(act)
-        row.update({keys.EPISODE_ID: episode["episode_id"], keys.SEED: episode["episode_seed"], keys.STEP: t,
-                    keys.INSTRUCTION: instruction, keys.TARGET_ATTRIBUTE: attribute})
+        row.update(
+            {
+                keys.EPISODE_ID: episode["episode_id"],
+                keys.SEED: episode["episode_seed"],
+                keys.STEP: t,
+                keys.INSTRUCTION: instruction,
+                keys.TARGET_ATTRIBUTE: attribute,
+            }
+        )
         for name, v in row.items():
             rows.setdefault(name, []).append(v)
-    return {name: np.stack([np.asarray(x) for x in v]) if not isinstance(v[0], str) else np.array(v, dtype=object)
-            for name, v in rows.items()}
+    return {
+        name: np.stack([np.asarray(x) for x in v]) if not isinstance(v[0], str) else np.array(v, dtype=object)
+        for name, v in rows.items()
+    }
 
 
 def _read_group(g) -> dict:
@@ -253,13 +286,14 @@ def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) 
         for n, (shape, dtype) in specs.items():
             chunk = (1, *shape) if len(shape) >= 2 else (min(total, 1024), *shape)
             kw = dict(compression=COMPRESSION) if dtype != STR_DTYPE and dtype.kind != "O" else {}
-            dst.create_dataset(n, shape=(total, *shape), dtype=STR_DTYPE if dtype.kind == "O" else dtype,
-                               chunks=chunk, **kw)
+            dst.create_dataset(
+                n, shape=(total, *shape), dtype=STR_DTYPE if dtype.kind == "O" else dtype, chunks=chunk, **kw
+            )
         at = 0
         for p, c in zip(parts, counts):
             with h5py.File(p, "r") as src:
                 for n in specs:
-                    dst[n][at:at + c] = src[n][:]
+                    dst[n][at : at + c] = src[n][:]
             at += c
         dst.attrs[keys.ATTR_ENV_ID] = demo.env_id
         dst.attrs[keys.ATTR_CAMERAS] = list(cfg.cameras)
@@ -277,8 +311,13 @@ def build_identity(cfg: BuildConfig) -> dict:
     h = hashlib.sha256()
     for name in (TRAJ_JSON, KEYFRAMES_JSON):
         h.update((Path(cfg.demos) / name).read_bytes())
-    return dict(demos=str(Path(cfg.demos).resolve()), demos_fingerprint=h.hexdigest()[:16], every_n=cfg.every_n,
-                cameras=list(cfg.cameras), camera_size=cfg.camera_size)
+    return dict(
+        demos=str(Path(cfg.demos).resolve()),
+        demos_fingerprint=h.hexdigest()[:16],
+        every_n=cfg.every_n,
+        cameras=list(cfg.cameras),
+        camera_size=cfg.camera_size,
+    )
 
 
 def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> dict:
@@ -303,20 +342,28 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
             old = {}
         diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in identity.items() if old.get(k) != v]
         if diff:
-            raise FileExistsError(f"{parts} holds an interrupted build of other input ({'; '.join(diff[:2])}); "
-                                  "pass a new --out, or --overwrite to discard it")
+            raise FileExistsError(
+                f"{parts} holds an interrupted build of other input ({'; '.join(diff[:2])}); "
+                "pass a new --out, or --overwrite to discard it"
+            )
     parts.mkdir(parents=True, exist_ok=True)
     (parts / PARTS_IDENTITY).write_text(json.dumps(identity, indent=2))
     todo = [ep for ep in demo.episodes if not _part_path(parts, ep).exists()]
     resumed = len(demo.episodes) - len(todo)
     t0 = time.perf_counter()
-    bar = tqdm(total=len(demo.episodes), initial=resumed, desc=f"dataset {demo.env_id}", unit="episode",
-               disable=not progress)
+    bar = tqdm(
+        total=len(demo.episodes),
+        initial=resumed,
+        desc=f"dataset {demo.env_id}",
+        unit="episode",
+        disable=not progress,
+    )
     rendered, render_s = 0, 0.0
     if todo:
         workers = min(cfg.workers, len(todo))
         chunks = [todo[w::workers] for w in range(workers)]
         if workers == 1:
+
             def on_episode(n, s):
                 bar.update(1)
                 bar.set_postfix(samples=n, s_per_sample=f"{s / max(n, 1):.3f}")
@@ -341,18 +388,29 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
     total = _assemble(out, demo, cfg, demo.episodes)
     seconds = time.perf_counter() - t0
     meta = dict(
-        env_id=demo.env_id, split=demo.env_kwargs.get("split", "seen"), samples=total,
-        episodes=len(demo.episodes), seeds=[ep["episode_seed"] for ep in demo.episodes],
-        sampling=dict(rule="step 0, every keyframe step, every n-th step between keyframes; "
-                           "label = next planner keyframe after the step", every_n=cfg.every_n,
-                      keyframes="planner log (keyframes.json)"),
-        cameras=list(cfg.cameras), camera_size=cfg.camera_size, max_decisions=demo.max_decisions,
+        env_id=demo.env_id,
+        split=demo.env_kwargs.get("split", "seen"),
+        samples=total,
+        episodes=len(demo.episodes),
+        seeds=[ep["episode_seed"] for ep in demo.episodes],
+        sampling=dict(
+            rule="step 0, every keyframe step, every n-th step between keyframes; "
+            "label = next planner keyframe after the step",
+            every_n=cfg.every_n,
+            keyframes="planner log (keyframes.json)",
+        ),
+        cameras=list(cfg.cameras),
+        camera_size=cfg.camera_size,
+        max_decisions=demo.max_decisions,
         workspace_bounds=list(demo.workspace_bounds),
-        source=str(Path(cfg.demos).resolve()), resumed_episodes=resumed, rendered_samples=rendered,
+        source=str(Path(cfg.demos).resolve()),
+        resumed_episodes=resumed,
+        rendered_samples=rendered,
         seconds=round(seconds, 2),
         seconds_per_sample=round(render_s / rendered, 4) if rendered else None,
         wall_seconds_per_sample=round(seconds / rendered, 4) if rendered else None,
-        workers=cfg.workers, config=asdict(cfg),
+        workers=cfg.workers,
+        config=asdict(cfg),
     )
     (out / keys.META_FILE).write_text(json.dumps(meta, indent=2))
     shutil.rmtree(parts)
@@ -363,27 +421,44 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m demos.build_dataset", description=__doc__.splitlines()[0])
     parser.add_argument("--demos", required=True, help="demos.generate output for one task, e.g. DIR/ReachShape-v1")
     parser.add_argument("--out", required=True, help="dataset directory")
-    parser.add_argument("--every-n", type=int, default=10,
-                        help="render every n-th step between keyframes; 0 = only the decision states (arm at rest)")
+    parser.add_argument(
+        "--every-n",
+        type=int,
+        default=10,
+        help="render every n-th step between keyframes; 0 = only the decision states (arm at rest)",
+    )
     parser.add_argument("--cameras", nargs="+", default=list(keys.DEFAULT_CAMERAS))
     parser.add_argument("--camera-size", type=int, default=128)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--max-episodes", type=int, default=None)
-    parser.add_argument("--overwrite", action="store_true",
-                        help="discard the parts of an interrupted build of other input")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="discard the parts of an interrupted build of other input"
+    )
     args = parser.parse_args(argv)
     try:
-        cfg = BuildConfig(args.demos, args.out, args.every_n, tuple(args.cameras), args.camera_size, args.workers,
-                          args.max_episodes)
+        cfg = BuildConfig(
+            args.demos,
+            args.out,
+            args.every_n,
+            tuple(args.cameras),
+            args.camera_size,
+            args.workers,
+            args.max_episodes,
+        )
         meta = build(cfg, overwrite=args.overwrite)
     except (DemoError, ValueError, FileExistsError) as e:
         print(f"demos.build_dataset: {e}", file=sys.stderr)
         return 2
     sps, wall = meta["seconds_per_sample"], meta["wall_seconds_per_sample"]
-    rate = "nothing rendered (resumed)" if sps is None else (
-        f"{wall} s per sample wall clock, {sps} s per sample in each of {cfg.workers} worker(s)")
-    print(f"{meta['env_id']}: {meta['samples']} samples from {meta['episodes']} episodes in {meta['seconds']} s "
-          f"({rate}) -> {cfg.out}")
+    rate = (
+        "nothing rendered (resumed)"
+        if sps is None
+        else (f"{wall} s per sample wall clock, {sps} s per sample in each of {cfg.workers} worker(s)")
+    )
+    print(
+        f"{meta['env_id']}: {meta['samples']} samples from {meta['episodes']} episodes in {meta['seconds']} s "
+        f"({rate}) -> {cfg.out}"
+    )
     return 0
 
 

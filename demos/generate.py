@@ -71,9 +71,16 @@ def make_env(env_id: str, split: str, record_dir: str | None = None, name: str =
     if record_dir is not None:
         from mani_skill.utils.wrappers.record import RecordEpisode
 
-        env = RecordEpisode(env, output_dir=record_dir, trajectory_name=name, save_video=False,
-                            save_on_reset=False, record_reward=False, source_type="motionplanning",
-                            source_desc="sgr-maniskill demos.solutions (mplib screw + RRTConnect)")
+        env = RecordEpisode(
+            env,
+            output_dir=record_dir,
+            trajectory_name=name,
+            save_video=False,
+            save_on_reset=False,
+            record_reward=False,
+            source_type="motionplanning",
+            source_desc="sgr-maniskill demos.solutions (mplib screw + RRTConnect)",
+        )
     return env
 
 
@@ -177,8 +184,10 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
             lock = ctx.Lock()
             queue = ctx.Queue()
             threads = threads_per_worker(cfg.workers)
-            procs = [ctx.Process(target=_process_worker, args=(threads, cfg, str(tmp), n, counters, lock, queue))
-                     for n in names]
+            procs = [
+                ctx.Process(target=_process_worker, args=(threads, cfg, str(tmp), n, counters, lock, queue))
+                for n in names
+            ]
             for p in procs:
                 p.start()
             while any(p.is_alive() for p in procs) or not queue.empty():
@@ -195,10 +204,16 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
         seconds = time.perf_counter() - t0
         kept = sorted(s for s, keep, _ in events_seen if keep)
         summary = dict(
-            env_id=cfg.env_id, split=cfg.split, seed_start=cfg.seed_start, requested=cfg.num,
-            attempted=len(events_seen), succeeded=len(kept), seeds=kept,
+            env_id=cfg.env_id,
+            split=cfg.split,
+            seed_start=cfg.seed_start,
+            requested=cfg.num,
+            attempted=len(events_seen),
+            succeeded=len(kept),
+            seeds=kept,
             failed_seeds={str(s): r for s, keep, r in sorted(events_seen) if not keep and r is not None},
-            seconds=round(seconds, 2), demos_per_minute=round(60 * len(kept) / max(seconds, 1e-9), 1),
+            seconds=round(seconds, 2),
+            demos_per_minute=round(60 * len(kept) / max(seconds, 1e-9), 1),
             workers=cfg.workers,
         )
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -244,8 +259,10 @@ def main(argv=None) -> int:
     try:
         env_id = maniskill_tasks.resolve_task(args.task)
         if args.split != "seen" and env_id not in maniskill_tasks.GENERALIZATION_TASKS:
-            raise ValueError(f"--split {args.split}: {env_id} has no attribute splits (only the generalization tasks "
-                             f"{', '.join(t[:-3] for t in maniskill_tasks.GENERALIZATION_TASKS)} do); drop --split")
+            raise ValueError(
+                f"--split {args.split}: {env_id} has no attribute splits (only the generalization tasks "
+                f"{', '.join(t[:-3] for t in maniskill_tasks.GENERALIZATION_TASKS)} do); drop --split"
+            )
         if Path(args.out).exists() and not Path(args.out).is_dir():
             raise ValueError(f"--out {args.out} is a file; pass a directory")
         cfg = GenerateConfig(env_id, args.num, args.seed_start, args.max_attempts, args.workers, args.split)
@@ -253,8 +270,10 @@ def main(argv=None) -> int:
     except (ValueError, FileExistsError) as e:
         print(f"demos.generate: {e}", file=sys.stderr)
         return 2
-    print(f"{summary['env_id']}: {summary['succeeded']}/{summary['attempted']} succeeded in {summary['seconds']} s "
-          f"({summary['demos_per_minute']} demos/min, {cfg.workers} worker(s)) -> {Path(args.out) / cfg.env_id}")
+    print(
+        f"{summary['env_id']}: {summary['succeeded']}/{summary['attempted']} succeeded in {summary['seconds']} s "
+        f"({summary['demos_per_minute']} demos/min, {cfg.workers} worker(s)) -> {Path(args.out) / cfg.env_id}"
+    )
     return 0 if summary["succeeded"] == cfg.num else 1
 
 

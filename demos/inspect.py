@@ -48,15 +48,18 @@ def summary(ds: Path) -> list[str]:
         f"samples: {n}",
         f"env_id: {env_id}  split: {meta.get('split', '?')}  episodes: {len(eps)}  cameras: {', '.join(cams)} "
         f"({size[0]}x{size[1]})",
-        f"sampling: every_n={meta.get('sampling', {}).get('every_n', '?')}  samples/episode: {n / max(len(eps), 1):.1f}",
+        f"sampling: every_n={meta.get('sampling', {}).get('every_n', '?')}  "
+        f"samples/episode: {n / max(len(eps), 1):.1f}",
         f"action pos min {np.round(pos.min(0), 3).tolist()} max {np.round(pos.max(0), 3).tolist()}",
         f"gripper open: {opened.mean():.2f}  ignore collisions: {ign.mean():.2f}",
         f"target attributes: {dict(attrs.most_common(10))}",
         "instructions: " + "; ".join(f"{k!r} x{v}" for k, v in instr.most_common(3)),
     ]
     if meta.get("seconds_per_sample") is not None:
-        lines.append(f"built: {meta['seconds']} s, {meta.get('wall_seconds_per_sample')} s per sample wall clock "
-                     f"with {meta.get('workers', 1)} worker(s)")
+        lines.append(
+            f"built: {meta['seconds']} s, {meta.get('wall_seconds_per_sample')} s per sample wall clock "
+            f"with {meta.get('workers', 1)} worker(s)"
+        )
     return lines
 
 
@@ -78,7 +81,9 @@ def contact_sheet(ds: Path, out: Path, n_samples: int = 4) -> Path:
                 ax = axes[r, c]
                 img = f[keys.obs_key(cam, keys.RGB)][i]
                 ax.imshow(img)
-                u, v, z = project(pos, f[keys.obs_key(cam, keys.INTRINSIC)][i], f[keys.obs_key(cam, keys.EXTRINSIC)][i])[0]
+                u, v, z = project(
+                    pos, f[keys.obs_key(cam, keys.INTRINSIC)][i], f[keys.obs_key(cam, keys.EXTRINSIC)][i]
+                )[0]
                 if z > 0 and 0 <= u < img.shape[1] and 0 <= v < img.shape[0]:
                     ax.plot(u, v, marker="+", color=color, markersize=14, markeredgewidth=2)
                 ax.set_xticks([])
@@ -87,7 +92,7 @@ def contact_sheet(ds: Path, out: Path, n_samples: int = 4) -> Path:
                     ax.set_title(cam, fontsize=9)
             instr = f[keys.INSTRUCTION][i]
             instr = instr.decode() if isinstance(instr, bytes) else instr
-            axes[r, 0].set_ylabel(f"ep {f[keys.EPISODE_ID][i]} step {f[keys.STEP][i]}\n\"{instr}\"", fontsize=7)
+            axes[r, 0].set_ylabel(f'ep {f[keys.EPISODE_ID][i]} step {f[keys.STEP][i]}\n"{instr}"', fontsize=7)
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)
@@ -103,14 +108,20 @@ def main(argv=None) -> int:
     ds = Path(args.dataset)
     path = ds / keys.SAMPLES_FILE
     if not path.is_file():
-        print(f"demos.inspect: {path}: missing (build one with `python -m demos.build_dataset`)", file=sys.stderr)
+        print(
+            f"demos.inspect: {path}: missing (build one with `python -m demos.build_dataset`)",
+            file=sys.stderr,
+        )
         return 2
     if args.samples < 1:
         print(f"demos.inspect: --samples {args.samples}: must be at least 1", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else ds / "contact_sheet.png"
     if out.suffix.lower() != ".png":
-        print(f"demos.inspect: --out {out}: the contact sheet is a PNG file; pass a path ending in .png", file=sys.stderr)
+        print(
+            f"demos.inspect: --out {out}: the contact sheet is a PNG file; pass a path ending in .png",
+            file=sys.stderr,
+        )
         return 2
     if not out.parent.is_dir():
         print(f"demos.inspect: --out {out}: directory {out.parent} does not exist", file=sys.stderr)

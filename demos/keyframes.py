@@ -55,16 +55,20 @@ def trajectory_arrays(traj) -> TrajectoryArrays:
     """Read one ``traj_<i>`` group of a ManiSkill trajectory file (h5py group or dict)."""
     state = np.asarray(traj["env_states"]["articulations"][ROBOT_UID])
     dof = (state.shape[1] - ROOT_STATE_DIM) // 2
-    qpos = state[:, ROOT_STATE_DIM:ROOT_STATE_DIM + dof]
-    qvel = state[:, ROOT_STATE_DIM + dof:ROOT_STATE_DIM + 2 * dof]
+    qpos = state[:, ROOT_STATE_DIM : ROOT_STATE_DIM + dof]
+    qvel = state[:, ROOT_STATE_DIM + dof : ROOT_STATE_DIM + 2 * dof]
     actions = np.asarray(traj["actions"])
     cmd = actions[:, GRIPPER_ACTION_INDEX] > 0
     gripper_open = np.concatenate([[True], cmd])
     return TrajectoryArrays(qpos=qpos, qvel=qvel, gripper_open=gripper_open)
 
 
-def heuristic_keyframes(arr: TrajectoryArrays, stop_velocity: float = STOP_VELOCITY,
-                        buffer: int = STOP_BUFFER, still_steps: int = STILL_STEPS) -> list[int]:
+def heuristic_keyframes(
+    arr: TrajectoryArrays,
+    stop_velocity: float = STOP_VELOCITY,
+    buffer: int = STOP_BUFFER,
+    still_steps: int = STILL_STEPS,
+) -> list[int]:
     """State indices that the gripper-change / arm-stopped heuristic marks as keyframes."""
     n = len(arr.gripper_open)
     g = arr.gripper_open
@@ -76,8 +80,8 @@ def heuristic_keyframes(arr: TrajectoryArrays, stop_velocity: float = STOP_VELOC
         last = i == n - 1
         gripper_changed = g[i] != g[i - 1]
         steady_gripper = i >= 2 and i + 1 < n and g[i - 2] == g[i - 1] == g[i] == g[i + 1]
-        moved = not still[anchor + 1:i].all()
-        settled = i + 1 >= still_steps and still[i + 1 - still_steps:i + 1].all()
+        moved = not still[anchor + 1 : i].all()
+        settled = i + 1 >= still_steps and still[i + 1 - still_steps : i + 1].all()
         stopped = cooldown <= 0 and settled and steady_gripper and moved and i < n - 2
         cooldown = buffer if stopped else cooldown - 1
         if gripper_changed or stopped or last:
@@ -119,8 +123,9 @@ def tcp_poses(env, states: list[dict], steps: list[int]) -> np.ndarray:
     return np.stack(out)
 
 
-def match_keyframes(tcp: np.ndarray, targets: list[dict], pos_tol: float = 0.01,
-                    rot_tol_deg: float = 5.0) -> list[int | None]:
+def match_keyframes(
+    tcp: np.ndarray, targets: list[dict], pos_tol: float = 0.01, rot_tol_deg: float = 5.0
+) -> list[int | None]:
     """For each TCP pose ``(K, 7)``, the index of a logged target within ``pos_tol`` m and
     ``rot_tol_deg`` degrees, or None."""
     out: list[int | None] = []

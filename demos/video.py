@@ -22,8 +22,9 @@ def record(env_id: str, seed: int, out: str | Path) -> Path:
 
     folder = Path(out) / env_id
     env = gym.make(env_id, obs_mode="none", control_mode="pd_joint_pos", render_mode="rgb_array")
-    env = RecordEpisode(env, output_dir=str(folder), save_trajectory=False, save_video=True, save_on_reset=False,
-                        video_fps=30)
+    env = RecordEpisode(
+        env, output_dir=str(folder), save_trajectory=False, save_video=True, save_on_reset=False, video_fps=30
+    )
     try:
         env.reset(seed=seed)
         solver = Solver(env)
@@ -48,7 +49,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="videos")
     args = parser.parse_args(argv)
     try:
-        env_ids = list(maniskill_tasks.TASKS) if args.task == ["all"] else [maniskill_tasks.resolve_task(t) for t in args.task]
+        env_ids = (
+            list(maniskill_tasks.TASKS)
+            if args.task == ["all"]
+            else [maniskill_tasks.resolve_task(t) for t in args.task]
+        )
         for env_id in env_ids:
             print(f"wrote {record(env_id, args.seed, args.out)}")
     except (ValueError, PlanningFailed) as e:

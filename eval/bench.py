@@ -57,9 +57,7 @@ def measure(
             f"{ckpts[-1][1]} is a {trained!r} checkpoint, not {method!r}; pass --method {trained} or "
             "the run directory of that method"
         )
-    units = [
-        protocol.Unit(method, seed, step, "seen", BENCH_SEED_START + i, "bench") for i in range(episodes)
-    ]
+    units = [protocol.Unit(method, seed, step, "seen", BENCH_SEED_START + i, "bench") for i in range(episodes)]
     protocol._CACHE.clear()  # every count pays its own start-up
     runner = protocol.Runner("local", workers, None, threads)
     t0 = time.perf_counter()
@@ -83,9 +81,7 @@ def measure(
         checkpoint=step,
         wall_s=round(wall, 2),
         episodes_per_minute=round(60 * episodes / wall, 2),
-        steady_episodes_per_minute=round(60 * steady_n / (wall - first), 2)
-        if steady_n and wall > first
-        else None,
+        steady_episodes_per_minute=round(60 * steady_n / (wall - first), 2) if steady_n and wall > first else None,
         seconds_per_episode=round(sum(seconds) / episodes, 3),
         cores_per_episode=round(sum(cpu) / max(sum(seconds), 1e-9), 2),
         successes=successes,
@@ -97,9 +93,7 @@ def summarize(rows: list[dict]) -> list[dict]:
     out = []
     for w in dict.fromkeys(r["workers"] for r in rows):
         mine = [r for r in rows if r["workers"] == w]
-        steady = [
-            r["steady_episodes_per_minute"] for r in mine if r["steady_episodes_per_minute"] is not None
-        ]
+        steady = [r["steady_episodes_per_minute"] for r in mine if r["steady_episodes_per_minute"] is not None]
         out.append(
             dict(
                 workers=w,
@@ -135,9 +129,7 @@ def main(argv=None) -> int:
         help="threads per worker, every count in a process pool (default: as eval.protocol runs: "
         "1 worker in-process with every core, N workers with cores/N each)",
     )
-    ap.add_argument(
-        "--repeats", type=int, default=1, help="measure every count this many times, taking turns"
-    )
+    ap.add_argument("--repeats", type=int, default=1, help="measure every count this many times, taking turns")
     ap.add_argument("--out", help="write the figures to this JSON file")
     a = ap.parse_args(argv)
     run = Path(a.run)

@@ -36,8 +36,9 @@ def render_markdown(results: list[dict]) -> str:
         for m, v in r["methods"].items():
             for split, s in v["splits"].items():
                 cell[(m, r["env_id"], split)] = s
-    head = ["method"] + [f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen"
-                                        else "") for e, s in cols]
+    head = ["method"] + [
+        f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen" else "") for e, s in cols
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in methods:
         row = [m]
@@ -49,8 +50,10 @@ def render_markdown(results: list[dict]) -> str:
         lines.append("| " + " | ".join(row) + " |")
     presets = sorted({r["preset"]["train_preset"] for r in results})
     lines.append("")
-    lines.append(f"Success rate (%), mean +- std over training seeds; preset(s): {', '.join(presets)}. "
-                 "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4).")
+    lines.append(
+        f"Success rate (%), mean +- std over training seeds; preset(s): {', '.join(presets)}. "
+        "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4)."
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -72,7 +75,10 @@ def plot_success(results: list[dict], out: Path) -> Path:
     for i, m in enumerate(methods):
         means, stds = [], []
         for e, s in cols:
-            c = next((r["methods"][m]["splits"].get(s) for r in results if r["env_id"] == e and m in r["methods"]), None)
+            c = next(
+                (r["methods"][m]["splits"].get(s) for r in results if r["env_id"] == e and m in r["methods"]),
+                None,
+            )
             means.append(c["mean"] if c else np.nan)
             stds.append(c["std"] if c else 0)
         ax.bar(x + i * width - 0.4 + width / 2, means, width, yerr=stds, capsize=3, label=m)
@@ -99,7 +105,9 @@ def plot_checkpoints(records: list[dict], out: Path) -> Path:
         steps = sorted({r["checkpoint"] for r in records if r["method"] == m and r["phase"] == "select"})
         rates = []
         for st in steps:
-            rs = [r["success"] for r in records if r["method"] == m and r["checkpoint"] == st and r["phase"] == "select"]
+            rs = [
+                r["success"] for r in records if r["method"] == m and r["checkpoint"] == st and r["phase"] == "select"
+            ]
             rates.append(100 * sum(rs) / len(rs))
         ax.plot(steps, rates, marker="o", label=m)
     ax.set_xlabel("checkpoint step")

@@ -72,28 +72,67 @@ class ProtocolPreset:
         if self.top_k > self.last_k:
             raise ValueError(f"top_k={self.top_k} exceeds last_k={self.last_k}")
         if self.iters // self.save_every < self.last_k:
-            raise ValueError(f"iters={self.iters} with save_every={self.save_every} gives fewer than last_k="
-                             f"{self.last_k} checkpoints")
+            raise ValueError(
+                f"iters={self.iters} with save_every={self.save_every} gives fewer than last_k="
+                f"{self.last_k} checkpoints"
+            )
         if not self.seeds:
             raise ValueError("seeds: need at least one")
 
 
 PRESETS = {
     # the paper: 100 demos, 40k iterations, a checkpoint every 1k, last 20 x 25 episodes, top 3 x 100, 3 seeds
-    "paper": ProtocolPreset(demos=100, train_preset="paper", iters=40_000, save_every=1_000, last_k=20,
-                            select_episodes=25, top_k=3, final_episodes=100, seeds=(0, 1, 2)),
+    "paper": ProtocolPreset(
+        demos=100,
+        train_preset="paper",
+        iters=40_000,
+        save_every=1_000,
+        last_k=20,
+        select_episodes=25,
+        top_k=3,
+        final_episodes=100,
+        seeds=(0, 1, 2),
+    ),
     # make demo (SGRv2 and one baseline) within half an hour on 2 CPU cores; figures in the README.
     # Demos are cheap and rendered decision states are what evaluation sees, so: many demos, one
     # sample per decision (every_n=0), rather than the paper's mid-motion augmentation.
-    "cpu": ProtocolPreset(demos=480, train_preset="cpu", iters=1000, save_every=250, last_k=2,
-                          select_episodes=8, top_k=1, final_episodes=24, seeds=(0,), every_n=0),
+    "cpu": ProtocolPreset(
+        demos=480,
+        train_preset="cpu",
+        iters=1000,
+        save_every=250,
+        last_k=2,
+        select_episodes=8,
+        top_k=1,
+        final_episodes=24,
+        seeds=(0,),
+        every_n=0,
+    ),
     # end to end in a few minutes, for tests
-    "smoke": ProtocolPreset(demos=2, train_preset="smoke", iters=4, save_every=2, last_k=2,
-                            select_episodes=1, top_k=1, final_episodes=1, seeds=(0,)),
+    "smoke": ProtocolPreset(
+        demos=2,
+        train_preset="smoke",
+        iters=4,
+        save_every=2,
+        last_k=2,
+        select_episodes=1,
+        top_k=1,
+        final_episodes=1,
+        seeds=(0,),
+    ),
 }
 
 
-PRESET_OVERRIDES = ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes", "every_n")
+PRESET_OVERRIDES = (
+    "demos",
+    "iters",
+    "save_every",
+    "last_k",
+    "select_episodes",
+    "top_k",
+    "final_episodes",
+    "every_n",
+)
 """Preset fields the command line can override (``--iters 1000`` etc.)."""
 
 
@@ -118,8 +157,9 @@ ORACLE = "oracle"
 """the planner's own keyframes through the same rollout loop: the upper bound of a keyframe policy"""
 
 
-def ensure_dataset(env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool,
-                   every_n: int = 10) -> Path:
+def ensure_dataset(
+    env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool, every_n: int = 10
+) -> Path:
     """Demos under ``root/demos``, the dataset under ``root/data/<env_id>``; made when missing."""
     from demos.build_dataset import BuildConfig, build
     from demos.generate import GenerateConfig, generate
@@ -127,12 +167,25 @@ def ensure_dataset(env_id: str, root: Path, num_demos: int, workers: int, camera
     demo_dir = root / "demos" / env_id
     summary = demo_dir / "summary.json"
     if not summary.exists() or json.loads(summary.read_text())["succeeded"] < num_demos:
-        generate(GenerateConfig(env_id, num=num_demos, seed_start=DEMO_SEED_START, max_attempts=3 * num_demos,
-                                workers=workers, split="seen"), root / "demos", overwrite=True, progress=progress)
+        generate(
+            GenerateConfig(
+                env_id,
+                num=num_demos,
+                seed_start=DEMO_SEED_START,
+                max_attempts=3 * num_demos,
+                workers=workers,
+                split="seen",
+            ),
+            root / "demos",
+            overwrite=True,
+            progress=progress,
+        )
     ds = root / "data" / env_id
     if not (ds / "samples.h5").exists():
-        build(BuildConfig(str(demo_dir), str(ds), every_n=every_n, cameras=tuple(cameras), workers=workers),
-              progress=progress)
+        build(
+            BuildConfig(str(demo_dir), str(ds), every_n=every_n, cameras=tuple(cameras), workers=workers),
+            progress=progress,
+        )
     return ds
 
 
@@ -140,8 +193,16 @@ def train_dir(run: Path, method: str, seed: int) -> Path:
     return run / "train" / method / f"seed{seed}"
 
 
-def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: ProtocolPreset, device: str,
-                   cameras, extra: tuple[str, ...] = ()) -> list[tuple[int, Path]]:
+def ensure_trained(
+    run: Path,
+    ds: Path,
+    method: str,
+    seed: int,
+    preset: ProtocolPreset,
+    device: str,
+    cameras,
+    extra: tuple[str, ...] = (),
+) -> list[tuple[int, Path]]:
     """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step.
     ``extra``: more ``sgr.train`` flags (encoder and weight options)."""
     from sgr import train as trainer
@@ -150,9 +211,26 @@ def ensure_trained(run: Path, ds: Path, method: str, seed: int, preset: Protocol
     out = train_dir(run, method, seed)
     ckpts = checkpoint_paths(out)
     if not ckpts or ckpts[-1][0] < preset.iters:
-        argv = ["--dataset", str(ds), "--method", method, "--preset", preset.train_preset, "--iters", str(preset.iters),
-                "--save-every", str(preset.save_every), "--out", str(out), "--device", device, "--seed", str(seed),
-                "--cameras", *cameras]
+        argv = [
+            "--dataset",
+            str(ds),
+            "--method",
+            method,
+            "--preset",
+            preset.train_preset,
+            "--iters",
+            str(preset.iters),
+            "--save-every",
+            str(preset.save_every),
+            "--out",
+            str(out),
+            "--device",
+            device,
+            "--seed",
+            str(seed),
+            "--cameras",
+            *cameras,
+        ]
         if preset.yaw_deg is not None:
             argv += ["--yaw", str(preset.yaw_deg)]
         argv += list(extra)
@@ -235,16 +313,21 @@ class Runner:
                 from sgr.threads import limit_threads, threads_per_worker
 
                 threads = self.threads or threads_per_worker(self.workers)
-                self._pool = mp.get_context("spawn").Pool(max(1, self.workers), initializer=limit_threads,
-                                                          initargs=(threads,))
+                self._pool = mp.get_context("spawn").Pool(
+                    max(1, self.workers), initializer=limit_threads, initargs=(threads,)
+                )
             yield from self._pool.imap_unordered(_evaluate_unit, args)
 
     def _ray(self, units, env_id, run, cameras, device):
         import ray
 
         if not ray.is_initialized():
-            ray.init(address=self.ray_address, num_cpus=None if self.ray_address else max(self.workers, 1),
-                     include_dashboard=False, log_to_driver=False)
+            ray.init(
+                address=self.ray_address,
+                num_cpus=None if self.ray_address else max(self.workers, 1),
+                include_dashboard=False,
+                log_to_driver=False,
+            )
         remote = ray.remote(num_cpus=1)(_ray_evaluate)
         n = max(self.workers, 1)
         chunks = [units[i::n] for i in range(n)]
@@ -283,9 +366,20 @@ class ProtocolMismatch(ValueError):
 
 
 class Protocol:
-    def __init__(self, env_id: str, methods: list[str], preset: ProtocolPreset, run: Path, runner: Runner,
-                 device: str = "auto", cameras=None, progress: bool = True, videos: int = 0, oracle: bool = True,
-                 train_options: dict[str, str] | None = None):
+    def __init__(
+        self,
+        env_id: str,
+        methods: list[str],
+        preset: ProtocolPreset,
+        run: Path,
+        runner: Runner,
+        device: str = "auto",
+        cameras=None,
+        progress: bool = True,
+        videos: int = 0,
+        oracle: bool = True,
+        train_options: dict[str, str] | None = None,
+    ):
         from maniskill_tasks import GENERALIZATION_TASKS
         from sgr import keys
 
@@ -307,8 +401,13 @@ class Protocol:
         todo = [u for u in units if u.key not in done]
         if not todo:
             return
-        bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=desc, unit="episode",
-                   disable=not self.progress)
+        bar = tqdm(
+            total=len(units),
+            initial=len(units) - len(todo),
+            desc=desc,
+            unit="episode",
+            disable=not self.progress,
+        )
         wins = n = 0
         with open(self.episodes_path, "a") as f:
             for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device):
@@ -327,8 +426,17 @@ class Protocol:
         """What makes this run's records comparable: task, preset (but its seeds), cameras, splits.
         Methods and seeds may be added to a run; anything else needs a new ``--out``."""
         preset = {k: v for k, v in asdict(self.preset).items() if k != "seeds"}
-        return json.loads(json.dumps(dict(env_id=self.env_id, preset=preset, cameras=self.cameras,
-                                          splits=self.splits, train_options=self.train_options)))
+        return json.loads(
+            json.dumps(
+                dict(
+                    env_id=self.env_id,
+                    preset=preset,
+                    cameras=self.cameras,
+                    splits=self.splits,
+                    train_options=self.train_options,
+                )
+            )
+        )
 
     def check_identity(self) -> list[str]:
         """``'key: run value -> this value'`` for each difference from the run already in ``self.run``."""
@@ -339,57 +447,108 @@ class Protocol:
             old = json.loads(path.read_text())
         except ValueError as e:
             raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
-        old_id = dict(env_id=old.get("env_id"), preset={k: v for k, v in (old.get("preset") or {}).items()
-                                                          if k != "seeds"},
-                      cameras=old.get("cameras"), splits=old.get("splits"),
-                      train_options=old.get("train_options", {}))
+        old_id = dict(
+            env_id=old.get("env_id"),
+            preset={k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"},
+            cameras=old.get("cameras"),
+            splits=old.get("splits"),
+            train_options=old.get("train_options", {}),
+        )
         new_id = self.identity()
         diff = [f"env_id: {old_id['env_id']!r} -> {new_id['env_id']!r}"] if old_id["env_id"] != new_id["env_id"] else []
-        diff += [f"{k}: {old_id['preset'].get(k)!r} -> {v!r}" for k, v in new_id["preset"].items()
-                 if old_id["preset"].get(k) != v]
-        diff += [f"{k}: {old_id[k]!r} -> {new_id[k]!r}" for k in ("cameras", "splits", "train_options")
-                 if old_id[k] != new_id[k]]
+        diff += [
+            f"{k}: {old_id['preset'].get(k)!r} -> {v!r}"
+            for k, v in new_id["preset"].items()
+            if old_id["preset"].get(k) != v
+        ]
+        diff += [
+            f"{k}: {old_id[k]!r} -> {new_id[k]!r}"
+            for k in ("cameras", "splits", "train_options")
+            if old_id[k] != new_id[k]
+        ]
         return diff
 
     def execute(self) -> dict:
         p = self.preset
         diff = self.check_identity()
         if diff:
-            raise ProtocolMismatch(f"--out {self.run} holds another protocol run ({'; '.join(diff[:3])}); pass a "
-                                   "new --out, or --overwrite to discard it")
+            raise ProtocolMismatch(
+                f"--out {self.run} holds another protocol run ({'; '.join(diff[:3])}); pass a "
+                "new --out, or --overwrite to discard it"
+            )
         methods, recorded = self.methods, p
         if (self.run / "protocol.json").exists():  # methods and seeds added to a run: record them all
             old = json.loads((self.run / "protocol.json").read_text())
             methods = list(dict.fromkeys([*old.get("methods", []), *self.methods]))
             recorded = replace(p, seeds=tuple(dict.fromkeys([*old["preset"].get("seeds", []), *p.seeds])))
         self.run.mkdir(parents=True, exist_ok=True)
-        (self.run / "protocol.json").write_text(json.dumps(dict(
-            env_id=self.env_id, methods=methods, preset=asdict(recorded), cameras=self.cameras, splits=self.splits,
-            train_options=self.train_options,
-            demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
-            select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
-            final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes]), indent=2))
+        (self.run / "protocol.json").write_text(
+            json.dumps(
+                dict(
+                    env_id=self.env_id,
+                    methods=methods,
+                    preset=asdict(recorded),
+                    cameras=self.cameras,
+                    splits=self.splits,
+                    train_options=self.train_options,
+                    demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
+                    select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
+                    final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes],
+                ),
+                indent=2,
+            )
+        )
         t0 = time.perf_counter()
-        ds = ensure_dataset(self.env_id, self.run, p.demos, self.runner.workers, self.cameras, self.progress,
-                            every_n=p.every_n)
+        ds = ensure_dataset(
+            self.env_id,
+            self.run,
+            p.demos,
+            self.runner.workers,
+            self.cameras,
+            self.progress,
+            every_n=p.every_n,
+        )
         extra = tuple(a for k, v in self.train_options.items() for a in (f"--{k.replace('_', '-')}", v))
-        ckpts = {(m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, extra)
-                 for m in self.methods for s in p.seeds}
+        ckpts = {
+            (m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, extra)
+            for m in self.methods
+            for s in p.seeds
+        }
         recs = load_episodes(self.episodes_path)
-        select = [Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
-                  for (m, s), cs in ckpts.items() for step, _ in cs[-p.last_k:] for i in range(p.select_episodes)]
+        select = [
+            Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
+            for (m, s), cs in ckpts.items()
+            for step, _ in cs[-p.last_k :]
+            for i in range(p.select_episodes)
+        ]
         self._record(recs, select, f"{self.env_id} select")
         chosen = {}
         for (m, s), cs in ckpts.items():
-            steps = [step for step, _ in cs[-p.last_k:]]
-            rate = {st: _rate([r for r in recs if r["method"] == m and r["seed"] == s and r["checkpoint"] == st
-                               and r["phase"] == "select"]) for st in steps}
-            chosen[(m, s)] = sorted(steps, key=lambda st: (-rate[st], -st))[:p.top_k]
-        final = [Unit(m, s, st, split, FINAL_SEED_START + i, "final")
-                 for (m, s), sts in chosen.items() for st in sts for split in self.splits for i in range(p.final_episodes)]
+            steps = [step for step, _ in cs[-p.last_k :]]
+            rate = {
+                st: _rate(
+                    [
+                        r
+                        for r in recs
+                        if r["method"] == m and r["seed"] == s and r["checkpoint"] == st and r["phase"] == "select"
+                    ]
+                )
+                for st in steps
+            }
+            chosen[(m, s)] = sorted(steps, key=lambda st: (-rate[st], -st))[: p.top_k]
+        final = [
+            Unit(m, s, st, split, FINAL_SEED_START + i, "final")
+            for (m, s), sts in chosen.items()
+            for st in sts
+            for split in self.splits
+            for i in range(p.final_episodes)
+        ]
         if self.oracle:  # the same final episodes, keyframes from the planner
-            final += [Unit(ORACLE, 0, 0, split, FINAL_SEED_START + i, "final")
-                      for split in self.splits for i in range(p.final_episodes)]
+            final += [
+                Unit(ORACLE, 0, 0, split, FINAL_SEED_START + i, "final")
+                for split in self.splits
+                for i in range(p.final_episodes)
+            ]
         self._record(recs, final, f"{self.env_id} final")
         self.runner.close()
         results = self.aggregate(recs, chosen)
@@ -405,7 +564,12 @@ class Protocol:
         return results
 
     def aggregate(self, recs: list[dict], chosen: dict) -> dict:
-        out = {"env_id": self.env_id, "preset": asdict(self.preset), "splits": list(self.splits), "methods": {}}
+        out = {
+            "env_id": self.env_id,
+            "preset": asdict(self.preset),
+            "splits": list(self.splits),
+            "methods": {},
+        }
         if self.oracle:
             chosen = {**chosen, **{(ORACLE, s): [0] for s in self.preset.seeds[:1]}}
         for m in self.methods + ([ORACLE] if self.oracle else []):
@@ -415,18 +579,34 @@ class Protocol:
                 seed_rates = []
                 for s in seeds:
                     s_rec = 0 if m == ORACLE else s
-                    rates = [_rate([r for r in recs if r["method"] == m and r["seed"] == s_rec and r["checkpoint"] == st
-                                    and r["split"] == split and r["phase"] == "final"]) for st in chosen[(m, s)]]
+                    rates = [
+                        _rate(
+                            [
+                                r
+                                for r in recs
+                                if r["method"] == m
+                                and r["seed"] == s_rec
+                                and r["checkpoint"] == st
+                                and r["split"] == split
+                                and r["phase"] == "final"
+                            ]
+                        )
+                        for st in chosen[(m, s)]
+                    ]
                     seed_rates.append(statistics.fmean(rates))
                 per_split[split] = dict(
                     mean=round(statistics.fmean(seed_rates), 2),
                     std=round(statistics.pstdev(seed_rates), 2) if len(seed_rates) > 1 else 0.0,
-                    per_seed=[round(x, 2) for x in seed_rates])
+                    per_seed=[round(x, 2) for x in seed_rates],
+                )
             eps = [r for r in recs if r["method"] == m]
             out["methods"][m] = dict(
-                splits=per_split, chosen_checkpoints={str(s): chosen[(m, s)] for s in seeds},
-                episodes=len(eps), episodes_per_minute=round(60 * len(eps) / max(sum(r["seconds"] for r in eps), 1e-9), 1),
-                failure_reasons=_top_reasons(eps))
+                splits=per_split,
+                chosen_checkpoints={str(s): chosen[(m, s)] for s in seeds},
+                episodes=len(eps),
+                episodes_per_minute=round(60 * len(eps) / max(sum(r["seconds"] for r in eps), 1e-9), 1),
+                failure_reasons=_top_reasons(eps),
+            )
         return out
 
     def record_videos(self, chosen: dict) -> None:
@@ -439,8 +619,7 @@ class Protocol:
             path = dict(checkpoint_paths(train_dir(self.run, m, s)))[step]
             policy = load_policy(path, device=self.device)
             for split in self.splits:
-                ev = Evaluator(self.env_id, split=split, cameras=self.cameras,
-                               video_dir=str(self.run / "videos" / m))
+                ev = Evaluator(self.env_id, split=split, cameras=self.cameras, video_dir=str(self.run / "videos" / m))
                 for i in range(self.videos):
                     ev.run(policy, FINAL_SEED_START + i, video_name=f"{split}_seed{FINAL_SEED_START + i}")
                 ev.close()
@@ -453,8 +632,7 @@ def _top_reasons(eps: list[dict], k: int = 3) -> dict:
     return dict(reasons.most_common(k))
 
 
-def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None,
-                        weights: str | None) -> None:
+def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None, weights: str | None) -> None:
     """Load what the methods will need (encoder, CLIP weights, backbone weights) before any demo is
     recorded; ``ValueError`` with one line otherwise."""
     from sgr.config import RunConfig, preset
@@ -487,24 +665,37 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
     for name in PRESET_OVERRIDES:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
-    parser.add_argument("--encoder", default=None, help="frozen 2D encoder of the methods that use one "
-                                                          "(sgr.train --encoder; default effnet-lite0)")
+    parser.add_argument(
+        "--encoder",
+        default=None,
+        help="frozen 2D encoder of the methods that use one (sgr.train --encoder; default effnet-lite0)",
+    )
     parser.add_argument("--clip-weights", default=None, help="local CLIP RN50 checkpoint for --encoder clip-rn50")
     parser.add_argument("--weights", default=None, help="local pretrained backbone checkpoint for r3m")
-    parser.add_argument("--yaw", type=float, default=None,
-                        help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)")
+    parser.add_argument(
+        "--yaw",
+        type=float,
+        default=None,
+        help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)",
+    )
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
-    parser.add_argument("--overwrite", action="store_true",
-                        help="discard what --out holds and start again (default: resume the same run, refuse "
-                             "another task or preset)")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard what --out holds and start again (default: resume the same run, refuse another task or preset)",
+    )
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--executor", default="local", choices=["local", "ray"])
     parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local one)")
     parser.add_argument("--videos", type=int, default=0, help="save this many rollouts per method as mp4")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--cameras", nargs="+", default=None)
-    parser.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
-                        help="score the planner's own keyframes on the final episodes too (the 'oracle' row)")
+    parser.add_argument(
+        "--oracle",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="score the planner's own keyframes on the final episodes too (the 'oracle' row)",
+    )
     args = parser.parse_args(argv)
     try:
         env_id = maniskill_tasks.resolve_task(args.task)
@@ -535,17 +726,28 @@ def main(argv=None) -> int:
         return 2
     if args.overwrite and run.is_dir():
         shutil.rmtree(run)
-    proto = Protocol(env_id, args.methods, preset, run, Runner(args.executor, args.workers, args.ray_address),
-                     device=args.device, cameras=args.cameras, videos=args.videos, oracle=args.oracle,
-                     train_options=dict(encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights))
+    proto = Protocol(
+        env_id,
+        args.methods,
+        preset,
+        run,
+        Runner(args.executor, args.workers, args.ray_address),
+        device=args.device,
+        cameras=args.cameras,
+        videos=args.videos,
+        oracle=args.oracle,
+        train_options=dict(encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights),
+    )
     try:
         results = proto.execute()  # checks the run's identity before anything else
     except ProtocolMismatch as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     print((run / "leaderboard.md").read_text())
-    print(f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "
-          f"{run / 'checkpoints.png'}  ({results['seconds']} s)")
+    print(
+        f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "
+        f"{run / 'checkpoints.png'}  ({results['seconds']} s)"
+    )
     return 0
 
 

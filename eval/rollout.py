@@ -68,8 +68,15 @@ class Evaluator:
     max_decisions: override of the task's ``MAX_DECISIONS``.
     """
 
-    def __init__(self, env_id: str, split: str = "seen", cameras=keys.DEFAULT_CAMERAS, camera_size: int = 128,
-                 max_decisions: int | None = None, video_dir: str | None = None):
+    def __init__(
+        self,
+        env_id: str,
+        split: str = "seen",
+        cameras=keys.DEFAULT_CAMERAS,
+        camera_size: int = 128,
+        max_decisions: int | None = None,
+        video_dir: str | None = None,
+    ):
         import gymnasium as gym
 
         import maniskill_tasks  # noqa: F401
@@ -77,14 +84,26 @@ class Evaluator:
         from maniskill_tasks.observations import RenderOnDemand
 
         self.env_id, self.split, self.cameras = env_id, split, tuple(cameras)
-        env = gym.make(env_id, obs_mode="rgb+depth", control_mode="pd_joint_pos", split=split,
-                       cameras=self.cameras, camera_size=camera_size,
-                       render_mode="rgb_array" if video_dir else None)
+        env = gym.make(
+            env_id,
+            obs_mode="rgb+depth",
+            control_mode="pd_joint_pos",
+            split=split,
+            cameras=self.cameras,
+            camera_size=camera_size,
+            render_mode="rgb_array" if video_dir else None,
+        )
         if video_dir:
             from mani_skill.utils.wrappers.record import RecordEpisode
 
-            env = RecordEpisode(env, output_dir=video_dir, save_trajectory=False, save_video=True,
-                                save_on_reset=False, video_fps=20)
+            env = RecordEpisode(
+                env,
+                output_dir=video_dir,
+                save_trajectory=False,
+                save_video=True,
+                save_on_reset=False,
+                video_fps=20,
+            )
         self.recording = bool(video_dir)
         self.env = RenderOnDemand(env)
         self.max_decisions = max_decisions or self.env.unwrapped.MAX_DECISIONS
@@ -119,8 +138,14 @@ class Evaluator:
             reason = f"{type(e).__name__} at decision {decisions}: {e}"
         if self.recording:
             self.env.env.flush_video(name=video_name or f"seed{seed}")
-        return EpisodeResult(int(seed), bool(success), decisions, reason, round(time.perf_counter() - t0, 3),
-                             round(time.process_time() - c0, 3))
+        return EpisodeResult(
+            int(seed),
+            bool(success),
+            decisions,
+            reason,
+            round(time.perf_counter() - t0, 3),
+            round(time.process_time() - c0, 3),
+        )
 
     def execute(self, act: KeyframeAction) -> None:
         """Move to the action's pose (screw or RRTConnect), then set the gripper."""
@@ -187,8 +212,9 @@ class PlannerKeyframePolicy:
             raise RuntimeError("the planner found no solution for this seed")
         k = self._plan[min(self._decision, len(self._plan) - 1)]
         self._decision += 1
-        return KeyframeAction(np.asarray(k.pos, np.float32), np.asarray(k.quat, np.float32), k.gripper_open,
-                              k.ignore_collisions)
+        return KeyframeAction(
+            np.asarray(k.pos, np.float32), np.asarray(k.quat, np.float32), k.gripper_open, k.ignore_collisions
+        )
 
     def close(self) -> None:
         self.env.close()

@@ -28,8 +28,10 @@ def cache_dir() -> Path:
 
 def mesh_file(name: str, mesh: trimesh.Trimesh) -> str:
     """Write ``mesh`` as an .obj file (once) and return its path."""
-    digest = hashlib.sha1(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes()
-                          + np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes()).hexdigest()[:12]
+    digest = hashlib.sha1(
+        np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes()
+        + np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes()
+    ).hexdigest()[:12]
     path = cache_dir() / f"{name}-{digest}.obj"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp.obj")

@@ -90,14 +90,33 @@ class SGRTaskEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = [ROBOT_UID]
-    SUPPORTED_OBS_MODES = ("none", "state", "state_dict", "sensor_data", "rgb", "depth", "segmentation",
-                           "rgbd", "rgb+depth", "rgb+depth+segmentation", "rgb+segmentation",
-                           "depth+segmentation", "pointcloud")
+    SUPPORTED_OBS_MODES = (
+        "none",
+        "state",
+        "state_dict",
+        "sensor_data",
+        "rgb",
+        "depth",
+        "segmentation",
+        "rgbd",
+        "rgb+depth",
+        "rgb+depth+segmentation",
+        "rgb+segmentation",
+        "depth+segmentation",
+        "pointcloud",
+    )
     INSTRUCTION_TEMPLATES: tuple[str, ...] = ("{}",)
     """Instruction templates; ``{}`` is replaced by the target attribute name."""
     MAX_DECISIONS: int = 5
     """Keyframe decisions a policy gets in closed-loop evaluation."""
-    WORKSPACE_BOUNDS: tuple[float, float, float, float, float, float] = (-0.7, -0.5, TABLE_TOP_Z - 0.01, 0.3, 0.5, 0.98)
+    WORKSPACE_BOUNDS: tuple[float, float, float, float, float, float] = (
+        -0.7,
+        -0.5,
+        TABLE_TOP_Z - 0.01,
+        0.3,
+        0.5,
+        0.98,
+    )
     """Task-fitted crop (x0, y0, z0, x1, y1, z1), metres, world frame: where the task's objects and
     keyframes lie. ``demos.build_dataset`` writes it to ``meta.json`` and policies crop their point
     clouds to it (the official SGR crops to scene bounds). ``z0`` sits just under the table top, so
@@ -105,8 +124,16 @@ class SGRTaskEnv(BaseEnv):
     to drop the table too.
     The default is a 1 m box over the table in front of the Panda."""
 
-    def __init__(self, *args, robot_uids=ROBOT_UID, camera_size: int = 128, cameras=CAMERAS,
-                 split: str = "seen", robot_init_qpos_noise: float = 0.02, **kwargs):
+    def __init__(
+        self,
+        *args,
+        robot_uids=ROBOT_UID,
+        camera_size: int = 128,
+        cameras=CAMERAS,
+        split: str = "seen",
+        robot_init_qpos_noise: float = 0.02,
+        **kwargs,
+    ):
         cameras = tuple(cameras)
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown or not cameras:
@@ -130,9 +157,17 @@ class SGRTaskEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         return [
-            CameraConfig(name, sapien_utils.look_at(eye=c.eye, target=c.target), self.camera_size,
-                         self.camera_size, c.fov, 0.01, 10)
-            for name, c in STATIC_CAMERAS.items() if name in self.cameras
+            CameraConfig(
+                name,
+                sapien_utils.look_at(eye=c.eye, target=c.target),
+                self.camera_size,
+                self.camera_size,
+                c.fov,
+                0.01,
+                10,
+            )
+            for name, c in STATIC_CAMERAS.items()
+            if name in self.cameras
         ]
 
     def _setup_sensors(self, options: dict):

@@ -36,7 +36,9 @@ def main(argv=None) -> int:
 
     import maniskill_tasks
 
-    parser = argparse.ArgumentParser(prog="python -m maniskill_tasks.contact_sheet", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m maniskill_tasks.contact_sheet", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--tasks", nargs="+", default=list(maniskill_tasks.TASKS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--camera-size", type=int, default=128)
@@ -59,7 +61,7 @@ def main(argv=None) -> int:
             ax.set_yticks([])
             if r == 0:
                 ax.set_title(cam, fontsize=9)
-        axes[r, 0].set_ylabel(f"{env_id}\nseed {seed}\n\"{instruction}\"", fontsize=7)
+        axes[r, 0].set_ylabel(f'{env_id}\nseed {seed}\n"{instruction}"', fontsize=7)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}: {len(rows)} rows x {len(cams)} cameras")

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def sample_separated(rng: np.random.RandomState, n: int, low, high, min_dist: float,
-                     max_tries: int = 1000) -> np.ndarray:
+def sample_separated(
+    rng: np.random.RandomState, n: int, low, high, min_dist: float, max_tries: int = 1000
+) -> np.ndarray:
     """``(n, D)`` points uniform in the box [low, high) with pairwise distance >= ``min_dist``.
 
     Rejection sampling, one point at a time; restarts when a point cannot be placed.

@@ -54,9 +54,15 @@ class ReachTargetEnv(SGRTaskEnv):
     def _load_objects(self, options: dict):
         c = self.cfg
         self.balls = [
-            actors.build_sphere(self.scene, radius=c.radius, color=[0.5, 0.5, 0.5, 1], name=f"ball_{i}",
-                                body_type="kinematic", add_collision=False,
-                                initial_pose=Pose.create_from_pq([0, 0, 0.2 + 0.1 * i]).sp)
+            actors.build_sphere(
+                self.scene,
+                radius=c.radius,
+                color=[0.5, 0.5, 0.5, 1],
+                name=f"ball_{i}",
+                body_type="kinematic",
+                add_collision=False,
+                initial_pose=Pose.create_from_pq([0, 0, 0.2 + 0.1 * i]).sp,
+            )
             for i in range(c.num_balls)
         ]
 

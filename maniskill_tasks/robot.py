@@ -72,8 +72,10 @@ def box_camera_urdf() -> str:
     visual = root.find(f"./link[@name='{CAMERA_LINK}']/visual")
     mesh = None if visual is None else visual.find("./geometry/mesh")
     if mesh is None or not mesh.get("filename", "").endswith(CAMERA_MESH):
-        raise RuntimeError(f"{src}: {CAMERA_LINK} is not drawn with {CAMERA_MESH}; this ManiSkill's "
-                           f"panda_wristcam differs from 3.0.1's")
+        raise RuntimeError(
+            f"{src}: {CAMERA_LINK} is not drawn with {CAMERA_MESH}; this ManiSkill's "
+            f"panda_wristcam differs from 3.0.1's"
+        )
     visual.find("origin").attrib.update(rpy="0 0 0", xyz=" ".join(map(str, CAMERA_BOX_CENTER)))
     geometry = visual.find("geometry")
     geometry.remove(mesh)

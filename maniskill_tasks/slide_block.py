@@ -56,8 +56,11 @@ class SlideBlockToColorTargetEnv(SGRTaskEnv):
       target's frame) and the block rests (speed < 0.02 m/s)
     """
 
-    INSTRUCTION_TEMPLATES = ("slide the block to the {} target", "push the block onto the {} square",
-                             "move the block to the {} target")
+    INSTRUCTION_TEMPLATES = (
+        "slide the block to the {} target",
+        "push the block onto the {} square",
+        "move the block to the {} target",
+    )
     MAX_DECISIONS = 5
     # block, the four targets 0.15 m around it and the pushing poses; the flat targets lie on the
     # table, so the table top stays in the box
@@ -66,12 +69,23 @@ class SlideBlockToColorTargetEnv(SGRTaskEnv):
 
     def _load_objects(self, options: dict):
         c = self.cfg
-        self.block = actors.build_cube(self.scene, half_size=c.block_half_size, color=[0.5, 0.5, 0.5, 1],
-                                       name="block", initial_pose=Pose.create_from_pq([0, 0, c.block_half_size]).sp)
+        self.block = actors.build_cube(
+            self.scene,
+            half_size=c.block_half_size,
+            color=[0.5, 0.5, 0.5, 1],
+            name="block",
+            initial_pose=Pose.create_from_pq([0, 0, c.block_half_size]).sp,
+        )
         self.targets = [
-            actors.build_box(self.scene, half_sizes=[c.target_half_size, c.target_half_size, 0.001],
-                             color=[0.5, 0.5, 0.5, 1], name=f"target_{i}", body_type="kinematic",
-                             add_collision=False, initial_pose=Pose.create_from_pq([0.1 * i, 0, 0.001]).sp)
+            actors.build_box(
+                self.scene,
+                half_sizes=[c.target_half_size, c.target_half_size, 0.001],
+                color=[0.5, 0.5, 0.5, 1],
+                name=f"target_{i}",
+                body_type="kinematic",
+                add_collision=False,
+                initial_pose=Pose.create_from_pq([0.1 * i, 0, 0.001]).sp,
+            )
             for i in range(len(TARGET_DIRECTIONS))
         ]
         self.target_index = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
@@ -127,8 +141,11 @@ class SlideBlockToColorTargetEnv(SGRTaskEnv):
 
     def compute_dense_reward(self, obs, action, info):
         tcp_to_block = torch.linalg.norm(self.agent.tcp.pose.p - self.block.pose.p, dim=1)
-        return (1 - torch.tanh(5 * tcp_to_block)) + 2 * (1 - torch.tanh(5 * info["block_to_target"])) \
+        return (
+            (1 - torch.tanh(5 * tcp_to_block))
+            + 2 * (1 - torch.tanh(5 * info["block_to_target"]))
             + 2 * info["success"].float()
+        )
 
     def compute_normalized_dense_reward(self, obs, action, info):
         return self.compute_dense_reward(obs, action, info) / 5

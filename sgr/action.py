@@ -15,6 +15,7 @@ Every function accepts numpy arrays or torch tensors and answers in the type it
 was given (numpy in -> numpy out), so ``demos/`` and ``eval/`` can call it without torch
 code of their own. Angles are radians unless a name says ``_deg``.
 """
+
 from __future__ import annotations
 
 import math
@@ -85,9 +86,15 @@ def quat_to_matrix(quat: Any) -> Any:
     w, x, y, z = q.unbind(-1)
     m = torch.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
         ],
         -1,
     ).reshape(q.shape[:-1] + (3, 3))
@@ -160,9 +167,15 @@ def euler_to_matrix(euler: Any) -> Any:
     cx, sx, cy, sy, cz, sz = x.cos(), x.sin(), y.cos(), y.sin(), z.cos(), z.sin()
     m = torch.stack(
         [
-            cy * cz, sx * sy * cz - cx * sz, cx * sy * cz + sx * sz,
-            cy * sz, sx * sy * sz + cx * cz, cx * sy * sz - sx * cz,
-            -sy, sx * cy, cx * cy,
+            cy * cz,
+            sx * sy * cz - cx * sz,
+            cx * sy * cz + sx * sz,
+            cy * sz,
+            sx * sy * sz + cx * cz,
+            cx * sy * sz - sx * cz,
+            -sy,
+            sx * cy,
+            cx * cy,
         ],
         -1,
     ).reshape(e.shape[:-1] + (3, 3))
@@ -248,8 +261,10 @@ class KeyframeAction:
 
     def numpy(self) -> KeyframeAction:
         """The same action with every field as a numpy array."""
+
         def cv(x: Any) -> np.ndarray:
             return x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+
         return KeyframeAction(cv(self.pos), cv(self.quat), cv(self.open), cv(self.ignore_collisions))
 
     def __getitem__(self, i: int) -> KeyframeAction:
@@ -311,8 +326,9 @@ def decode_logits(
     return decode_action(trans, bins, open_logits.argmax(-1), collide_logits.argmax(-1))
 
 
-def rotate_action_yaw(pos: torch.Tensor, quat: torch.Tensor, yaw: torch.Tensor, centre: torch.Tensor,
-                      shift: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def rotate_action_yaw(
+    pos: torch.Tensor, quat: torch.Tensor, yaw: torch.Tensor, centre: torch.Tensor, shift: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Apply the rigid map ``x -> Rz(yaw) (x - centre) + centre + shift`` to a pose.
 
     Args:

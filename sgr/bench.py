@@ -22,6 +22,7 @@ real in a fresh process and prints ``measured_mb=``, the ratio, ``step_s=`` and
 ``achieved_gflops=``. ``--table`` does both for every method at two small sizes, then
 counts the paper's sizes at batch 8 and 32 (the README's table).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -99,11 +100,15 @@ def bench(cfg: RunConfig, batch_size: int, iters: int, warmup: int, device: torc
         if i >= warmup:
             times.append(time.perf_counter() - t)
     if device.type == "cuda":
-        peak = torch.cuda.max_memory_allocated(device) / 2 ** 20
+        peak = torch.cuda.max_memory_allocated(device) / 2**20
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-    return {"step_s": statistics.median(times), "peak_mem_mb": peak, "plan_s": plan_s,
-            "params": sum(p.numel() for p in policy.trainable_parameters())}
+    return {
+        "step_s": statistics.median(times),
+        "peak_mem_mb": peak,
+        "plan_s": plan_s,
+        "params": sum(p.numel() for p in policy.trainable_parameters()),
+    }
 
 
 def count_main(cfg: RunConfig, a: argparse.Namespace, device: torch.device) -> int:
@@ -119,8 +124,10 @@ def count_main(cfg: RunConfig, a: argparse.Namespace, device: torch.device) -> i
         c = cost.count_step(cfg, a.batch, target=target)
         count_s = time.perf_counter() - t
         sizes = f"voxels={a.voxels}" if cfg.model.method == "peract" else f"points={a.points}"
-        print(f"method={cfg.model.method} preset={a.preset} batch={a.batch} {sizes} encoder={cfg.model.encoder.name} "
-              f"target={target}")
+        print(
+            f"method={cfg.model.method} preset={a.preset} batch={a.batch} {sizes} encoder={cfg.model.encoder.name} "
+            f"target={target}"
+        )
         for key, value in asdict(c).items():
             print(f"{key}={value:.3f}" if key.startswith("gflop") else f"{key}={value:.1f}")
         print(f"count_s={count_s:.2f}")
@@ -169,19 +176,29 @@ def table_main(base: RunConfig, a: argparse.Namespace, device: torch.device) -> 
                 real = cost.measure_in_subprocess(cfg, b, str(device), iters=a.iters)
                 rates[m] = c.gflop_step / real["step_s"]
                 size = f"{v}^3 voxels" if m == "peract" else f"{n} points"
-                print(f"| `{m}` | {b} | {size} | {c.total_mb:.0f} | {real['peak_mb']:.0f} | "
-                      f"{c.total_mb / real['peak_mb']:.2f} | {real['step_s']:.2f} | {rates[m]:.1f} |", flush=True)
-        print("\n| method | batch | GFLOP / step | GB | FLOP / SGR's | memory / SGR's | "
-              "projected s / step, this CPU | projected s / step, A100 fp32 peak |")
+                print(
+                    f"| `{m}` | {b} | {size} | {c.total_mb:.0f} | {real['peak_mb']:.0f} | "
+                    f"{c.total_mb / real['peak_mb']:.2f} | {real['step_s']:.2f} | {rates[m]:.1f} |",
+                    flush=True,
+                )
+        print(
+            "\n| method | batch | GFLOP / step | GB | FLOP / SGR's | memory / SGR's | "
+            "projected s / step, this CPU | projected s / step, A100 fp32 peak |"
+        )
         print("|---|---|---|---|---|---|---|---|")
         for b in (8, 32):
-            counts = {m: cost.count_step(_sized(base, m, PAPER_POINTS, PAPER_VOXELS, weights), b, target="cuda")
-                      for m in methods}
+            counts = {
+                m: cost.count_step(_sized(base, m, PAPER_POINTS, PAPER_VOXELS, weights), b, target="cuda")
+                for m in methods
+            }
             ref = counts["sgr"]
             for m, c in counts.items():
-                print(f"| `{m}` | {b} | {c.gflop_step:,.0f} | {c.total_mb / 1024:.1f} | "
-                      f"{c.gflop_step / ref.gflop_step:.1f}x | {c.total_mb / ref.total_mb:.1f}x | "
-                      f"{c.gflop_step / rates[m]:,.0f} | {c.gflop_step / A100_FP32_GFLOPS:.3f} |", flush=True)
+                print(
+                    f"| `{m}` | {b} | {c.gflop_step:,.0f} | {c.total_mb / 1024:.1f} | "
+                    f"{c.gflop_step / ref.gflop_step:.1f}x | {c.total_mb / ref.total_mb:.1f}x | "
+                    f"{c.gflop_step / rates[m]:,.0f} | {c.gflop_step / A100_FP32_GFLOPS:.3f} |",
+                    flush=True,
+                )
     if skipped:
         print(f"\nnot counted: {', '.join(skipped)} (cannot be built without its weights)")
     return 0
@@ -201,19 +218,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--voxels", type=int, default=100, help="peract: voxels per side (PerAct: 100)")
     ap.add_argument("--weights", help="local pretrained checkpoint for r3m / pointnext-ulip")
     ap.add_argument("--naive", metavar="PATH", help="also time the naive reference script at the same sizes")
-    ap.add_argument("--preset", default="paper", choices=("smoke", "cpu", "paper"),
-                    help="model sizes (sgrv2: PointNeXt-XL at paper, PointNeXt-S at cpu; peract's grid is --voxels)")
-    ap.add_argument("--count", action="store_true",
-                    help="count the step's FLOPs and memory on the meta device instead of running it (seconds at "
-                         "any size)")
-    ap.add_argument("--check", action="store_true",
-                    help="with --count: also run the step for real in a fresh process and print the measured peak, "
-                         "the ratio and the achieved GFLOP/s")
-    ap.add_argument("--table", action="store_true",
-                    help="every method: the --check at two small sizes, then counted at the paper's sizes, batch 8 "
-                         "and 32, with projected step times (markdown; minutes)")
-    ap.add_argument("--target", choices=("cpu", "cuda"),
-                    help="with --count: make device-dependent choices as on this device (default: --device's)")
+    ap.add_argument(
+        "--preset",
+        default="paper",
+        choices=("smoke", "cpu", "paper"),
+        help="model sizes (sgrv2: PointNeXt-XL at paper, PointNeXt-S at cpu; peract's grid is --voxels)",
+    )
+    ap.add_argument(
+        "--count",
+        action="store_true",
+        help="count the step's FLOPs and memory on the meta device instead of running it (seconds at any size)",
+    )
+    ap.add_argument(
+        "--check",
+        action="store_true",
+        help="with --count: also run the step for real in a fresh process and print the measured peak, "
+        "the ratio and the achieved GFLOP/s",
+    )
+    ap.add_argument(
+        "--table",
+        action="store_true",
+        help="every method: the --check at two small sizes, then counted at the paper's sizes, batch 8 "
+        "and 32, with projected step times (markdown; minutes)",
+    )
+    ap.add_argument(
+        "--target",
+        choices=("cpu", "cuda"),
+        help="with --count: make device-dependent choices as on this device (default: --device's)",
+    )
     a = ap.parse_args(argv)
     for name in ("batch", "points", "iters", "voxels"):
         if getattr(a, name) < 1:
@@ -224,7 +256,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if a.threads:
         torch.set_num_threads(a.threads)
-    dev_name = "cuda" if (a.device == "auto" and torch.cuda.is_available()) else ("cpu" if a.device == "auto" else a.device)
+    dev_name = (
+        "cuda" if (a.device == "auto" and torch.cuda.is_available()) else ("cpu" if a.device == "auto" else a.device)
+    )
     device = torch.device(dev_name)
     try:
         cfg = preset(a.preset)
@@ -247,8 +281,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(machine_line(device))
     res = bench(cfg, a.batch, a.iters, a.warmup, device)
     sizes = f"voxels={a.voxels}" if a.method == "peract" else f"points={a.points}"
-    print(f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} params={res['params']} "
-          f"plan_s={res['plan_s']:.3f}")
+    print(
+        f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} params={res['params']} "
+        f"plan_s={res['plan_s']:.3f}"
+    )
     if a.naive:
         naive = run_naive(a.naive, a.batch, a.points, a.iters, a.threads)
         print(f"naive_step_s={naive:.3f}")

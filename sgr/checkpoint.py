@@ -13,6 +13,7 @@ checkpoint is either complete or absent; a truncated or unreadable file (a full 
 copy cut short) is named and skipped by :func:`newest_readable` in favour of the
 previous one.
 """
+
 from __future__ import annotations
 
 import os
@@ -65,11 +66,18 @@ def checkpoint_paths(run: str | os.PathLike) -> list[tuple[int, Path]]:
 def rng_state() -> dict[str, Any]:
     """Every RNG the trainer uses, as tensors and plain data."""
     kind, keys, pos, has_gauss, gauss = np.random.get_state()
-    return {"torch": torch.get_rng_state(),
-            "numpy": {"kind": kind, "keys": torch.from_numpy(np.asarray(keys, dtype=np.uint32).astype(np.int64)),
-                      "pos": int(pos), "has_gauss": int(has_gauss), "gauss": float(gauss)},
-            "python": random.getstate(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []}
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": {
+            "kind": kind,
+            "keys": torch.from_numpy(np.asarray(keys, dtype=np.uint32).astype(np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "gauss": float(gauss),
+        },
+        "python": random.getstate(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
 
 
 def set_rng_state(rng: dict[str, Any]) -> None:
@@ -85,8 +93,14 @@ def set_rng_state(rng: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(rng["cuda"])
 
 
-def save_checkpoint(run: str | os.PathLike, step: int, cfg: RunConfig, policy: KeyframePolicy,
-                    opt: torch.optim.Optimizer, sched: Any) -> Path:
+def save_checkpoint(
+    run: str | os.PathLike,
+    step: int,
+    cfg: RunConfig,
+    policy: KeyframePolicy,
+    opt: torch.optim.Optimizer,
+    sched: Any,
+) -> Path:
     """Write ``RUN/checkpoints/step_<step>.pt`` atomically; returns its path."""
     d = Path(run) / CKPT_DIR
     d.mkdir(parents=True, exist_ok=True)
@@ -120,8 +134,10 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     except Exception as e:  # noqa: BLE001 - every failure is reported as one line naming the file
         text = str(e)
         if refuses_a_global(text):
-            raise CheckpointError(f"checkpoint {path} holds objects other than tensors and plain data; refusing to "
-                                  "unpickle it (it could run code)") from e
+            raise CheckpointError(
+                f"checkpoint {path} holds objects other than tensors and plain data; refusing to "
+                "unpickle it (it could run code)"
+            ) from e
         first = text.strip().splitlines()[0] if text.strip() else type(e).__name__
         raise CheckpointError(f"checkpoint {path} is unreadable (truncated or not a checkpoint): {first}") from e
     if not isinstance(state, dict) or not {"step", "config", "model"} <= set(state):
@@ -157,5 +173,16 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
     return policy.to(device).eval()
 
 
-__all__ = ["CKPT_DIR", "CKPT_FORMAT", "CheckpointError", "checkpoint_paths", "load_policy", "newest_readable",
-           "read_checkpoint", "refuses_a_global", "rng_state", "save_checkpoint", "set_rng_state"]
+__all__ = [
+    "CKPT_DIR",
+    "CKPT_FORMAT",
+    "CheckpointError",
+    "checkpoint_paths",
+    "load_policy",
+    "newest_readable",
+    "read_checkpoint",
+    "refuses_a_global",
+    "rng_state",
+    "save_checkpoint",
+    "set_rng_state",
+]

@@ -5,6 +5,7 @@ quoting the bad value. :class:`RunConfig` is what ``python -m sgr.train``
 resolves from a preset plus command-line overrides; it round-trips through
 JSON (``RUN/config.json`` and every checkpoint carry it).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,13 +29,17 @@ def _check(cond: bool, msg: str) -> None:
 
 
 def _positive_int(name: str, value: Any) -> None:
-    _check(isinstance(value, int) and not isinstance(value, bool) and value > 0,
-           f"{name} must be a positive integer, got {value!r}")
+    _check(
+        isinstance(value, int) and not isinstance(value, bool) and value > 0,
+        f"{name} must be a positive integer, got {value!r}",
+    )
 
 
 def _prob(name: str, value: Any) -> None:
-    _check(isinstance(value, (int, float)) and 0.0 <= float(value) <= 1.0,
-           f"{name} must be a probability in [0, 1], got {value!r}")
+    _check(
+        isinstance(value, (int, float)) and 0.0 <= float(value) <= 1.0,
+        f"{name} must be a probability in [0, 1], got {value!r}",
+    )
 
 
 @dataclass
@@ -53,8 +58,10 @@ class EncoderConfig:
 
         _check(self.name in encoder_names(), f"unknown encoder {self.name!r}; choose from {encoder_names()}")
         _positive_int("encoder.image_size", self.image_size)
-        _check(self.clip_weights is None or isinstance(self.clip_weights, str),
-               f"encoder.clip_weights must be a path or None, got {self.clip_weights!r}")
+        _check(
+            self.clip_weights is None or isinstance(self.clip_weights, str),
+            f"encoder.clip_weights must be a path or None, got {self.clip_weights!r}",
+        )
 
 
 @dataclass
@@ -96,26 +103,44 @@ class PointNetConfig:
         self.blocks = tuple(int(b) for b in self.blocks)
         self.head_mlps = tuple(int(h) for h in self.head_mlps)
         _positive_int("pointnet.width", self.width)
-        _check(len(self.strides) >= 2 and self.strides[0] == 1,
-               f"pointnet.strides must start with the stem's 1, got {self.strides!r}")
-        _check(all(s in (1, 2, 4) for s in self.strides), f"pointnet.strides must be 1, 2 or 4, got {self.strides!r}")
-        _check(all(s > 1 for s in self.strides[1:-1]),
-               f"pointnet.strides: only the first and last stage may have stride 1, got {self.strides!r}")
-        _check(len(self.blocks) == len(self.strides) and all(b >= 1 for b in self.blocks) and self.blocks[0] == 1,
-               f"pointnet.blocks must be one count >= 1 per stage, 1 for the stem, got {self.blocks!r}")
-        _check(self.strides[-1] != 1 or self.blocks[-1] == 1,
-               f"pointnet.blocks: the global (stride 1) stage takes no InvResMLP blocks, got {self.blocks!r}")
+        _check(
+            len(self.strides) >= 2 and self.strides[0] == 1,
+            f"pointnet.strides must start with the stem's 1, got {self.strides!r}",
+        )
+        _check(
+            all(s in (1, 2, 4) for s in self.strides),
+            f"pointnet.strides must be 1, 2 or 4, got {self.strides!r}",
+        )
+        _check(
+            all(s > 1 for s in self.strides[1:-1]),
+            f"pointnet.strides: only the first and last stage may have stride 1, got {self.strides!r}",
+        )
+        _check(
+            len(self.blocks) == len(self.strides) and all(b >= 1 for b in self.blocks) and self.blocks[0] == 1,
+            f"pointnet.blocks must be one count >= 1 per stage, 1 for the stem, got {self.blocks!r}",
+        )
+        _check(
+            self.strides[-1] != 1 or self.blocks[-1] == 1,
+            f"pointnet.blocks: the global (stride 1) stage takes no InvResMLP blocks, got {self.blocks!r}",
+        )
         _check(self.radius > 0, f"pointnet.radius must be > 0, got {self.radius!r}")
         _check(self.radius_scaling > 0, f"pointnet.radius_scaling must be > 0, got {self.radius_scaling!r}")
         _positive_int("pointnet.nsample", self.nsample)
         _positive_int("pointnet.sa_layers", self.sa_layers)
         _positive_int("pointnet.proprio_dim", self.proprio_dim)
         _positive_int("pointnet.lang_dim", self.lang_dim)
-        _check(isinstance(self.rgb_dim, int) and self.rgb_dim >= 0, f"pointnet.rgb_dim must be >= 0, got {self.rgb_dim!r}")
-        _check(1 <= self.fuse_stage < len(self.strides) - (self.strides[-1] == 1),
-               f"pointnet.fuse_stage must name a downsampling stage, got {self.fuse_stage!r}")
-        _check(len(self.head_mlps) > 0 and all(h > 0 for h in self.head_mlps),
-               f"pointnet.head_mlps must be positive sizes, got {self.head_mlps!r}")
+        _check(
+            isinstance(self.rgb_dim, int) and self.rgb_dim >= 0,
+            f"pointnet.rgb_dim must be >= 0, got {self.rgb_dim!r}",
+        )
+        _check(
+            1 <= self.fuse_stage < len(self.strides) - (self.strides[-1] == 1),
+            f"pointnet.fuse_stage must name a downsampling stage, got {self.fuse_stage!r}",
+        )
+        _check(
+            len(self.head_mlps) > 0 and all(h > 0 for h in self.head_mlps),
+            f"pointnet.head_mlps must be positive sizes, got {self.head_mlps!r}",
+        )
 
     # derived --------------------------------------------------------------------------
     def channels(self) -> list[int]:
@@ -176,14 +201,18 @@ class LocalityConfig:
     def __post_init__(self) -> None:
         if isinstance(self.pointnet, dict):
             self.pointnet = PointNetConfig(**self.pointnet)
-        _check(self.pointnet.strides[-1] != 1,
-               f"sgrv2.pointnet.strides must not end in a global stage (1), got {self.pointnet.strides!r}")
+        _check(
+            self.pointnet.strides[-1] != 1,
+            f"sgrv2.pointnet.strides must not end in a global stage (1), got {self.pointnet.strides!r}",
+        )
         _positive_int("sgrv2.head_dim", self.head_dim)
         for name in ("temperature_trans", "temperature_rot"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and v > 0, f"sgrv2.{name} must be > 0, got {v!r}")
-        _check(isinstance(self.dense_loss, (int, float)) and self.dense_loss >= 0,
-               f"sgrv2.dense_loss must be >= 0, got {self.dense_loss!r}")
+        _check(
+            isinstance(self.dense_loss, (int, float)) and self.dense_loss >= 0,
+            f"sgrv2.dense_loss must be >= 0, got {self.dense_loss!r}",
+        )
 
 
 #: SGRv2 sizes of the presets: CPU-sized PointNeXt-S encoder-decoder (smoke, cpu) and the official
@@ -191,9 +220,19 @@ class LocalityConfig:
 SGRV2_PRESETS: dict[str, dict[str, Any]] = {
     "smoke": {"head_dim": 32},
     "cpu": {},
-    "paper": {"pointnet": {"width": 64, "strides": (1, 4, 4, 4, 4), "blocks": (1, 4, 7, 4, 4), "rgb_dim": 64,
-                           "radius": 0.1, "radius_scaling": 2.0, "sa_layers": 1, "sa_use_res": False},
-              "head_dim": 256},
+    "paper": {
+        "pointnet": {
+            "width": 64,
+            "strides": (1, 4, 4, 4, 4),
+            "blocks": (1, 4, 7, 4, 4),
+            "rgb_dim": 64,
+            "radius": 0.1,
+            "radius_scaling": 2.0,
+            "sa_layers": 1,
+            "sa_use_res": False,
+        },
+        "head_dim": 256,
+    },
 }
 
 
@@ -229,23 +268,51 @@ class PerActConfig:
     """Weight of the translation Q-map cross-entropy (PerAct: 1)."""
 
     def __post_init__(self) -> None:
-        for name in ("voxel_size", "patch_size", "voxel_dim", "num_latents", "latent_dim", "depth", "heads",
-                     "lang_tokens"):
+        for name in (
+            "voxel_size",
+            "patch_size",
+            "voxel_dim",
+            "num_latents",
+            "latent_dim",
+            "depth",
+            "heads",
+            "lang_tokens",
+        ):
             _positive_int(f"peract.{name}", getattr(self, name))
-        _check(self.voxel_size % self.patch_size == 0,
-               f"peract.patch_size={self.patch_size!r} must divide peract.voxel_size={self.voxel_size!r}")
-        _check(self.latent_dim % self.heads == 0,
-               f"peract.heads={self.heads!r} must divide peract.latent_dim={self.latent_dim!r}")
-        _check(isinstance(self.loss_trans_ce, (int, float)) and self.loss_trans_ce >= 0,
-               f"peract.loss_trans_ce must be >= 0, got {self.loss_trans_ce!r}")
+        _check(
+            self.voxel_size % self.patch_size == 0,
+            f"peract.patch_size={self.patch_size!r} must divide peract.voxel_size={self.voxel_size!r}",
+        )
+        _check(
+            self.latent_dim % self.heads == 0,
+            f"peract.heads={self.heads!r} must divide peract.latent_dim={self.latent_dim!r}",
+        )
+        _check(
+            isinstance(self.loss_trans_ce, (int, float)) and self.loss_trans_ce >= 0,
+            f"peract.loss_trans_ce must be >= 0, got {self.loss_trans_ce!r}",
+        )
 
 
 #: PerAct sizes of the presets: a grid a CPU step can take (smoke, cpu) and PerAct's own (paper).
 PERACT_PRESETS: dict[str, dict[str, int]] = {
-    "smoke": {"voxel_size": 16, "patch_size": 4, "voxel_dim": 16, "num_latents": 32, "latent_dim": 64, "depth": 2,
-              "heads": 4},
-    "cpu": {"voxel_size": 40, "patch_size": 5, "voxel_dim": 32, "num_latents": 256, "latent_dim": 256, "depth": 4,
-            "heads": 8},
+    "smoke": {
+        "voxel_size": 16,
+        "patch_size": 4,
+        "voxel_dim": 16,
+        "num_latents": 32,
+        "latent_dim": 64,
+        "depth": 2,
+        "heads": 4,
+    },
+    "cpu": {
+        "voxel_size": 40,
+        "patch_size": 5,
+        "voxel_dim": 32,
+        "num_latents": 256,
+        "latent_dim": 256,
+        "depth": 4,
+        "heads": 8,
+    },
     "paper": {},
 }
 
@@ -284,16 +351,21 @@ class ModelConfig:
             self.peract = PerActConfig(**self.peract)
         if isinstance(self.sgrv2, dict):
             self.sgrv2 = LocalityConfig(**self.sgrv2)
-        _check(self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
-               f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}")
+        _check(
+            self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
+            f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}",
+        )
         from sgr.methods import method_names
 
         _check(self.method in method_names(), f"unknown method {self.method!r}; choose from {method_names()}")
         _positive_int("model.semantic_dim", self.semantic_dim)
         self.bounds = tuple(float(b) for b in self.bounds)
-        _check(len(self.bounds) == 6 and all(math.isfinite(b) for b in self.bounds)
-               and all(self.bounds[i] < self.bounds[i + 3] for i in range(3)),
-               f"model.bounds must be (x0, y0, z0, x1, y1, z1) with x0 < x1 etc., got {self.bounds!r}")
+        _check(
+            len(self.bounds) == 6
+            and all(math.isfinite(b) for b in self.bounds)
+            and all(self.bounds[i] < self.bounds[i + 3] for i in range(3)),
+            f"model.bounds must be (x0, y0, z0, x1, y1, z1) with x0 < x1 etc., got {self.bounds!r}",
+        )
         for name in ("loss_trans", "loss_rot", "loss_open", "loss_collide"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and v >= 0, f"model.{name} must be >= 0, got {v!r}")
@@ -324,15 +396,21 @@ class DataConfig:
     def __post_init__(self) -> None:
         self.datasets = tuple(str(d) for d in self.datasets)
         self.cameras = tuple(self.cameras)
-        _check(len(self.cameras) > 0 and len(set(self.cameras)) == len(self.cameras),
-               f"data.cameras must be distinct names, got {self.cameras!r}")
+        _check(
+            len(self.cameras) > 0 and len(set(self.cameras)) == len(self.cameras),
+            f"data.cameras must be distinct names, got {self.cameras!r}",
+        )
         _positive_int("data.num_points", self.num_points)
         _check(self.num_points >= 16, f"data.num_points must be >= 16, got {self.num_points!r}")
-        _check(isinstance(self.candidates_ratio, (int, float)) and self.candidates_ratio >= 1,
-               f"data.candidates_ratio must be >= 1, got {self.candidates_ratio!r}")
+        _check(
+            isinstance(self.candidates_ratio, (int, float)) and self.candidates_ratio >= 1,
+            f"data.candidates_ratio must be >= 1, got {self.candidates_ratio!r}",
+        )
         _positive_int("data.resamples", self.resamples)
-        _check(isinstance(self.num_workers, int) and self.num_workers >= 0,
-               f"data.num_workers must be >= 0, got {self.num_workers!r}")
+        _check(
+            isinstance(self.num_workers, int) and self.num_workers >= 0,
+            f"data.num_workers must be >= 0, got {self.num_workers!r}",
+        )
 
 
 @dataclass
@@ -356,7 +434,10 @@ class AugmentConfig:
     def __post_init__(self) -> None:
         _check(self.translation >= 0, f"augment.translation must be >= 0, got {self.translation!r}")
         _check(0 <= self.yaw_deg <= 180, f"augment.yaw_deg must be in [0, 180], got {self.yaw_deg!r}")
-        _check(0 <= self.yaw_step_deg <= 180, f"augment.yaw_step_deg must be in [0, 180], got {self.yaw_step_deg!r}")
+        _check(
+            0 <= self.yaw_step_deg <= 180,
+            f"augment.yaw_step_deg must be in [0, 180], got {self.yaw_step_deg!r}",
+        )
         _prob("augment.color_drop", self.color_drop)
 
 
@@ -383,14 +464,22 @@ class TrainConfig:
         _positive_int("train.batch_size", self.batch_size)
         _check(isinstance(self.lr, (int, float)) and self.lr > 0, f"train.lr must be > 0, got {self.lr!r}")
         _check(self.weight_decay >= 0, f"train.weight_decay must be >= 0, got {self.weight_decay!r}")
-        _check(isinstance(self.warmup, int) and self.warmup >= 0, f"train.warmup must be >= 0, got {self.warmup!r}")
-        _check(self.warmup < self.iters, f"train.warmup ({self.warmup}) must be below train.iters ({self.iters}): "
-                                         "the learning rate would never leave its warm-up")
+        _check(
+            isinstance(self.warmup, int) and self.warmup >= 0,
+            f"train.warmup must be >= 0, got {self.warmup!r}",
+        )
+        _check(
+            self.warmup < self.iters,
+            f"train.warmup ({self.warmup}) must be below train.iters ({self.iters}): "
+            "the learning rate would never leave its warm-up",
+        )
         _positive_int("train.save_every", self.save_every)
         _positive_int("train.log_every", self.log_every)
         _check(isinstance(self.seed, int), f"train.seed must be an integer, got {self.seed!r}")
-        _check(self.device in DEVICES or self.device.startswith("cuda:"),
-               f"train.device must be one of {DEVICES} or cuda:N, got {self.device!r}")
+        _check(
+            self.device in DEVICES or self.device.startswith("cuda:"),
+            f"train.device must be one of {DEVICES} or cuda:N, got {self.device!r}",
+        )
 
 
 @dataclass
@@ -413,8 +502,10 @@ class RunConfig:
             self.train = TrainConfig(**self.train)
         pn = self.model.point_net()
         stages = pn.stage_sizes(self.data.num_points)
-        _check(min(stages) >= 1, f"data.num_points={self.data.num_points!r} is too small for strides "
-               f"{pn.strides!r}")
+        _check(
+            min(stages) >= 1,
+            f"data.num_points={self.data.num_points!r} is too small for strides {pn.strides!r}",
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -445,14 +536,22 @@ def preset(name: str) -> RunConfig:
         raise ValueError(f"unknown preset {name!r}; choose from {PRESETS}")
     model = ModelConfig(peract=PerActConfig(**PERACT_PRESETS[name]), sgrv2=sgrv2_preset(name))
     if name == "smoke":
-        return RunConfig(model=model, data=DataConfig(num_points=256, resamples=2),
-                         train=TrainConfig(preset="smoke", iters=20, batch_size=2, save_every=10, log_every=1,
-                                           warmup=5))
+        return RunConfig(
+            model=model,
+            data=DataConfig(num_points=256, resamples=2),
+            train=TrainConfig(preset="smoke", iters=20, batch_size=2, save_every=10, log_every=1, warmup=5),
+        )
     if name == "cpu":
-        return RunConfig(model=model, data=DataConfig(num_points=1024, resamples=4),
-                         train=TrainConfig(preset="cpu", iters=2000, batch_size=8, save_every=500, log_every=10))
-    return RunConfig(model=model, data=DataConfig(num_points=4096, resamples=4, num_workers=4),
-                     train=TrainConfig(preset="paper", iters=40000, batch_size=32, save_every=2000, log_every=50))
+        return RunConfig(
+            model=model,
+            data=DataConfig(num_points=1024, resamples=4),
+            train=TrainConfig(preset="cpu", iters=2000, batch_size=8, save_every=500, log_every=10),
+        )
+    return RunConfig(
+        model=model,
+        data=DataConfig(num_points=4096, resamples=4, num_workers=4),
+        train=TrainConfig(preset="paper", iters=40000, batch_size=32, save_every=2000, log_every=50),
+    )
 
 
 def replace(cfg: Any, **changes: Any) -> Any:

@@ -19,6 +19,7 @@ A paper-size step of any method counts in seconds. :func:`measure_step` runs the
 for real (CPU: the process's peak resident set increase via ``/proc/self/clear_refs``;
 CUDA: peak allocated), which is how the counts are checked (``tests/sgr/test_sgr_cost.py``).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -38,7 +39,7 @@ from torch.utils.flop_counter import flop_registry, sdpa_backward_flop_count, sd
 
 from sgr.config import RunConfig
 
-MB = 2 ** 20
+MB = 2**20
 _aten = torch.ops.aten
 
 
@@ -109,7 +110,8 @@ class _CountingMode(TorchDispatchMode):
             minlength = kwargs.get("minlength", args[2] if len(args) > 2 else 0)
             out = torch.zeros(int(minlength), dtype=torch.long, device="meta")
         elif packet in (_aten.mm, _aten.addmm) and any(
-                isinstance(t, torch.Tensor) and t.layout != torch.strided for t in flat):
+            isinstance(t, torch.Tensor) and t.layout != torch.strided for t in flat
+        ):
             a, b = (args[0], args[1]) if packet is _aten.mm else (args[1], args[2])
             sparse = a if a.layout != torch.strided else b
             dense = b if sparse is a else a
@@ -158,10 +160,20 @@ def _fused_attention_on_meta() -> Iterator[None]:
 
     def fused(query, key, value, attn_mask=None, dropout_p=0.0, is_causal=False, scale=None, **kw):
         if query.device.type != "meta" or attn_mask is not None or kw.get("enable_gqa"):
-            return original(query, key, value, attn_mask=attn_mask, dropout_p=dropout_p, is_causal=is_causal,
-                            scale=scale, **kw)
-        return _aten._scaled_dot_product_flash_attention_for_cpu(query, key, value, dropout_p, is_causal,
-                                                                  scale=scale)[0]
+            return original(
+                query,
+                key,
+                value,
+                attn_mask=attn_mask,
+                dropout_p=dropout_p,
+                is_causal=is_causal,
+                scale=scale,
+                **kw,
+            )
+        return _aten._scaled_dot_product_flash_attention_for_cpu(query, key, value, dropout_p, is_causal, scale=scale)[
+            0
+        ]
+
     F.scaled_dot_product_attention = fused
     try:
         yield
@@ -223,8 +235,7 @@ def count_step(cfg: RunConfig, batch_size: int, target: str = "cpu", *, real: bo
     params = _nbytes(tensors)
     mode = _CountingMode()
     with contextlib.ExitStack() as stack:
-        stack.callback(setattr, fx_config, "meta_nonzero_assume_all_nonzero",
-                       fx_config.meta_nonzero_assume_all_nonzero)
+        stack.callback(setattr, fx_config, "meta_nonzero_assume_all_nonzero", fx_config.meta_nonzero_assume_all_nonzero)
         fx_config.meta_nonzero_assume_all_nonzero = True  # boolean masks: every element selected
         if not real:
             stack.enter_context(_fused_attention_on_meta())
@@ -240,11 +251,18 @@ def count_step(cfg: RunConfig, batch_size: int, target: str = "cpu", *, real: bo
             del loss
             grads = _nbytes([p.grad for p in policy.trainable_parameters() if p.grad is not None])
             opt.step()
-        state = _nbytes([v for s in opt.state.values() for v in s.values()
-                         if isinstance(v, torch.Tensor) and v.dim() > 0])
-    return StepCost(gflop_step=mode.flops / 1e9, gflop_forward=forward_flops / 1e9, params_mb=params / MB,
-                    grad_mb=grads / MB, activation_mb=activation / MB, optimizer_mb=state / MB,
-                    total_mb=mode.peak_bytes / MB)
+        state = _nbytes(
+            [v for s in opt.state.values() for v in s.values() if isinstance(v, torch.Tensor) and v.dim() > 0]
+        )
+    return StepCost(
+        gflop_step=mode.flops / 1e9,
+        gflop_forward=forward_flops / 1e9,
+        params_mb=params / MB,
+        grad_mb=grads / MB,
+        activation_mb=activation / MB,
+        optimizer_mb=state / MB,
+        total_mb=mode.peak_bytes / MB,
+    )
 
 
 def _rss_kib(field: str) -> int:
@@ -269,6 +287,7 @@ def peak_tracker(device: torch.device) -> tuple[Callable[[], None], Callable[[],
         def peak() -> float:
             torch.cuda.synchronize(device)
             return (torch.cuda.max_memory_allocated(device) - base[0]) / MB
+
         return start, peak
     base = [0]
 
@@ -280,6 +299,7 @@ def peak_tracker(device: torch.device) -> tuple[Callable[[], None], Callable[[],
 
     def peak_cpu() -> float:
         return (_rss_kib("VmHWM") - base[0]) / 1024
+
     return start_cpu, peak_cpu
 
 
@@ -345,7 +365,9 @@ def measure_in_subprocess(cfg: RunConfig, batch_size: int, device: str, iters: i
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     if res.returncode != 0 or not lines:
-        raise RuntimeError(f"measuring a real step failed ({res.returncode}): {(res.stderr or res.stdout).strip()[-300:]}")
+        raise RuntimeError(
+            f"measuring a real step failed ({res.returncode}): {(res.stderr or res.stdout).strip()[-300:]}"
+        )
     return json.loads(lines[-1])
 
 
@@ -369,8 +391,15 @@ def _main(argv: list[str]) -> int:
     return 0
 
 
-__all__ = ["MEASURE_ENV", "StepCost", "count_step", "measure_in_subprocess", "measure_step", "peak_tracker",
-           "r3m_layout_weights"]
+__all__ = [
+    "MEASURE_ENV",
+    "StepCost",
+    "count_step",
+    "measure_in_subprocess",
+    "measure_step",
+    "peak_tracker",
+    "r3m_layout_weights",
+]
 
 if __name__ == "__main__":
     import sys

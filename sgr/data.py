@@ -20,6 +20,7 @@ points and action together and keeps
 the FPS / ball-query indices valid (it is rigid); colour drop zeroes a sample's
 colours; resampling picks one of the R cached FPS resamplings.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -102,13 +103,27 @@ def dataset_info(path: str | os.PathLike) -> DatasetInfo:
     wb = meta.get("workspace_bounds") if isinstance(meta, dict) else None
     if wb is not None and (not isinstance(wb, list) or len(wb) != 6):
         raise DatasetError(f"dataset {p}/{keys.META_FILE}: workspace_bounds must be 6 numbers, got {wb!r}")
-    return DatasetInfo(p, n, cams, (size[0], size[-1]) if size else (0, 0), env_id, len(set(instr)),
-                       any(a.strip() for a in attrs), tuple(float(v) for v in wb) if wb else None)
+    return DatasetInfo(
+        p,
+        n,
+        cams,
+        (size[0], size[-1]) if size else (0, 0),
+        env_id,
+        len(set(instr)),
+        any(a.strip() for a in attrs),
+        tuple(float(v) for v in wb) if wb else None,
+    )
 
 
 # =========================================================================== synthetic data
-_COLOURS = {"red": (220, 40, 40), "green": (40, 190, 60), "blue": (40, 70, 220), "yellow": (230, 210, 40),
-            "purple": (150, 50, 200), "cyan": (40, 200, 210)}
+_COLOURS = {
+    "red": (220, 40, 40),
+    "green": (40, 190, 60),
+    "blue": (40, 70, 220),
+    "yellow": (230, 210, 40),
+    "purple": (150, 50, 200),
+    "cyan": (40, 200, 210),
+}
 
 
 def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -125,8 +140,16 @@ def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.concatenate([rot, (-rot @ eye)[:, None]], 1)
 
 
-def _render(eye: np.ndarray, ext: np.ndarray, intr: np.ndarray, h: int, w: int, spheres: list[tuple],
-            table_z: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _render(
+    eye: np.ndarray,
+    ext: np.ndarray,
+    intr: np.ndarray,
+    h: int,
+    w: int,
+    spheres: list[tuple],
+    table_z: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
     """Ray-cast a table plane and spheres: (H, W, 3) uint8 colours, (H, W) float32 depth (0 = miss)."""
     v, u = np.meshgrid(np.arange(h) + 0.5, np.arange(w) + 0.5, indexing="ij")
     dirs_cam = np.stack([(u - intr[0, 2]) / intr[0, 0], (v - intr[1, 2]) / intr[1, 1], np.ones_like(u)], -1)
@@ -145,10 +168,10 @@ def _render(eye: np.ndarray, ext: np.ndarray, intr: np.ndarray, h: int, w: int, 
     colour = np.where(on_table[..., None], 120 + 40 * checker + np.array([30, 15, 0]), colour)
     for centre, radius, rgb in spheres:
         oc = eye - centre
-        a = (dirs ** 2).sum(-1)
+        a = (dirs**2).sum(-1)
         bq = 2 * (dirs * oc).sum(-1)
-        cq = (oc ** 2).sum() - radius ** 2
-        disc = bq ** 2 - 4 * a * cq
+        cq = (oc**2).sum() - radius**2
+        disc = bq**2 - 4 * a * cq
         ok = disc > 0
         t = np.where(ok, (-bq - np.sqrt(np.where(ok, disc, 0))) / (2 * a), np.inf)
         closer = ok & (t > 0) & (t < best_t)
@@ -159,9 +182,17 @@ def _render(eye: np.ndarray, ext: np.ndarray, intr: np.ndarray, h: int, w: int, 
     return np.clip(colour, 0, 255).astype(np.uint8), depth.astype(np.float32)
 
 
-def write_synthetic_dataset(path: str | os.PathLike, num_samples: int = 10, *, cameras: Sequence[str] = keys.DEFAULT_CAMERAS,
-                            image_size: tuple[int, int] = (128, 128), seed: int = 0, env_id: str = "SyntheticReach-v0",
-                            keyframes_per_episode: int = 2, bounds: Sequence[float] | None = None) -> Path:
+def write_synthetic_dataset(
+    path: str | os.PathLike,
+    num_samples: int = 10,
+    *,
+    cameras: Sequence[str] = keys.DEFAULT_CAMERAS,
+    image_size: tuple[int, int] = (128, 128),
+    seed: int = 0,
+    env_id: str = "SyntheticReach-v0",
+    keyframes_per_episode: int = 2,
+    bounds: Sequence[float] | None = None,
+) -> Path:
     """Write a dataset of the ``samples.h5`` schema with random ray-cast scenes.
 
     Every episode is a table with three coloured spheres; the instruction names the
@@ -186,11 +217,27 @@ def write_synthetic_dataset(path: str | os.PathLike, num_samples: int = 10, *, c
     centre = (bd[:3] + bd[3:]) / 2
     table_z = 0.0
     intr = np.array([[w * 0.9, 0, w / 2], [0, h * 0.9, h / 2], [0, 0, 1]], dtype=np.float64)
-    eyes_base = [np.array([centre[0] + 0.9, centre[1], 0.75]), np.array([centre[0] + 0.3, centre[1] + 0.7, 0.8]),
-                 np.array([centre[0] + 0.3, centre[1] - 0.7, 0.8]), None]
-    arrays: dict[str, list] = {k: [] for k in (keys.PROPRIO, keys.ACTION_POS, keys.ACTION_QUAT, keys.ACTION_OPEN,
-                                                keys.ACTION_IGNORE_COLLISIONS, keys.INSTRUCTION, keys.TARGET_ATTRIBUTE,
-                                                keys.EPISODE_ID, keys.SEED, keys.STEP)}
+    eyes_base = [
+        np.array([centre[0] + 0.9, centre[1], 0.75]),
+        np.array([centre[0] + 0.3, centre[1] + 0.7, 0.8]),
+        np.array([centre[0] + 0.3, centre[1] - 0.7, 0.8]),
+        None,
+    ]
+    arrays: dict[str, list] = {
+        k: []
+        for k in (
+            keys.PROPRIO,
+            keys.ACTION_POS,
+            keys.ACTION_QUAT,
+            keys.ACTION_OPEN,
+            keys.ACTION_IGNORE_COLLISIONS,
+            keys.INSTRUCTION,
+            keys.TARGET_ATTRIBUTE,
+            keys.EPISODE_ID,
+            keys.SEED,
+            keys.STEP,
+        )
+    }
     cam_arrays = {c: {f: [] for f in keys.CAMERA_FIELDS} for c in cameras}
     names = list(_COLOURS)
     episode, spheres, target, yaw = -1, [], None, 0.0
@@ -215,9 +262,17 @@ def write_synthetic_dataset(path: str | os.PathLike, num_samples: int = 10, *, c
         arrays[keys.ACTION_OPEN].append(is_open)
         arrays[keys.ACTION_IGNORE_COLLISIONS].append(int(step > 0))
         grip = 1.0 if step == 0 else float(rng.integers(0, 2))
-        arrays[keys.PROPRIO].append(np.array([grip, 0.04 * grip, 0.04 * grip,
-                                              keys.normalized_timestep(step, max(keyframes_per_episode, 2))],
-                                             np.float32))
+        arrays[keys.PROPRIO].append(
+            np.array(
+                [
+                    grip,
+                    0.04 * grip,
+                    0.04 * grip,
+                    keys.normalized_timestep(step, max(keyframes_per_episode, 2)),
+                ],
+                np.float32,
+            )
+        )
         arrays[keys.INSTRUCTION].append(f"reach the {target[3]} ball")
         arrays[keys.TARGET_ATTRIBUTE].append(target[3])
         arrays[keys.EPISODE_ID].append(episode)
@@ -255,8 +310,15 @@ def write_synthetic_dataset(path: str | os.PathLike, num_samples: int = 10, *, c
         f.attrs[keys.ATTR_CAMERAS] = list(cameras)
         f.attrs[keys.ATTR_CAMERA_SIZE] = [h, w]
     os.replace(tmp, out / keys.SAMPLES_FILE)
-    meta = {"env_id": env_id, "num_samples": num_samples, "cameras": list(cameras), "camera_size": [h, w],
-            "num_episodes": episode + 1, "synthetic": True, "keyframes_per_episode": keyframes_per_episode}
+    meta = {
+        "env_id": env_id,
+        "num_samples": num_samples,
+        "cameras": list(cameras),
+        "camera_size": [h, w],
+        "num_episodes": episode + 1,
+        "synthetic": True,
+        "keyframes_per_episode": keyframes_per_episode,
+    }
     (out / keys.META_FILE).write_text(json.dumps(meta, indent=2))
     return out
 
@@ -273,10 +335,19 @@ def _digest(obj: Any) -> str:
 
 def point_cache_path(ds: Path, cfg: RunConfig) -> Path:
     pn = cfg.model.point_net()
-    key = {"v": CACHE_VERSION, "samples": _file_identity(ds / keys.SAMPLES_FILE), "cams": list(cfg.data.cameras),
-           "n": cfg.data.num_points, "ratio": cfg.data.candidates_ratio, "r": cfg.data.resamples,
-           "seed": cfg.data.seed, "bounds": list(cfg.model.bounds), "strides": list(pn.strides),
-           "radii": pn.radii(), "k": pn.nsample}
+    key = {
+        "v": CACHE_VERSION,
+        "samples": _file_identity(ds / keys.SAMPLES_FILE),
+        "cams": list(cfg.data.cameras),
+        "n": cfg.data.num_points,
+        "ratio": cfg.data.candidates_ratio,
+        "r": cfg.data.resamples,
+        "seed": cfg.data.seed,
+        "bounds": list(cfg.model.bounds),
+        "strides": list(pn.strides),
+        "radii": pn.radii(),
+        "k": pn.nsample,
+    }
     return ds / f"{keys.POINT_CACHE_PREFIX}-{_digest(key)}.h5"
 
 
@@ -285,10 +356,23 @@ def feature_cache_path(ds: Path, cfg: RunConfig, dense: bool = True) -> Path:
     methods that take the instruction but no image features) the sentence embeddings alone."""
     e = cfg.model.encoder
     weights = os.path.abspath(e.clip_weights) if e.clip_weights else None
-    key = {"v": CACHE_VERSION, "samples": _file_identity(ds / keys.SAMPLES_FILE), "cams": list(cfg.data.cameras),
-           "enc": e.name, "size": e.image_size, "weights": weights, "grounded": cfg.model.language}
+    key = {
+        "v": CACHE_VERSION,
+        "samples": _file_identity(ds / keys.SAMPLES_FILE),
+        "cams": list(cfg.data.cameras),
+        "enc": e.name,
+        "size": e.image_size,
+        "weights": weights,
+        "grounded": cfg.model.language,
+    }
     if not dense:
-        key = {"v": CACHE_VERSION, "samples": key["samples"], "enc": e.name, "weights": weights, "text_only": True}
+        key = {
+            "v": CACHE_VERSION,
+            "samples": key["samples"],
+            "enc": e.name,
+            "weights": weights,
+            "text_only": True,
+        }
     prefix = keys.FEATURE_CACHE_PREFIX if dense else keys.TEXT_CACHE_PREFIX
     return ds / f"{prefix}-{e.name}-{_digest(key)}.h5"
 
@@ -333,9 +417,16 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
             xyz_l, rgb_l, pix_l = [], [], []
             for i in range(e - a):
                 xyz_i, rgb_i, pix_i = geometry.observation_points(
-                    torch.from_numpy(depth[i]), torch.from_numpy(intr[i]), torch.from_numpy(extr[i]),
-                    torch.from_numpy(rgb[i]), cfg.model.bounds, n, candidates_ratio=cfg.data.candidates_ratio,
-                    num_draws=r, seed=geometry.resample_seed(cfg.data.seed, a + i))
+                    torch.from_numpy(depth[i]),
+                    torch.from_numpy(intr[i]),
+                    torch.from_numpy(extr[i]),
+                    torch.from_numpy(rgb[i]),
+                    cfg.model.bounds,
+                    n,
+                    candidates_ratio=cfg.data.candidates_ratio,
+                    num_draws=r,
+                    seed=geometry.resample_seed(cfg.data.seed, a + i),
+                )
                 xyz_l.append(xyz_i.numpy())
                 pix_l.append(pix_i.numpy().astype(np.int16))
                 rgb_l.append(rgb_i.numpy())
@@ -354,8 +445,15 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
     return out
 
 
-def build_feature_cache(ds: Path, cfg: RunConfig, out: Path, encoder: Any, progress: bool = False,
-                        chunk: int = 4, dense: bool = True) -> Path:
+def build_feature_cache(
+    ds: Path,
+    cfg: RunConfig,
+    out: Path,
+    encoder: Any,
+    progress: bool = False,
+    chunk: int = 4,
+    dense: bool = True,
+) -> Path:
     """Dense maps of every camera image (float16) and instruction embeddings of ``ds`` into ``out``
     (``dense=False``: the instruction embeddings only)."""
     from tqdm import tqdm
@@ -369,10 +467,15 @@ def build_feature_cache(ds: Path, cfg: RunConfig, out: Path, encoder: Any, progr
         c = encoder.dense_dim(lang)
         fh, fw = encoder.feature_hw(encoder.image_size)
         if dense:
-            maps = dst.create_dataset("dense", (s_total, len(cams), c, fh, fw), np.float16,
-                                      chunks=(1, len(cams), c, fh, fw))
-        for a in tqdm(range(0, s_total if dense else 0, chunk), desc=f"features {ds.name}", disable=not progress,
-                      leave=False):
+            maps = dst.create_dataset(
+                "dense", (s_total, len(cams), c, fh, fw), np.float16, chunks=(1, len(cams), c, fh, fw)
+            )
+        for a in tqdm(
+            range(0, s_total if dense else 0, chunk),
+            desc=f"features {ds.name}",
+            disable=not progress,
+            leave=False,
+        ):
             e = min(a + chunk, s_total)
             rgb = np.stack([src[keys.obs_key(cam, keys.RGB)][a:e] for cam in cams], 1)  # (b, K, H, W, 3)
             imgs = torch.from_numpy(rgb.reshape(-1, *rgb.shape[2:])).to(dev)
@@ -394,9 +497,15 @@ def build_feature_cache(ds: Path, cfg: RunConfig, out: Path, encoder: Any, progr
     return out
 
 
-def ensure_caches(datasets: Sequence[str | os.PathLike], cfg: RunConfig, spec: MethodSpec,
-                  encoder_factory: Callable[[], Any], *, build: bool = True, progress: bool = False
-                  ) -> list[dict[str, Path | None]]:
+def ensure_caches(
+    datasets: Sequence[str | os.PathLike],
+    cfg: RunConfig,
+    spec: MethodSpec,
+    encoder_factory: Callable[[], Any],
+    *,
+    build: bool = True,
+    progress: bool = False,
+) -> list[dict[str, Path | None]]:
     """The cache paths of every dataset, building missing caches when ``build``.
 
     ``encoder_factory`` is called (once) only when a feature cache is missing. With
@@ -450,8 +559,9 @@ def cache_fingerprint(caches: Sequence[dict[str, Path | None]]) -> str:
 
 
 # =========================================================================== augmentation
-def se3_perturbation(rng: np.random.Generator, translation: float, yaw_deg: float,
-                     yaw_step_deg: float = 0.0) -> tuple[np.ndarray, float]:
+def se3_perturbation(
+    rng: np.random.Generator, translation: float, yaw_deg: float, yaw_step_deg: float = 0.0
+) -> tuple[np.ndarray, float]:
     """Random (shift (3,), yaw radians): shift uniform in +-translation per axis, yaw uniform in
     +-yaw_deg, rounded to a multiple of ``yaw_step_deg`` when that is > 0 (official SGR: 5 degrees,
     the rotation bins' resolution, so the rotated label stays on the bin grid)."""
@@ -462,8 +572,9 @@ def se3_perturbation(rng: np.random.Generator, translation: float, yaw_deg: floa
     return shift, math.radians(yaw)
 
 
-def apply_se3(points: np.ndarray, pos: np.ndarray, quat: np.ndarray, shift: np.ndarray, yaw: float,
-              centre: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def apply_se3(
+    points: np.ndarray, pos: np.ndarray, quat: np.ndarray, shift: np.ndarray, yaw: float, centre: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate by ``yaw`` about the vertical axis through ``centre``, then shift: points (N, 3), pos (3,), quat (4,)."""
     c, s = math.cos(yaw), math.sin(yaw)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -488,8 +599,14 @@ class SGRDataset(Dataset):
         cfg: run configuration. spec: the method's data needs. training: augment.
     """
 
-    def __init__(self, datasets: Sequence[str | os.PathLike], caches: Sequence[dict[str, Path | None]],
-                 cfg: RunConfig, spec: MethodSpec, training: bool = True) -> None:
+    def __init__(
+        self,
+        datasets: Sequence[str | os.PathLike],
+        caches: Sequence[dict[str, Path | None]],
+        cfg: RunConfig,
+        spec: MethodSpec,
+        training: bool = True,
+    ) -> None:
         self.cfg, self.spec, self.training = cfg, spec, training
         self.paths = [check_dataset_dir(d) for d in datasets]
         self.caches = list(caches)
@@ -498,10 +615,19 @@ class SGRDataset(Dataset):
         self.instructions: list[list[str]] = []
         for p in self.paths:
             with h5py.File(p / keys.SAMPLES_FILE, "r") as f:
-                m = {k: f[k][()] for k in (keys.PROPRIO, keys.ACTION_POS, keys.ACTION_QUAT, keys.ACTION_OPEN,
-                                           keys.ACTION_IGNORE_COLLISIONS)}
-                self.instructions.append(_str_list(f[keys.INSTRUCTION]) if keys.INSTRUCTION in f
-                                         else [""] * len(m[keys.ACTION_POS]))
+                m = {
+                    k: f[k][()]
+                    for k in (
+                        keys.PROPRIO,
+                        keys.ACTION_POS,
+                        keys.ACTION_QUAT,
+                        keys.ACTION_OPEN,
+                        keys.ACTION_IGNORE_COLLISIONS,
+                    )
+                }
+                self.instructions.append(
+                    _str_list(f[keys.INSTRUCTION]) if keys.INSTRUCTION in f else [""] * len(m[keys.ACTION_POS])
+                )
             self.meta.append(m)
             self.sizes.append(len(m[keys.ACTION_POS]))
         self.offsets = np.cumsum([0] + self.sizes)
@@ -591,8 +717,9 @@ class SGRDataset(Dataset):
             out["intrinsic_cv"] = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.INTRINSIC)][i] for c in cams]))
             out["extrinsic_cv"] = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.EXTRINSIC)][i] for c in cams]))
         out[keys.B_ACT_POS] = torch.from_numpy(np.asarray(pos, np.float32))
-        out[keys.B_ACT_ROT_BINS] = torch.from_numpy(np.asarray(act.quat_to_bins(np.asarray(quat, np.float64)),
-                                                               np.int64))
+        out[keys.B_ACT_ROT_BINS] = torch.from_numpy(
+            np.asarray(act.quat_to_bins(np.asarray(quat, np.float64)), np.int64)
+        )
         out[keys.B_IMAGE_HW] = self.image_hw
         return out
 
@@ -622,8 +749,17 @@ class StepSampler:
     item_seed)`` pairs per step, from ``start_step`` to ``total_steps``.
     """
 
-    def __init__(self, sizes: Sequence[int], batch_size: int, seed: int, start_step: int, total_steps: int,
-                 rank: int = 0, world_size: int = 1, balanced: bool | None = None) -> None:
+    def __init__(
+        self,
+        sizes: Sequence[int],
+        batch_size: int,
+        seed: int,
+        start_step: int,
+        total_steps: int,
+        rank: int = 0,
+        world_size: int = 1,
+        balanced: bool | None = None,
+    ) -> None:
         if any(s <= 0 for s in sizes):
             raise DatasetError(f"every dataset needs samples, sizes are {list(sizes)}")
         self.sizes = list(sizes)
@@ -641,7 +777,7 @@ class StepSampler:
             gidx = self.offsets[tasks] + local
         else:
             gidx = rng.integers(int(self.offsets[-1]), size=self.batch_size)
-        seeds = rng.integers(0, 2 ** 62, size=self.batch_size)
+        seeds = rng.integers(0, 2**62, size=self.batch_size)
         return [(int(g), int(s)) for g, s in zip(gidx, seeds)]
 
     def __iter__(self) -> Iterator[list[tuple[int, int]]]:
@@ -653,8 +789,14 @@ class StepSampler:
 
 
 # =========================================================================== synthetic batches (bench)
-def synthetic_batch(cfg: RunConfig, spec: MethodSpec, batch_size: int, *, seed: int = 0,
-                    image_hw: tuple[int, int] = (128, 128)) -> dict[str, Any]:
+def synthetic_batch(
+    cfg: RunConfig,
+    spec: MethodSpec,
+    batch_size: int,
+    *,
+    seed: int = 0,
+    image_hw: tuple[int, int] = (128, 128),
+) -> dict[str, Any]:
     """A batch of the dataset's shapes with random content and a real FPS / ball-query plan.
 
     Points lie on random planes and spheres inside the workspace (so ball queries see
@@ -680,9 +822,14 @@ def synthetic_batch(cfg: RunConfig, spec: MethodSpec, batch_size: int, *, seed: 
     batch: dict[str, Any] = {
         keys.B_POINTS: points,
         keys.B_COLORS: torch.rand(batch_size, n, 3, generator=g) * 2 - 1,
-        keys.B_PIXELS: torch.stack([torch.randint(0, k, (batch_size, n), generator=g),
-                                    torch.randint(0, h, (batch_size, n), generator=g),
-                                    torch.randint(0, w, (batch_size, n), generator=g)], -1),
+        keys.B_PIXELS: torch.stack(
+            [
+                torch.randint(0, k, (batch_size, n), generator=g),
+                torch.randint(0, h, (batch_size, n), generator=g),
+                torch.randint(0, w, (batch_size, n), generator=g),
+            ],
+            -1,
+        ),
         keys.B_PROPRIO: torch.rand(batch_size, keys.PROPRIO_DIM, generator=g),
         keys.B_ACT_POS: lo + torch.rand(batch_size, 3, generator=g) * (hi - lo),
         keys.B_ACT_ROT_BINS: torch.randint(0, keys.ROT_BINS, (batch_size, 3), generator=g),
@@ -695,24 +842,42 @@ def synthetic_batch(cfg: RunConfig, spec: MethodSpec, batch_size: int, *, seed: 
     if spec.image_features:
         enc = encoder_class(cfg.model.encoder.name)
         fh, fw = enc.feature_hw(cfg.model.encoder.image_size)
-        batch[keys.B_IMAGE_FEATS] = torch.randn(batch_size, k, enc.dense_dim(cfg.model.language), fh, fw,
-                                                generator=g).abs()
+        batch[keys.B_IMAGE_FEATS] = torch.randn(
+            batch_size, k, enc.dense_dim(cfg.model.language), fh, fw, generator=g
+        ).abs()
         if cfg.model.language:
-            batch[keys.B_TEXT_EMB] = torch.nn.functional.normalize(torch.randn(batch_size, enc.text_dim, generator=g),
-                                                                   dim=-1)
+            batch[keys.B_TEXT_EMB] = torch.nn.functional.normalize(
+                torch.randn(batch_size, enc.text_dim, generator=g), dim=-1
+            )
     if spec.images:
         batch[keys.B_RGB] = torch.randint(0, 256, (batch_size, k, h, w, 3), generator=g, dtype=torch.uint8)
         batch["depth"] = 0.5 + torch.rand(batch_size, k, h, w, generator=g)
-        batch["intrinsic_cv"] = torch.tensor([[w * 0.9, 0, w / 2], [0, h * 0.9, h / 2], [0, 0, 1.0]]).expand(
-            batch_size, k, 3, 3).clone()
-        batch["extrinsic_cv"] = torch.cat([torch.eye(3), torch.tensor([[0.0], [0.0], [1.0]])], 1).expand(
-            batch_size, k, 3, 4).clone()
+        batch["intrinsic_cv"] = (
+            torch.tensor([[w * 0.9, 0, w / 2], [0, h * 0.9, h / 2], [0, 0, 1.0]]).expand(batch_size, k, 3, 3).clone()
+        )
+        batch["extrinsic_cv"] = (
+            torch.cat([torch.eye(3), torch.tensor([[0.0], [0.0], [1.0]])], 1).expand(batch_size, k, 3, 4).clone()
+        )
     if spec.points:
         centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
         batch.update(build_plan((points - centre) / scale, cfg.model.point_net()))
     return batch
 
 
-__all__ = ["DatasetError", "SGRDataset", "StepSampler", "apply_se3", "build_feature_cache",
-           "build_point_cache", "check_dataset_dir", "collate", "dataset_info", "ensure_caches",
-           "feature_cache_path", "point_cache_path", "se3_perturbation", "synthetic_batch", "write_synthetic_dataset"]
+__all__ = [
+    "DatasetError",
+    "SGRDataset",
+    "StepSampler",
+    "apply_se3",
+    "build_feature_cache",
+    "build_point_cache",
+    "check_dataset_dir",
+    "collate",
+    "dataset_info",
+    "ensure_caches",
+    "feature_cache_path",
+    "point_cache_path",
+    "se3_perturbation",
+    "synthetic_batch",
+    "write_synthetic_dataset",
+]

@@ -7,6 +7,7 @@ concatenated channel-wise with the geometric features, and the remaining set
 abstractions and the global max pool give the SGR vector (official
 ``resnet_fusion_type='concat'``, ``resnet_pos=3`` with CLIP layer 5).
 """
+
 from __future__ import annotations
 
 from typing import Protocol
@@ -23,8 +24,13 @@ class PointSemantics(Protocol):
     """Anything that gives point-wise features from their source pixels (the SGR semantic branch,
     or a from-scratch CNN for the DenseFusion baseline)."""
 
-    def __call__(self, image_feats: torch.Tensor, text_emb: torch.Tensor | None, pixels: torch.Tensor,
-                 image_hw: tuple[int, int]) -> torch.Tensor:
+    def __call__(
+        self,
+        image_feats: torch.Tensor,
+        text_emb: torch.Tensor | None,
+        pixels: torch.Tensor,
+        image_hw: tuple[int, int],
+    ) -> torch.Tensor:
         """-> (B, C1, M) features of the M points whose pixels are given (B, M, 3)."""
 
 
@@ -46,9 +52,16 @@ class SGRFusion(nn.Module):
         self.encoder = PointNeXtEncoder(cfg, in_channels, extra)
         self.out_dim = self.encoder.out_dim
 
-    def forward(self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor], pixels: torch.Tensor,
-                image_feats: torch.Tensor | None, text_emb: torch.Tensor | None, image_hw: tuple[int, int]
-                ) -> torch.Tensor:
+    def forward(
+        self,
+        p: torch.Tensor,
+        f: torch.Tensor,
+        plan: dict[str, torch.Tensor],
+        pixels: torch.Tensor,
+        image_feats: torch.Tensor | None,
+        text_emb: torch.Tensor | None,
+        image_hw: tuple[int, int],
+    ) -> torch.Tensor:
         """The SGR vector.
 
         Args:
@@ -62,8 +75,16 @@ class SGRFusion(nn.Module):
         """
         return self.encoder(p, f, plan, self._hook(pixels, image_feats, text_emb, image_hw))
 
-    def stages(self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor], pixels: torch.Tensor,
-               image_feats: torch.Tensor | None, text_emb: torch.Tensor | None, image_hw: tuple[int, int]) -> list:
+    def stages(
+        self,
+        p: torch.Tensor,
+        f: torch.Tensor,
+        plan: dict[str, torch.Tensor],
+        pixels: torch.Tensor,
+        image_feats: torch.Tensor | None,
+        text_emb: torch.Tensor | None,
+        image_hw: tuple[int, int],
+    ) -> list:
         """As :meth:`forward`, but every stage's ``(p_s, f_s)`` (channels-last), for a decoder."""
         return self.encoder.forward_stages(p, f, plan, self._hook(pixels, image_feats, text_emb, image_hw))
 

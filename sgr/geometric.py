@@ -20,6 +20,7 @@ Speed (CPU):
 * Features stay channels-last ``(B, N, C)`` inside the stages, so every layer is
   one large matmul; the public interfaces take ``f (B, C, N)``.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -102,8 +103,9 @@ def transpose_order(nbr: torch.Tensor) -> torch.Tensor:
     return torch.argsort(nbr.reshape(b, -1), dim=1, stable=True)
 
 
-def _adjacency(idx: torch.Tensor, n_support: int, order: torch.Tensor | None, k: int,
-               dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def _adjacency(
+    idx: torch.Tensor, n_support: int, order: torch.Tensor | None, k: int, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Sparse maps of flattened neighbour lists, as CSR matrices of ones.
 
     idx: (B*M, k) flat support indices. order: (B, M*k) per-cloud :func:`transpose_order` or None.
@@ -117,8 +119,13 @@ def _adjacency(idx: torch.Tensor, n_support: int, order: torch.Tensor | None, k:
     ones = torch.ones(flat.numel(), dtype=dtype, device=dev)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-        a = torch.sparse_csr_tensor(torch.arange(0, rows * kk + 1, kk, device=dev), flat, ones,
-                                    size=(rows, n_support), check_invariants=False)
+        a = torch.sparse_csr_tensor(
+            torch.arange(0, rows * kk + 1, kk, device=dev),
+            flat,
+            ones,
+            size=(rows, n_support),
+            check_invariants=False,
+        )
     counts = torch.bincount(flat, minlength=n_support)
     if order is None:
         glob = torch.argsort(flat, stable=True)
@@ -128,8 +135,9 @@ def _adjacency(idx: torch.Tensor, n_support: int, order: torch.Tensor | None, k:
     crow = torch.zeros(n_support + 1, dtype=torch.long, device=dev)
     crow[1:] = counts.cumsum(0)
     pairs_t = torch.sparse_csr_tensor(crow, glob, ones, size=(n_support, rows * kk), check_invariants=False)
-    centres_t = torch.sparse_csr_tensor(crow, torch.div(glob, k, rounding_mode="floor"), ones,
-                                        size=(n_support, rows), check_invariants=False)
+    centres_t = torch.sparse_csr_tensor(
+        crow, torch.div(glob, k, rounding_mode="floor"), ones, size=(n_support, rows), check_invariants=False
+    )
     return a, pairs_t, centres_t, counts
 
 
@@ -174,7 +182,7 @@ class _GroupedMLPMax(torch.autograd.Function):
         y_buf = torch.empty(total if training else step * k, m1, dtype=dt, device=dev)
         zmax = torch.empty(b * m, m2, dtype=dt, device=dev)
         for a, e in chunks:
-            y = y_buf[a * k:e * k] if training else y_buf[: (e - a) * k]
+            y = y_buf[a * k : e * k] if training else y_buf[: (e - a) * k]
             torch.index_select(s_aff, 0, idx[a:e].reshape(-1), out=y)
             y.view(e - a, k, m1).sub_(c_aff[a:e].unsqueeze(1)).relu_()
             torch.amax((y @ w2s.t()).view(e - a, k, m2), 1, out=zmax[a:e])
@@ -221,7 +229,7 @@ class _GroupedMLPMax(torch.autograd.Function):
         da2 = (dout * (zmax - mu2s)).sum(0)
         db2 = dout.sum(0)
         dg2 = da2 * r2 * sgn
-        dvar2 = -0.5 * r2 ** 3 * (da2 * g2.abs())
+        dvar2 = -0.5 * r2**3 * (da2 * g2.abs())
         dmu2 = -dzm.sum(0)
         coef_b = 2 * dvar2 / total
         coef_a = dmu2 / total - coef_b * mu2s
@@ -229,7 +237,7 @@ class _GroupedMLPMax(torch.autograd.Function):
         dw2s = torch.zeros_like(w2s)
         dy_chunk = torch.empty(0, dtype=s.dtype, device=s.device)
         for a, e in ctx.chunks:
-            y = y_buf[a * k:e * k]
+            y = y_buf[a * k : e * k]
             z = (y @ w2s.t()).view(e - a, k, m2)
             dz = torch.addcmul(coef_a, z, coef_b)
             hit = z.sub_(zmax[a:e].unsqueeze(1)).eq_(0)  # 1.0 at the max (ties share the gradient)
@@ -250,7 +258,7 @@ class _GroupedMLPMax(torch.autograd.Function):
         d_a1 = sum_dyx.to(s.dtype) - mu1 * sum_dy_f
         db1 = sum_dy_f
         dg1 = d_a1 * r1
-        dvar1 = -0.5 * r1 ** 3 * (d_a1 * g1)
+        dvar1 = -0.5 * r1**3 * (d_a1 * g1)
         dmu1 = -a1 * sum_dy_f
         alpha = 2 * dvar1 / total
         beta = dmu1 / total - alpha * mu1
@@ -259,12 +267,33 @@ class _GroupedMLPMax(torch.autograd.Function):
         sx = big_s.to(s.dtype) - k * c_flat  # sum_j x_ij
         dc = -(a1 * v + alpha * sx + k * beta)
         dw2 = dw2s * sgn[:, None]
-        return (ds.view(b, n, m1), dc.view(b, m, m1), None, None, dg1, db1, dw2, dg2, db2, None, None, None, None)
+        return (
+            ds.view(b, n, m1),
+            dc.view(b, m, m1),
+            None,
+            None,
+            dg1,
+            db1,
+            dw2,
+            dg2,
+            db2,
+            None,
+            None,
+            None,
+            None,
+        )
 
 
-def grouped_mlp_max(s: torch.Tensor, c: torch.Tensor, nbr: torch.Tensor, w2: torch.Tensor,
-                    bn1: nn.BatchNorm1d, bn2: nn.BatchNorm1d, order: torch.Tensor | None = None,
-                    rows_per_chunk: int = 1 << 14) -> torch.Tensor:
+def grouped_mlp_max(
+    s: torch.Tensor,
+    c: torch.Tensor,
+    nbr: torch.Tensor,
+    w2: torch.Tensor,
+    bn1: nn.BatchNorm1d,
+    bn2: nn.BatchNorm1d,
+    order: torch.Tensor | None = None,
+    rows_per_chunk: int = 1 << 14,
+) -> torch.Tensor:
     """The grouped part of a two-layer set abstraction, fused and chunked.
 
     Computes ``max_k BN2(W2 ReLU(BN1(s[nbr] - c)))`` with batch statistics over all
@@ -292,8 +321,21 @@ def grouped_mlp_max(s: torch.Tensor, c: torch.Tensor, nbr: torch.Tensor, w2: tor
     Returns:
         (B, M, m2).
     """
-    return _GroupedMLPMax.apply(s, c, nbr, order, bn1.weight, bn1.bias, w2, bn2.weight, bn2.bias, bn1, bn2,
-                                bn1.training, rows_per_chunk)
+    return _GroupedMLPMax.apply(
+        s,
+        c,
+        nbr,
+        order,
+        bn1.weight,
+        bn1.bias,
+        w2,
+        bn2.weight,
+        bn2.bias,
+        bn1,
+        bn2,
+        bn1.training,
+        rows_per_chunk,
+    )
 
 
 class SetAbstraction(nn.Module):
@@ -319,8 +361,14 @@ class SetAbstraction(nn.Module):
         #: use :func:`grouped_mlp_max` (two layers); False runs the plain reference computation
         self.fused = True
 
-    def forward(self, p: torch.Tensor, f: torch.Tensor, fps: torch.Tensor, nbr: torch.Tensor,
-                order: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self,
+        p: torch.Tensor,
+        f: torch.Tensor,
+        fps: torch.Tensor,
+        nbr: torch.Tensor,
+        order: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One stage.
 
         Args:
@@ -336,8 +384,16 @@ class SetAbstraction(nn.Module):
         support = torch.baddbmm(F.linear(f, w_f), p, w_dp.t().expand(p.shape[0], -1, -1))  # (B, N, mid)
         centre = F.linear(q, w_dp)  # (B, M, mid)
         if len(self.bns) == 2 and self.fused:
-            x = grouped_mlp_max(support, centre, nbr, self.rest[0].weight, self.bns[0], self.bns[1], order,
-                                rows_per_chunk=max(1, chunk_elems(p.device) // self.rest[0].out_features))
+            x = grouped_mlp_max(
+                support,
+                centre,
+                nbr,
+                self.rest[0].weight,
+                self.bns[0],
+                self.bns[1],
+                order,
+                rows_per_chunk=max(1, chunk_elems(p.device) // self.rest[0].out_features),
+            )
         else:
             x = pointops.gather_points(support, nbr) - centre.unsqueeze(2)  # (B, M, k, mid)
             n_layers = len(self.bns)
@@ -416,8 +472,14 @@ class PointFeatures(nn.Module):
     proprioception and sentence embeddings are tiled over every point.
     """
 
-    def __init__(self, rgb_dim: int, proprio_dim: int, proprio_in: int = keys.PROPRIO_DIM, text_dim: int = 0,
-                 lang_dim: int = 0) -> None:
+    def __init__(
+        self,
+        rgb_dim: int,
+        proprio_dim: int,
+        proprio_in: int = keys.PROPRIO_DIM,
+        text_dim: int = 0,
+        lang_dim: int = 0,
+    ) -> None:
         super().__init__()
         self.rgb = nn.Linear(3, rgb_dim) if rgb_dim > 0 else None
         self.proprio = nn.Linear(proprio_in, proprio_dim)
@@ -469,8 +531,9 @@ class PointNeXtEncoder(nn.Module):
         self.out_dim = chans[-1] if cfg.strides[-1] == 1 else c_prev
         self.global_stage = cfg.strides[-1] == 1
 
-    def forward(self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor],
-                hook: object | None = None) -> torch.Tensor:
+    def forward(
+        self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor], hook: object | None = None
+    ) -> torch.Tensor:
         """Encode a point cloud to one vector.
 
         Args:
@@ -486,8 +549,9 @@ class PointNeXtEncoder(nn.Module):
         last = stages[-1]
         return last if isinstance(last, torch.Tensor) else last[1].max(dim=1).values
 
-    def forward_stages(self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor],
-                       hook: object | None = None) -> list:
+    def forward_stages(
+        self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor], hook: object | None = None
+    ) -> list:
         """Every stage's output: ``[(p_s (B, M_s, 3), f_s (B, M_s, C_s)), ...]`` channels-last, from the
         stem to the last downsampling stage; with a global stage its (B, out_dim) vector comes last."""
         x = self.stem(f.transpose(1, 2))
@@ -538,8 +602,9 @@ class FeaturePropagation(nn.Module):
         self.lin2 = nn.Linear(c_out, c_out, bias=False)
         self.bn2 = nn.BatchNorm1d(c_out)
 
-    def forward(self, p_fine: torch.Tensor, f_fine: torch.Tensor, p_coarse: torch.Tensor,
-                f_coarse: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, p_fine: torch.Tensor, f_fine: torch.Tensor, p_coarse: torch.Tensor, f_coarse: torch.Tensor
+    ) -> torch.Tensor:
         """(B, N, 3), (B, N, C_skip), (B, M, 3), (B, M, C_coarse) -> (B, N, c_out)."""
         x = torch.cat([three_nn_interpolate(p_fine, p_coarse, f_coarse), f_fine], -1)
         x = _bn_act(F.linear(x, self.lin1.weight), self.bn1, act=True)
@@ -573,8 +638,9 @@ class PointNeXtDecoder(nn.Module):
         self.film_dim = film_dim
         self.out_dim = chans[0]
 
-    def forward(self, stages: list[tuple[torch.Tensor, torch.Tensor]], cond: torch.Tensor | None = None
-                ) -> torch.Tensor:
+    def forward(
+        self, stages: list[tuple[torch.Tensor, torch.Tensor]], cond: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """stages: encoder outputs, finest first. cond: (B, film_dim) or None -> (B, N, C_0)."""
         p_c, x = stages[-1]
         for j, (fp, film) in enumerate(zip(self.fps, self.films)):

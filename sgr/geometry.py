@@ -10,6 +10,7 @@ and extrinsics ``extrinsic_cv (3, 4) = [R | t]`` mapping world to camera
 
 Every point keeps the pixel it came from as ``(camera index, row, col)``.
 """
+
 from __future__ import annotations
 
 import math
@@ -85,8 +86,9 @@ def flat_pixel_index(pixels: torch.Tensor, height: int, width: int) -> torch.Ten
     return (pixels[..., 0] * height + pixels[..., 1]) * width + pixels[..., 2]
 
 
-def multiview_points(depth: torch.Tensor, intrinsic_cv: torch.Tensor, extrinsic_cv: torch.Tensor
-                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def multiview_points(
+    depth: torch.Tensor, intrinsic_cv: torch.Tensor, extrinsic_cv: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Back-project K views of one scene and flatten them.
 
     Args:
@@ -121,9 +123,16 @@ def bounds_centre_scale(bounds: Sequence[float] | torch.Tensor) -> tuple[torch.T
     return centre, scale
 
 
-def sample_point_indices(points: torch.Tensor, valid: torch.Tensor, num_points: int,
-                         bounds: Sequence[float] | torch.Tensor, *, candidates_ratio: float = 1200 / 1024,
-                         num_draws: int = 1, generator: torch.Generator | None = None) -> torch.Tensor:
+def sample_point_indices(
+    points: torch.Tensor,
+    valid: torch.Tensor,
+    num_points: int,
+    bounds: Sequence[float] | torch.Tensor,
+    *,
+    candidates_ratio: float = 1200 / 1024,
+    num_draws: int = 1,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """Workspace crop and FPS resampling of one scene (the official SGR ``resample``).
 
     Points inside ``bounds`` are reduced by deterministic FPS (start index 0) to
@@ -173,10 +182,18 @@ def colors_to_unit(rgb: torch.Tensor) -> torch.Tensor:
     return rgb.float() / 127.5 - 1.0
 
 
-def observation_points(depth: torch.Tensor, intrinsic_cv: torch.Tensor, extrinsic_cv: torch.Tensor,
-                       rgb: torch.Tensor, bounds: Sequence[float] | torch.Tensor, num_points: int, *,
-                       candidates_ratio: float, num_draws: int, seed: int
-                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def observation_points(
+    depth: torch.Tensor,
+    intrinsic_cv: torch.Tensor,
+    extrinsic_cv: torch.Tensor,
+    rgb: torch.Tensor,
+    bounds: Sequence[float] | torch.Tensor,
+    num_points: int,
+    *,
+    candidates_ratio: float,
+    num_draws: int,
+    seed: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The one observation -> points function of training (the point cache) and inference.
 
     Back-projects the K views, crops to ``bounds`` and draws ``num_draws`` FPS resamplings
@@ -191,8 +208,9 @@ def observation_points(depth: torch.Tensor, intrinsic_cv: torch.Tensor, extrinsi
     """
     gen = torch.Generator().manual_seed(int(seed))
     pts, pix, valid = multiview_points(depth.float(), intrinsic_cv.float(), extrinsic_cv.float())
-    sel = sample_point_indices(pts, valid, num_points, bounds, candidates_ratio=candidates_ratio,
-                               num_draws=num_draws, generator=gen)  # (R, N)
+    sel = sample_point_indices(
+        pts, valid, num_points, bounds, candidates_ratio=candidates_ratio, num_draws=num_draws, generator=gen
+    )  # (R, N)
     p_sel = pix[sel]
     rgb = torch.as_tensor(rgb)
     cols = rgb[p_sel[..., 0], p_sel[..., 1], p_sel[..., 2]]

@@ -25,6 +25,7 @@ key                                    shape / dtype        meaning
 File attributes: ``env_id`` (str), ``cameras`` (list of names), ``camera_size``
 ((H, W) of every camera).
 """
+
 from __future__ import annotations
 
 # --------------------------------------------------------------------------- files
@@ -92,7 +93,13 @@ ACTION_QUAT = "action/quat"
 ACTION_ROT_BINS = "action/rot_bins"
 ACTION_OPEN = "action/open"
 ACTION_IGNORE_COLLISIONS = "action/ignore_collisions"
-ACTION_KEYS: tuple[str, ...] = (ACTION_POS, ACTION_QUAT, ACTION_ROT_BINS, ACTION_OPEN, ACTION_IGNORE_COLLISIONS)
+ACTION_KEYS: tuple[str, ...] = (
+    ACTION_POS,
+    ACTION_QUAT,
+    ACTION_ROT_BINS,
+    ACTION_OPEN,
+    ACTION_IGNORE_COLLISIONS,
+)
 
 #: Rotation discretisation: Euler xyz angles in 5-degree bins, 72 per axis.
 ROT_RESOLUTION_DEG = 5
@@ -115,22 +122,22 @@ ATTR_CAMERA_SIZE = "camera_size"
 # --------------------------------------------------------------------------- model batches
 # Keys of the dict that :class:`sgr.data.SGRDataset` yields and ``policy.forward`` takes.
 # N = points, K = cameras, M_s = points after stage s of the point network.
-B_POINTS = "points"              # (B, N, 3) float32 world frame (after augmentation)
-B_COLORS = "colors"              # (B, N, 3) float32 in [0, 1]
-B_PIXELS = "pixels"              # (B, N, 3) int64 (camera index, row, col) of every point
-B_PROPRIO = "proprio"            # (B, 4) float32
-B_IMAGE_FEATS = "image_feats"    # (B, K, C_img, h, w) float32 frozen dense features (cached)
-B_TEXT_EMB = "text_emb"          # (B, D_text) float32 frozen sentence embedding (cached)
-B_RGB = "rgb"                    # (B, K, H, W, 3) uint8, only when features are not cached
-B_INSTRUCTION = "instruction"    # list[str] of length B
-B_IMAGE_HW = "image_hw"          # (H, W) camera image size, python ints
-B_FPS_PREFIX = "fps_"            # fps_<s>: (B, M_s) int64 indices into the stage s-1 points
-B_NBR_PREFIX = "nbr_"            # nbr_<s>: (B, M_s, k) int64 ball-query neighbours in stage s-1
-B_ORDER_PREFIX = "nbrt_"         # nbrt_<s>: (B, M_s*k) int64 stable argsort of the flattened nbr_<s>
-B_TASK_ID = "task_id"            # (B,) int64 index of the dataset a sample came from
-B_ACT_POS = "act_pos"            # (B, 3) float32 target TCP position (augmented)
+B_POINTS = "points"  # (B, N, 3) float32 world frame (after augmentation)
+B_COLORS = "colors"  # (B, N, 3) float32 in [0, 1]
+B_PIXELS = "pixels"  # (B, N, 3) int64 (camera index, row, col) of every point
+B_PROPRIO = "proprio"  # (B, 4) float32
+B_IMAGE_FEATS = "image_feats"  # (B, K, C_img, h, w) float32 frozen dense features (cached)
+B_TEXT_EMB = "text_emb"  # (B, D_text) float32 frozen sentence embedding (cached)
+B_RGB = "rgb"  # (B, K, H, W, 3) uint8, only when features are not cached
+B_INSTRUCTION = "instruction"  # list[str] of length B
+B_IMAGE_HW = "image_hw"  # (H, W) camera image size, python ints
+B_FPS_PREFIX = "fps_"  # fps_<s>: (B, M_s) int64 indices into the stage s-1 points
+B_NBR_PREFIX = "nbr_"  # nbr_<s>: (B, M_s, k) int64 ball-query neighbours in stage s-1
+B_ORDER_PREFIX = "nbrt_"  # nbrt_<s>: (B, M_s*k) int64 stable argsort of the flattened nbr_<s>
+B_TASK_ID = "task_id"  # (B,) int64 index of the dataset a sample came from
+B_ACT_POS = "act_pos"  # (B, 3) float32 target TCP position (augmented)
 B_ACT_ROT_BINS = "act_rot_bins"  # (B, 3) int64 target rotation bins (augmented)
-B_ACT_OPEN = "act_open"          # (B,) int64
+B_ACT_OPEN = "act_open"  # (B,) int64
 B_ACT_COLLIDE = "act_ignore_collisions"  # (B,) int64
 
 

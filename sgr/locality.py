@@ -21,6 +21,7 @@ point's feature, so that which points vote is decided where the instruction meet
 identifies the target. The weight branch sees only the point features (not the global
 vector), the offsets see the point feature, its position and the global vector.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,8 +54,12 @@ class LocalityHead(nn.Module):
 
     def __init__(self, point_dim: int, global_dim: int, text_dim: int, hidden: int) -> None:
         super().__init__()
-        self.trunk = nn.Sequential(nn.Linear(point_dim + 3 + global_dim, hidden), nn.ReLU(inplace=True),
-                                   nn.Linear(hidden, hidden), nn.ReLU(inplace=True))
+        self.trunk = nn.Sequential(
+            nn.Linear(point_dim + 3 + global_dim, hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(inplace=True),
+        )
         self.offset = nn.Linear(hidden, 3)
         self.rgc = nn.Linear(hidden, RGC_DIM)
         self.weight = nn.Sequential(nn.Linear(point_dim, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, NUM_WEIGHTS))
@@ -64,8 +69,9 @@ class LocalityHead(nn.Module):
             self.query = nn.Linear(text_dim, NUM_WEIGHTS * hidden)
         self.hidden = hidden
 
-    def forward(self, h: torch.Tensor, p: torch.Tensor, g: torch.Tensor, text: torch.Tensor | None
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(
+        self, h: torch.Tensor, p: torch.Tensor, g: torch.Tensor, text: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """h (B, N, C), p (B, N, 3) normalised, g (B, G), text (B, D) or None ->
         offsets (B, N, 3), distribution logits (B, N, RGC_DIM), weight logits (B, N, 2)."""
         n = h.shape[1]
@@ -81,9 +87,9 @@ class LocalityHead(nn.Module):
 
 def _split_rgc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(..., RGC_DIM) -> rot (..., 3, 72), open (..., 2), collide (..., 2)."""
-    rot = x[..., :3 * NB].reshape(*x.shape[:-1], 3, NB)
+    rot = x[..., : 3 * NB].reshape(*x.shape[:-1], 3, NB)
     o = 3 * NB
-    return rot, x[..., o:o + keys.NUM_OPEN_CLASSES], x[..., o + keys.NUM_OPEN_CLASSES:]
+    return rot, x[..., o : o + keys.NUM_OPEN_CLASSES], x[..., o + keys.NUM_OPEN_CLASSES :]
 
 
 class SGRv2Policy(SGRPolicy):
@@ -112,8 +118,7 @@ class SGRv2Policy(SGRPolicy):
         normalised and clamped to the box, ``rgc`` (B, N, RGC_DIM) logits, ``weights`` (B, N, 2)
         softmax over the points (translation, the rest)."""
         x = self.network_inputs(batch)
-        stages = self.fusion.stages(x["p"], x["f"], x["plan"], x["pixels"], x["image_feats"], x["text"],
-                                    x["image_hw"])
+        stages = self.fusion.stages(x["p"], x["f"], x["plan"], x["pixels"], x["image_feats"], x["text"], x["image_hw"])
         g = stages[-1][1].max(dim=1).values
         h = self.decoder(stages, x["text"])
         off, rgc, wlog = self.locality(h, x["p"], g, x["text"])
@@ -150,7 +155,11 @@ class SGRv2Policy(SGRPolicy):
             rot, opn, col = _split_rgc(enc["rgc"])
             n = rot.shape[1]
             bins = batch[keys.B_ACT_ROT_BINS].long().to(rot.device)  # (B, 3)
-            ce_rot = -torch.gather(F.log_softmax(rot, -1), 3, bins[:, None, :, None].expand(-1, n, -1, 1)).squeeze(-1).sum(-1)
+            ce_rot = (
+                -torch.gather(F.log_softmax(rot, -1), 3, bins[:, None, :, None].expand(-1, n, -1, 1))
+                .squeeze(-1)
+                .sum(-1)
+            )
 
             def ce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:  # (B, N, C), (B,) -> (B, N)
                 t = target.long().to(logits.device)[:, None, None].expand(-1, n, 1)

@@ -7,6 +7,7 @@ adding one is registering a spec (baselines live in ``sgr/baselines/`` and
 register themselves when that package is imported, which :func:`method_names`
 does when it exists).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -100,11 +101,13 @@ def _build_sgr(cfg: RunConfig) -> KeyframePolicy:
     return SGRPolicy(cfg, semantic=True)
 
 
-register_method(MethodSpec(
-    name="sgr",
-    build=_build_sgr,
-    description="SGR: frozen 2D features lifted to points + PointNeXt-S, fused at the 128-channel stage",
-))
+register_method(
+    MethodSpec(
+        name="sgr",
+        build=_build_sgr,
+        description="SGR: frozen 2D features lifted to points + PointNeXt-S, fused at the 128-channel stage",
+    )
+)
 
 
 def _build_sgrv2(cfg: RunConfig) -> KeyframePolicy:
@@ -113,9 +116,11 @@ def _build_sgrv2(cfg: RunConfig) -> KeyframePolicy:
     return SGRv2Policy(cfg)
 
 
-register_method(MethodSpec(
-    name="sgrv2",
-    build=_build_sgrv2,
-    description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
-                "softmax point weights, dense supervision)",
-))
+register_method(
+    MethodSpec(
+        name="sgrv2",
+        build=_build_sgrv2,
+        description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
+        "softmax point weights, dense supervision)",
+    )
+)

@@ -3,6 +3,7 @@
 Layout (openpoints naming): positions ``p (B, N, 3)``, features ``f (B, C, N)``;
 samplers return indices. Everything here is deterministic.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -108,8 +109,9 @@ def group(f: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return out.view(b, c, m, k)
 
 
-def ball_query(support: torch.Tensor, query: torch.Tensor, radius: float, k: int,
-               chunk_elems: int = 1 << 24) -> torch.Tensor:
+def ball_query(
+    support: torch.Tensor, query: torch.Tensor, radius: float, k: int, chunk_elems: int = 1 << 24
+) -> torch.Tensor:
     """Neighbours within ``radius`` (PointNet++ / openpoints semantics).
 
     For every query point, the first ``k`` support points in index order whose
@@ -132,7 +134,7 @@ def ball_query(support: torch.Tensor, query: torch.Tensor, radius: float, k: int
     step = max(1, chunk_elems // max(1, b * n))
     s = support.float()
     for a in range(0, m, step):
-        q = query[:, a:a + step].float()
+        q = query[:, a : a + step].float()
         d2 = torch.cdist(q, s).square_()
         inside = d2 < r2
         score = torch.where(inside, order, torch.full_like(d2, -1.0))
@@ -143,7 +145,7 @@ def ball_query(support: torch.Tensor, query: torch.Tensor, radius: float, k: int
         nb = torch.where(ok[..., :1], nb, torch.zeros_like(nb))
         if kk < k:
             nb = torch.cat([nb, nb[..., :1].expand(-1, -1, k - kk)], -1)
-        out[:, a:a + step] = nb
+        out[:, a : a + step] = nb
     return out
 
 

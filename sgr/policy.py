@@ -11,6 +11,7 @@ preprocessing are buffers; the frozen encoder itself is rebuilt from the
 registry (its weights ship with packages or sit at ``clip_weights``) and checked
 against the fingerprint of the weights the training features came from.
 """
+
 from __future__ import annotations
 
 import abc
@@ -123,12 +124,13 @@ class KeyframePolicy(nn.Module, abc.ABC):
         b = out.shape[0]
         nb = keys.ROT_BINS
         trans = out[:, :3] * self.scale + self.centre
-        rot = out[:, 3:3 + 3 * nb].reshape(b, 3, nb)
+        rot = out[:, 3 : 3 + 3 * nb].reshape(b, 3, nb)
         o = 3 + 3 * nb
-        return {"trans": trans, "rot": rot, "open": out[:, o:o + 2], "collide": out[:, o + 2:o + 4]}
+        return {"trans": trans, "rot": rot, "open": out[:, o : o + 2], "collide": out[:, o + 2 : o + 4]}
 
-    def compute_loss(self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
-                     ) -> tuple[torch.Tensor, dict[str, float]]:
+    def compute_loss(
+        self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """L1 translation (x300) + CE rotation per axis + CE open + CE collide (x1 each)."""
         m = self.cfg.model
         pos = batch[keys.B_ACT_POS].to(out["trans"])
@@ -203,12 +205,18 @@ class SGRPolicy(KeyframePolicy):
         m = cfg.model
         pn = m.point_net()
         enc_cls = encoder_class(m.encoder.name)
-        point_features = PointFeatures(pn.rgb_dim, pn.proprio_dim, text_dim=enc_cls.text_dim if m.language else 0,
-                                       lang_dim=pn.lang_dim)
+        point_features = PointFeatures(
+            pn.rgb_dim, pn.proprio_dim, text_dim=enc_cls.text_dim if m.language else 0, lang_dim=pn.lang_dim
+        )
         sem = None
         if semantic:
-            sem = SemanticBranch(enc_cls.dense_dim(m.language), enc_cls.text_dim, m.semantic_dim,
-                                 m.language, enc_cls.text_projection)
+            sem = SemanticBranch(
+                enc_cls.dense_dim(m.language),
+                enc_cls.text_dim,
+                m.semantic_dim,
+                m.language,
+                enc_cls.text_projection,
+            )
         fusion = SGRFusion(pn, point_features.out_dim, sem, m.semantic_dim)
         super().__init__(cfg, fusion.out_dim if global_head else None)
         self.point_features = point_features
@@ -227,16 +235,25 @@ class SGRPolicy(KeyframePolicy):
             ValueError: the encoder's preprocessing or weights differ from the ones training used.
         """
         m = self.cfg.model
-        enc = encoder if encoder is not None else build_encoder(m.encoder.name, m.encoder.image_size,
-                                                                m.encoder.clip_weights)
+        enc = (
+            encoder
+            if encoder is not None
+            else build_encoder(m.encoder.name, m.encoder.image_size, m.encoder.clip_weights)
+        )
         if enc.name != m.encoder.name or enc.image_size != int(self.enc_image_size):
-            raise ValueError(f"encoder {enc.name}@{enc.image_size} does not match the policy's "
-                             f"{m.encoder.name}@{int(self.enc_image_size)}")
-        if not (torch.allclose(enc.mean.cpu(), self.enc_mean.cpu()) and torch.allclose(enc.std.cpu(), self.enc_std.cpu())):
+            raise ValueError(
+                f"encoder {enc.name}@{enc.image_size} does not match the policy's "
+                f"{m.encoder.name}@{int(self.enc_image_size)}"
+            )
+        if not (
+            torch.allclose(enc.mean.cpu(), self.enc_mean.cpu()) and torch.allclose(enc.std.cpu(), self.enc_std.cpu())
+        ):
             raise ValueError(f"encoder {enc.name} preprocessing differs from the checkpoint's")
         if m.encoder_fingerprint and enc.fingerprint() != m.encoder_fingerprint:
-            raise ValueError(f"encoder {enc.name} weights (fingerprint {enc.fingerprint()}) differ from the ones "
-                             f"the policy was trained with ({m.encoder_fingerprint})")
+            raise ValueError(
+                f"encoder {enc.name} weights (fingerprint {enc.fingerprint()}) differ from the ones "
+                f"the policy was trained with ({m.encoder_fingerprint})"
+            )
         enc.freeze()
         self.encoder = enc.to(self.centre.device)
         return self.encoder
@@ -271,16 +288,29 @@ class SGRPolicy(KeyframePolicy):
         dev = self.centre.device
         text = self._text_embedding(batch)
         p = self.normalize_points(batch[keys.B_POINTS].to(dev, torch.float32))
-        f = self.point_features(batch[keys.B_COLORS].to(dev, torch.float32),
-                                self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)), text)
-        plan = {k: v.to(dev) for k, v in batch.items()
-                if isinstance(k, str) and k.startswith((keys.B_FPS_PREFIX, keys.B_NBR_PREFIX, keys.B_ORDER_PREFIX))}
+        f = self.point_features(
+            batch[keys.B_COLORS].to(dev, torch.float32),
+            self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)),
+            text,
+        )
+        plan = {
+            k: v.to(dev)
+            for k, v in batch.items()
+            if isinstance(k, str) and k.startswith((keys.B_FPS_PREFIX, keys.B_NBR_PREFIX, keys.B_ORDER_PREFIX))
+        }
         feats, hw = None, (1, 1)
         if self.uses_semantics:
             feats, _ = self._image_features(batch)
             hw = self._image_hw(batch)
-        return {"p": p, "f": f, "plan": plan, "pixels": batch[keys.B_PIXELS].to(dev), "image_feats": feats,
-                "text": text, "image_hw": hw}
+        return {
+            "p": p,
+            "f": f,
+            "plan": plan,
+            "pixels": batch[keys.B_PIXELS].to(dev),
+            "image_feats": feats,
+            "text": text,
+            "image_hw": hw,
+        }
 
     def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """The SGR vector (B, 512).
@@ -323,15 +353,28 @@ class SGRPolicy(KeyframePolicy):
         pts, cols, pixs = [], [], []
         for i in range(b):  # the point cache's function, its first draw of sample 0 at seed 0
             xyz, col, pix = geometry.observation_points(
-                depth[i], intr[i], extr[i], rgb[i], self.cfg.model.bounds, self.cfg.data.num_points,
-                candidates_ratio=self.cfg.data.candidates_ratio, num_draws=1, seed=geometry.resample_seed(0, 0))
+                depth[i],
+                intr[i],
+                extr[i],
+                rgb[i],
+                self.cfg.model.bounds,
+                self.cfg.data.num_points,
+                candidates_ratio=self.cfg.data.candidates_ratio,
+                num_draws=1,
+                seed=geometry.resample_seed(0, 0),
+            )
             pts.append(xyz[0])
             pixs.append(pix[0])
             cols.append(geometry.colors_to_unit(col[0]))
         points = torch.stack(pts)
         batch: dict[str, Any] = {
-            keys.B_POINTS: points, keys.B_COLORS: torch.stack(cols), keys.B_PIXELS: torch.stack(pixs),
-            keys.B_PROPRIO: proprio, keys.B_RGB: rgb, keys.B_INSTRUCTION: instructions, keys.B_IMAGE_HW: (h, w),
+            keys.B_POINTS: points,
+            keys.B_COLORS: torch.stack(cols),
+            keys.B_PIXELS: torch.stack(pixs),
+            keys.B_PROPRIO: proprio,
+            keys.B_RGB: rgb,
+            keys.B_INSTRUCTION: instructions,
+            keys.B_IMAGE_HW: (h, w),
         }
         batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.cfg.model.point_net()))
         return batch, batched

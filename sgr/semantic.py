@@ -18,6 +18,7 @@ map, and only the pixels that carry points are interpolated (exactly what
 ``F.interpolate(..., size=(H, W), mode="bilinear", align_corners=False)`` followed
 by indexing would give; see ``tests/sgr/test_sgr_semantic.py``).
 """
+
 from __future__ import annotations
 
 import torch
@@ -57,8 +58,12 @@ def bilinear_lift(maps: torch.Tensor, pixels: torch.Tensor, image_hw: tuple[int,
         idx = base + yy * w + xx
         return torch.gather(per_cam, 2, idx.unsqueeze(1).expand(-1, c, -1))
 
-    out = (tap(y0, x0) * ((1 - ly) * (1 - lx)).unsqueeze(1) + tap(y0, x1) * ((1 - ly) * lx).unsqueeze(1)
-           + tap(y1, x0) * (ly * (1 - lx)).unsqueeze(1) + tap(y1, x1) * (ly * lx).unsqueeze(1))
+    out = (
+        tap(y0, x0) * ((1 - ly) * (1 - lx)).unsqueeze(1)
+        + tap(y0, x1) * ((1 - ly) * lx).unsqueeze(1)
+        + tap(y1, x0) * (ly * (1 - lx)).unsqueeze(1)
+        + tap(y1, x1) * (ly * lx).unsqueeze(1)
+    )
     return out
 
 
@@ -102,8 +107,13 @@ class SemanticBranch(nn.Module):
         y = F.relu(self.reduce(x.reshape(b * k, -1, h, w)))
         return y.view(b, k, -1, h, w)
 
-    def forward(self, image_feats: torch.Tensor, text_emb: torch.Tensor | None, pixels: torch.Tensor,
-                image_hw: tuple[int, int]) -> torch.Tensor:
+    def forward(
+        self,
+        image_feats: torch.Tensor,
+        text_emb: torch.Tensor | None,
+        pixels: torch.Tensor,
+        image_hw: tuple[int, int],
+    ) -> torch.Tensor:
         """Point-wise semantic features.
 
         Args:

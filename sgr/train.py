@@ -10,6 +10,7 @@ TensorBoard events in ``RUN/tb`` and a progress bar. Rerunning with the same
 ``--out`` resumes from the newest checkpoint. Under ``torchrun`` the same command
 trains data-parallel (gloo on CPU, NCCL on CUDA).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -98,34 +99,59 @@ def resolve_device(name: str, d: Dist) -> torch.device:
 # =========================================================================== config from arguments
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sgr.train", description=__doc__.splitlines()[0])
-    ap.add_argument("--dataset", nargs="+", required=True, metavar="DS", help="dataset directories (several = multi-task)")
+    ap.add_argument(
+        "--dataset", nargs="+", required=True, metavar="DS", help="dataset directories (several = multi-task)"
+    )
     ap.add_argument("--method", default="sgr", help=f"one of {', '.join(method_names())}")
     ap.add_argument("--preset", default="cpu", choices=PRESETS)
     ap.add_argument("--iters", type=int, help="total optimizer steps (default: the preset's)")
     ap.add_argument("--save-every", type=int, help="checkpoint every K steps (default: the preset's)")
-    ap.add_argument("--warmup", type=int, help="linear warm-up steps before the cosine decay "
-                                               "(default: the preset's, at most a tenth of the iterations)")
+    ap.add_argument(
+        "--warmup",
+        type=int,
+        help="linear warm-up steps before the cosine decay (default: the preset's, at most a tenth of the iterations)",
+    )
     ap.add_argument("--out", required=True, help="run directory")
-    ap.add_argument("--overwrite", action="store_true",
-                    help="discard what --out holds and start again (default: resume the same run, refuse another)")
+    ap.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard what --out holds and start again (default: resume the same run, refuse another)",
+    )
     ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--lr", type=float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
     ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
-    ap.add_argument("--encoder", default=None, help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)")
+    ap.add_argument(
+        "--encoder",
+        default=None,
+        help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)",
+    )
     ap.add_argument("--encoder-size", type=int, help="encoder input side (default 256)")
     ap.add_argument("--clip-weights", help="local CLIP RN50 checkpoint for --encoder clip-rn50")
     ap.add_argument("--weights", help="local pretrained checkpoint of the method's backbone (r3m, pointnext-ulip)")
     ap.add_argument("--voxels", type=int, help="peract: voxels per side of the grid (default: the preset's)")
-    ap.add_argument("--language", choices=("auto", "on", "off"), default="auto",
-                    help="instruction grounding; auto = on for multi-task or varying instructions")
+    ap.add_argument(
+        "--language",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="instruction grounding; auto = on for multi-task or varying instructions",
+    )
     ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
-    ap.add_argument("--yaw", type=float, help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
-                                               "steps (default 45, 0 for generalization tasks)")
+    ap.add_argument(
+        "--yaw",
+        type=float,
+        help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
+        "steps (default 45, 0 for generalization tasks)",
+    )
     ap.add_argument("--cameras", nargs="+", help=f"camera names (default {' '.join(keys.DEFAULT_CAMERAS)})")
-    ap.add_argument("--bounds", nargs=6, type=float, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
-                    help="workspace box in metres (default: meta.json 'workspace_bounds', else the built-in box)")
+    ap.add_argument(
+        "--bounds",
+        nargs=6,
+        type=float,
+        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+        help="workspace box in metres (default: meta.json 'workspace_bounds', else the built-in box)",
+    )
     ap.add_argument("--workers", type=int, help="DataLoader workers")
     ap.add_argument("--log-every", type=int)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
@@ -195,11 +221,13 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
 # =========================================================================== checkpoints
 def lr_lambda(warmup: int, total: int):
     """Linear warm-up to 1 over ``warmup`` steps, then cosine decay to 0 at ``total``."""
+
     def f(step: int) -> float:
         if warmup > 0 and step < warmup:
             return (step + 1) / warmup
         progress = (step - warmup) / max(1, total - warmup)
         return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
     return f
 
 
@@ -224,8 +252,14 @@ def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 
 
 # =========================================================================== training
-def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = None, progress: bool = True,
-          dist_info: Dist | None = None) -> dict[str, Any]:
+def train(
+    cfg: RunConfig,
+    run: Path,
+    *,
+    resume_state: dict[str, Any] | None = None,
+    progress: bool = True,
+    dist_info: Dist | None = None,
+) -> dict[str, Any]:
     """Run (or continue) training; returns {'step', 'loss', 'checkpoint'}."""
     from torch.utils.data import DataLoader
     from torch.utils.tensorboard import SummaryWriter
@@ -255,11 +289,13 @@ def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = No
     if resume_state is None and fingerprint:
         cfg.model.encoder_fingerprint = fingerprint
     elif resume_state is not None and fingerprint and cfg.model.encoder_fingerprint not in ("", fingerprint):
-        raise UserError(f"the feature caches now come from other encoder weights ({fingerprint}) than the run "
-                        f"was trained with ({cfg.model.encoder_fingerprint})")
+        raise UserError(
+            f"the feature caches now come from other encoder weights ({fingerprint}) than the run "
+            f"was trained with ({cfg.model.encoder_fingerprint})"
+        )
 
     torch.manual_seed(cfg.train.seed)
-    np.random.seed(cfg.train.seed % (2 ** 32))
+    np.random.seed(cfg.train.seed % (2**32))
     random.seed(cfg.train.seed)
     dataset = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=True)
     policy = build_policy(cfg)
@@ -288,14 +324,25 @@ def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = No
         (run / "config.json").write_text(cfg.to_json() + "\n")
     total = cfg.train.iters
     sampler = StepSampler(dataset.sizes, cfg.train.batch_size, cfg.train.seed, start, total, dd.rank, dd.world)
-    loader = DataLoader(dataset, batch_sampler=sampler, collate_fn=collate, num_workers=cfg.data.num_workers,
-                        persistent_workers=False, pin_memory=device.type == "cuda")
+    loader = DataLoader(
+        dataset,
+        batch_sampler=sampler,
+        collate_fn=collate,
+        num_workers=cfg.data.num_workers,
+        persistent_workers=False,
+        pin_memory=device.type == "cuda",
+    )
     if dd.main and start > 0:
         _truncate_metrics(run / "metrics.jsonl", start)
     writer = SummaryWriter(str(run / "tb"), purge_step=start + 1 if start else None) if dd.main else None
     metrics = open(run / "metrics.jsonl", "a") if dd.main else None
-    bar = tqdm(total=total, initial=start, desc=f"{cfg.model.method}", disable=not (progress and dd.main),
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        initial=start,
+        desc=f"{cfg.model.method}",
+        disable=not (progress and dd.main),
+        dynamic_ncols=True,
+    )
     last_loss, last_ckpt, step = float("nan"), None, start
     policy.train()
     t0 = time.perf_counter()
@@ -316,8 +363,12 @@ def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = No
                     dist.all_reduce(t)
                     logs["loss"] = float(t) / dd.world
                 if dd.main:
-                    rec = {"step": step, **{k: round(v, 6) for k, v in logs.items()},
-                           "lr": sched.get_last_lr()[0], "time_s": round(time.perf_counter() - t0, 3)}
+                    rec = {
+                        "step": step,
+                        **{k: round(v, 6) for k, v in logs.items()},
+                        "lr": sched.get_last_lr()[0],
+                        "time_s": round(time.perf_counter() - t0, 3),
+                    }
                     metrics.write(json.dumps(rec) + "\n")
                     metrics.flush()
                     for k, v in logs.items():
@@ -338,8 +389,17 @@ def train(cfg: RunConfig, run: Path, *, resume_state: dict[str, Any] | None = No
 
 
 #: Settings that may differ between a run and its resumption: length, bookkeeping, where it runs.
-RESUMABLE_CHANGES = frozenset({"train.iters", "train.warmup", "train.save_every", "train.log_every", "train.device",
-                               "data.num_workers", "model.encoder_fingerprint"})
+RESUMABLE_CHANGES = frozenset(
+    {
+        "train.iters",
+        "train.warmup",
+        "train.save_every",
+        "train.log_every",
+        "train.device",
+        "data.num_workers",
+        "model.encoder_fingerprint",
+    }
+)
 
 
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -355,8 +415,11 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
     """``'key: run value -> this command's value'`` for every setting that makes ``fresh`` another run."""
     a, b = _flat(saved.to_dict()), _flat(fresh.to_dict())
-    return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(set(a) | set(b))
-            if k not in RESUMABLE_CHANGES and a.get(k) != b.get(k)]
+    return [
+        f"{k}: {a.get(k)!r} -> {b.get(k)!r}"
+        for k in sorted(set(a) | set(b))
+        if k not in RESUMABLE_CHANGES and a.get(k) != b.get(k)
+    ]
 
 
 def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfig, run: Path) -> RunConfig:
@@ -366,8 +429,10 @@ def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfi
     diff = identity_difference(cfg, fresh)
     if diff:
         more = f"; and {len(diff) - 3} more" if len(diff) > 3 else ""
-        raise UserError(f"--out {run} holds another run ({'; '.join(diff[:3])}{more}); pass a new --out, or "
-                        "--overwrite to discard it")
+        raise UserError(
+            f"--out {run} holds another run ({'; '.join(diff[:3])}{more}); pass a new --out, or "
+            "--overwrite to discard it"
+        )
     if a.iters is not None:
         cfg.train.iters = a.iters
     if a.save_every is not None:

@@ -1,4 +1,5 @@
 """Shared pytest setup: offline hub, few threads, fixed seeds."""
+
 import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -16,5 +17,8 @@ def real_reach_ds(tmp_path_factory):
     root = tmp_path_factory.mktemp("real")
     generate(GenerateConfig("ReachShape-v1", num=8, seed_start=500), root / "demos", progress=False)
     out = root / "ReachShape-v1"
-    build(BuildConfig(str(root / "demos" / "ReachShape-v1"), str(out), every_n=0, camera_size=64), progress=False)
+    build(
+        BuildConfig(str(root / "demos" / "ReachShape-v1"), str(out), every_n=0, camera_size=64),
+        progress=False,
+    )
     return out

@@ -5,8 +5,9 @@ import pytest
 
 
 def _doctor(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "sgr.doctor", *args], capture_output=True, text=True,
-                          env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "sgr.doctor", *args], capture_output=True, text=True, env=env, timeout=300
+    )
 
 
 @pytest.mark.render

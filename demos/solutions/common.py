@@ -58,8 +58,15 @@ class Solver:
     def __init__(self, env, joint_vel_limits: float = 0.9, joint_acc_limits: float = 0.9):
         base = env.unwrapped
         self.mp = PandaArmMotionPlanningSolver(
-            env, debug=False, vis=False, base_pose=base.agent.robot.pose, visualize_target_grasp_pose=False,
-            print_env_info=False, joint_vel_limits=joint_vel_limits, joint_acc_limits=joint_acc_limits)
+            env,
+            debug=False,
+            vis=False,
+            base_pose=base.agent.robot.pose,
+            visualize_target_grasp_pose=False,
+            print_env_info=False,
+            joint_vel_limits=joint_vel_limits,
+            joint_acc_limits=joint_acc_limits,
+        )
         self.env = env
         self.keyframes: list[Keyframe] = []
         self.last = None
@@ -77,8 +84,15 @@ class Solver:
         return int(self.mp.gripper_state == self.mp.OPEN)
 
     def _log(self, pose: sapien.Pose, ignore_collisions: bool) -> None:
-        self.keyframes.append(Keyframe(self.mp.elapsed_steps, [float(x) for x in pose.p],
-                                       [float(x) for x in pose.q], self.gripper_open, int(ignore_collisions)))
+        self.keyframes.append(
+            Keyframe(
+                self.mp.elapsed_steps,
+                [float(x) for x in pose.p],
+                [float(x) for x in pose.q],
+                self.gripper_open,
+                int(ignore_collisions),
+            )
+        )
 
     def _run(self, res, pose, ignore_collisions: bool):
         if isinstance(res, int) and res == -1:

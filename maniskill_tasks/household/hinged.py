@@ -70,8 +70,11 @@ class Cylinder:
         return tuple(h)
 
 
-CYLINDER_AXES = {"x": (1.0, 0.0, 0.0, 0.0), "y": (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)),
-                 "z": (np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0)}
+CYLINDER_AXES = {
+    "x": (1.0, 0.0, 0.0, 0.0),
+    "y": (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)),
+    "z": (np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0),
+}
 """rotation (wxyz) that lays SAPIEN's cylinder (along its x) along each link axis"""
 
 Part = Box | Cylinder
@@ -124,9 +127,11 @@ class HingedConfig:
         if not 0 <= self.yaw < np.pi:
             raise ValueError(f"yaw={self.yaw!r}: must be in [0, pi)")
         if self.open_angle <= 0 or self.damping < 0 or self.friction < 0 or self.door_density <= 0:
-            raise ValueError(f"open_angle={self.open_angle!r}, damping={self.damping!r}, friction={self.friction!r}, "
-                             f"door_density={self.door_density!r}: open_angle and door_density must be > 0, "
-                             "damping and friction >= 0")
+            raise ValueError(
+                f"open_angle={self.open_angle!r}, damping={self.damping!r}, friction={self.friction!r}, "
+                f"door_density={self.door_density!r}: open_angle and door_density must be > 0, "
+                "damping and friction >= 0"
+            )
 
 
 DOWN_Q = (0.0, 1.0, 0.0, 0.0)
@@ -182,8 +187,9 @@ def _add_parts(link, parts, density: float, material) -> None:
             pose = sapien.Pose(p=list(b.center), q=list(CYLINDER_AXES[b.axis]))
             link.add_cylinder_visual(pose=pose, radius=b.radius, half_length=b.half_length, material=look)
             if b.collision:
-                link.add_cylinder_collision(pose=pose, radius=b.radius, half_length=b.half_length, density=density,
-                                            material=material)
+                link.add_cylinder_collision(
+                    pose=pose, radius=b.radius, half_length=b.half_length, density=density, material=material
+                )
             continue
         pose = sapien.Pose(p=list(b.center))
         link.add_box_visual(pose=pose, half_size=list(b.half_size), material=look)
@@ -203,9 +209,14 @@ def build_hinged(scene, name: str, model: HingedModel, cfg: HingedConfig, initia
     door.set_name(f"{name}_door")
     door.set_joint_name(f"{name}_hinge")
     q = axis_quat(model.axis)
-    door.set_joint_properties("revolute", limits=[list(model.limits)],
-                              pose_in_parent=sapien.Pose(p=list(model.hinge), q=q), pose_in_child=sapien.Pose(q=q),
-                              friction=cfg.friction, damping=cfg.damping)
+    door.set_joint_properties(
+        "revolute",
+        limits=[list(model.limits)],
+        pose_in_parent=sapien.Pose(p=list(model.hinge), q=q),
+        pose_in_child=sapien.Pose(q=q),
+        friction=cfg.friction,
+        damping=cfg.damping,
+    )
     _add_parts(door, model.door, cfg.door_density, physx.PhysxMaterial(**HANDLE_MATERIAL))
     art = builder.build(name=name, fix_root_link=True)
     for joint in art.active_joints:  # ManiSkill's builder applies the damping but not the friction

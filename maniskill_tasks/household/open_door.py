@@ -78,8 +78,15 @@ class OpenDoorEnv(HingedTaskEnv):
     INSTRUCTION_TEMPLATES = ("open the {}", "grip the handle and push the {} open", "push the {} open")
     OBJECT_NAME = "door"
     MAX_DECISIONS = 11
-    cfg = HingedConfig(spawn_x=(-0.04, 0.02), spawn_y=(-0.30, -0.26), yaw=np.pi / 8, open_angle=np.deg2rad(25),
-                       damping=0.4, friction=0.02, door_density=300.0)
+    cfg = HingedConfig(
+        spawn_x=(-0.04, 0.02),
+        spawn_y=(-0.30, -0.26),
+        yaw=np.pi / 8,
+        open_angle=np.deg2rad(25),
+        damping=0.4,
+        friction=0.02,
+        door_density=300.0,
+    )
     geometry = DoorGeometry()
 
     def _model(self) -> HingedModel:
@@ -102,13 +109,26 @@ class OpenDoorEnv(HingedTaskEnv):
         door = (
             Box((0, -w, 0), (dt, w, g.door_height / 2), DOOR),
             Box((bar_x, bar_y, bar_z), (g.handle_size / 2, g.handle_size / 2, g.handle_length / 2), HANDLE),
-            *(Box((-dt - g.handle_standoff / 2, bar_y, bar_z + s * (g.handle_length / 2 - 0.015)),
-                  (g.handle_standoff / 2, 0.006, 0.008), HANDLE) for s in (-1, 1)),
+            *(
+                Box(
+                    (-dt - g.handle_standoff / 2, bar_y, bar_z + s * (g.handle_length / 2 - 0.015)),
+                    (g.handle_standoff / 2, 0.006, 0.008),
+                    HANDLE,
+                )
+                for s in (-1, 1)
+            ),
         )
         # TCP pointing at the bar from the robot's side and above, fingers closing across the bar
         # (the leaf's width): the bar lies in the plane of the finger pads
         grip = (bar_x, bar_y, bar_top - g.grasp_depth)
         c, s = np.cos(g.grasp_pitch), np.sin(g.grasp_pitch)
         q = frame_quat([s, 0, c], [0, -1, 0], [c, 0, -s])
-        return HingedModel(body=body, door=door, hinge=(0.0, w, hz), axis=(0, 0, 1), limits=(0.0, g.max_angle),
-                           handle=grip, grasp=sapien.Pose(p=list(grip), q=list(q)))
+        return HingedModel(
+            body=body,
+            door=door,
+            hinge=(0.0, w, hz),
+            axis=(0, 0, 1),
+            limits=(0.0, g.max_angle),
+            handle=grip,
+            grasp=sapien.Pose(p=list(grip), q=list(q)),
+        )

@@ -72,8 +72,15 @@ class OpenFridgeEnv(HingedTaskEnv):
     INSTRUCTION_TEMPLATES = ("open the {}", "open the {} door", "grip the handle and swing the {} door open")
     OBJECT_NAME = "fridge"
     MAX_DECISIONS = 11
-    cfg = HingedConfig(spawn_x=(0.10, 0.16), spawn_y=(-0.32, -0.27), yaw=np.pi / 8, open_angle=np.deg2rad(30),
-                       damping=0.25, friction=0.02, door_density=300.0)
+    cfg = HingedConfig(
+        spawn_x=(0.10, 0.16),
+        spawn_y=(-0.32, -0.27),
+        yaw=np.pi / 8,
+        open_angle=np.deg2rad(30),
+        damping=0.25,
+        friction=0.02,
+        door_density=300.0,
+    )
     geometry = FridgeGeometry()
 
     def _model(self) -> HingedModel:
@@ -102,12 +109,25 @@ class OpenFridgeEnv(HingedTaskEnv):
         door = (
             Box((0, door_w / 2, 0), (dt, door_w / 2 - 0.002, upper_h / 2 - 0.004), DOOR),
             Box((bar_x, bar_y, bar_z), (g.handle_size / 2, g.handle_size / 2, g.handle_length / 2), HANDLE),
-            *(Box((-dt - g.handle_standoff / 2, bar_y, bar_z + s * (g.handle_length / 2 - 0.015)),
-                  (g.handle_standoff / 2, 0.006, 0.008), HANDLE) for s in (-1, 1)),
+            *(
+                Box(
+                    (-dt - g.handle_standoff / 2, bar_y, bar_z + s * (g.handle_length / 2 - 0.015)),
+                    (g.handle_standoff / 2, 0.006, 0.008),
+                    HANDLE,
+                )
+                for s in (-1, 1)
+            ),
         )
         # TCP pointing down onto the bar's top end, fingers closing across the bar (the door's
         # width); this orientation (wrist camera towards the door, not the flipped one) leaves
         # the Panda's last joint room for the door's counter-clockwise turn
         grip = (bar_x, bar_y, top - g.grasp_depth)
-        return HingedModel(body=body, door=door, hinge=(-d - dt, -w, zc), axis=(0, 0, 1),
-                           limits=(0.0, g.max_angle), handle=grip, grasp=sapien.Pose(p=list(grip), q=list(DOWN_Q)))
+        return HingedModel(
+            body=body,
+            door=door,
+            hinge=(-d - dt, -w, zc),
+            axis=(0, 0, 1),
+            limits=(0.0, g.max_angle),
+            handle=grip,
+            grasp=sapien.Pose(p=list(grip), q=list(DOWN_Q)),
+        )

@@ -70,8 +70,15 @@ class OpenMicrowaveEnv(HingedTaskEnv):
     INSTRUCTION_TEMPLATES = ("open the {}", "open the {} door", "pull the {} door open")
     OBJECT_NAME = "microwave"
     MAX_DECISIONS = 11
-    cfg = HingedConfig(spawn_x=(0.30, 0.36), spawn_y=(-0.04, 0.08), yaw=np.pi / 8, open_angle=np.deg2rad(80),
-                       damping=0.2, friction=0.02, door_density=400.0)
+    cfg = HingedConfig(
+        spawn_x=(0.30, 0.36),
+        spawn_y=(-0.04, 0.08),
+        yaw=np.pi / 8,
+        open_angle=np.deg2rad(80),
+        damping=0.2,
+        friction=0.02,
+        door_density=400.0,
+    )
     geometry = MicrowaveGeometry()
 
     def _model(self) -> HingedModel:
@@ -85,9 +92,16 @@ class OpenMicrowaveEnv(HingedTaskEnv):
             Box((d - t / 2, 0, h / 2), (t / 2, w, h / 2 - t), BODY),
             Box((0, w - t / 2, h / 2), (d - t, t / 2, h / 2 - t), BODY),
             Box((0, panel_y, h / 2), (d, g.panel_width / 2, h / 2 - t), BODY),
-            Box((-d - 0.001, panel_y, 0.72 * h), (0.001, g.panel_width / 2 - 0.015, 0.025), PANEL, collision=False),
-            *(Box((-d - 0.002, panel_y + dy, 0.4 * h), (0.002, 0.012, 0.012), PANEL, collision=False)
-              for dy in (-0.02, 0.02)),
+            Box(
+                (-d - 0.001, panel_y, 0.72 * h),
+                (0.001, g.panel_width / 2 - 0.015, 0.025),
+                PANEL,
+                collision=False,
+            ),
+            *(
+                Box((-d - 0.002, panel_y + dy, 0.4 * h), (0.002, 0.012, 0.012), PANEL, collision=False)
+                for dy in (-0.02, 0.02)
+            ),
         )
         dt = g.door_thickness / 2
         bar_x = -dt - g.handle_standoff - g.handle_size / 2
@@ -96,13 +110,31 @@ class OpenMicrowaveEnv(HingedTaskEnv):
         top = bar_z + g.handle_length / 2
         door = (
             Box((0, -door_w / 2, 0), (dt, door_w / 2 - 0.002, h / 2 - 0.004), DOOR),
-            Box((-dt - 0.001, -door_w / 2 - 0.02, 0), (0.001, door_w / 2 - 0.05, h / 2 - 0.035), GLASS, collision=False),
+            Box(
+                (-dt - 0.001, -door_w / 2 - 0.02, 0),
+                (0.001, door_w / 2 - 0.05, h / 2 - 0.035),
+                GLASS,
+                collision=False,
+            ),
             Box((bar_x, bar_y, bar_z), (g.handle_size / 2, g.handle_size / 2, g.handle_length / 2), HANDLE),
-            *(Box((-dt - g.handle_standoff / 2, bar_y, bar_z + s * (g.handle_length / 2 - 0.015)),
-                  (g.handle_standoff / 2, 0.006, 0.008), HANDLE) for s in (-1, 1)),
+            *(
+                Box(
+                    (-dt - g.handle_standoff / 2, bar_y, bar_z + s * (g.handle_length / 2 - 0.015)),
+                    (g.handle_standoff / 2, 0.006, 0.008),
+                    HANDLE,
+                )
+                for s in (-1, 1)
+            ),
         )
         # TCP pointing down onto the bar's top end, fingers closing across the bar (the door's
         # width); the flipped orientation leaves the wrist room for the door's clockwise turn
         grip = (bar_x, bar_y, top - g.grasp_depth)
-        return HingedModel(body=body, door=door, hinge=(-d - dt, w, h / 2), axis=(0, 0, -1),
-                           limits=(0.0, g.max_angle), handle=grip, grasp=sapien.Pose(p=list(grip), q=list(DOWN_FLIPPED_Q)))
+        return HingedModel(
+            body=body,
+            door=door,
+            hinge=(-d - dt, w, h / 2),
+            axis=(0, 0, -1),
+            limits=(0.0, g.max_angle),
+            handle=grip,
+            grasp=sapien.Pose(p=list(grip), q=list(DOWN_FLIPPED_Q)),
+        )

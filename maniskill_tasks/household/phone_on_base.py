@@ -65,7 +65,11 @@ class PhoneOnBaseEnv(SGRTaskEnv):
     - the gripper has released it and it rests (speed < 0.02 m/s)
     """
 
-    INSTRUCTION_TEMPLATES = ("put the {} on the base", "place the {} onto its base", "put the {} back on its charger")
+    INSTRUCTION_TEMPLATES = (
+        "put the {} on the base",
+        "place the {} onto its base",
+        "put the {} back on its charger",
+    )
     MAX_DECISIONS = 10
     cfg = PhoneOnBaseConfig()
 
@@ -73,8 +77,14 @@ class PhoneOnBaseEnv(SGRTaskEnv):
         c = self.cfg
         hx, hy, hz = c.phone_half_size
         b = self.scene.create_actor_builder()
-        props.add_box(b, c.phone_half_size, (0, 0, 0), (0.1, 0.1, 0.12), density=c.phone_density,
-                      material=props.grip_material())
+        props.add_box(
+            b,
+            c.phone_half_size,
+            (0, 0, 0),
+            (0.1, 0.1, 0.12),
+            density=c.phone_density,
+            material=props.grip_material(),
+        )
         props.add_box(b, (hx * 0.6, hy * 0.72, 0.0006), (-hx * 0.1, 0, hz), (0.55, 0.78, 0.97), collision=False)
         props.add_box(b, (0.004, hy * 0.4, 0.0006), (hx * 0.82, 0, hz), (0.55, 0.55, 0.58), collision=False)
         props.add_box(b, (0.004, hy * 0.5, 0.0006), (-hx * 0.82, 0, hz), (0.85, 0.2, 0.2), collision=False)
@@ -89,8 +99,7 @@ class PhoneOnBaseEnv(SGRTaskEnv):
         for s in (-1, 1):
             props.add_box(b, c.stop_half_size, (s * stop_x, 0, 2 * bz + sz), (0.25, 0.27, 0.32))
         props.add_box(b, (hx * 0.9, hy * 0.9, 0.0006), (0, 0, 2 * bz), (0.62, 0.64, 0.66), collision=False)
-        props.add_box(b, (0.003, 0.006, 0.0008), (stop_x, by * 0.55, 2 * (bz + sz)), (0.1, 0.9, 0.2),
-                      collision=False)
+        props.add_box(b, (0.003, 0.006, 0.0008), (stop_x, by * 0.55, 2 * (bz + sz)), (0.1, 0.9, 0.2), collision=False)
         b.initial_pose = sapien.Pose(p=[0.05, -0.1, 0])
         self.base = b.build_kinematic(name="phone_base")
 
@@ -130,14 +139,16 @@ class PhoneOnBaseEnv(SGRTaskEnv):
         resting = torch.linalg.norm(self.phone.linear_velocity, dim=1) < c.static_speed
         on_base = in_xy & on_floor & aligned
         dist = torch.linalg.norm(self.phone.pose.p - self.cradle_pose().p, dim=1)
-        return dict(success=on_base & ~grasped & resting, on_base=on_base, is_grasped=grasped,
-                    phone_to_cradle=dist)
+        return dict(success=on_base & ~grasped & resting, on_base=on_base, is_grasped=grasped, phone_to_cradle=dist)
 
     def compute_dense_reward(self, obs, action, info):
         tcp_to_phone = torch.linalg.norm(self.agent.tcp.pose.p - self.phone.pose.p, dim=1)
         reward = 1 - torch.tanh(5 * tcp_to_phone)
-        reward = reward + info["is_grasped"].float() + (info["is_grasped"] | info["on_base"]).float() * (
-            1 - torch.tanh(5 * info["phone_to_cradle"]))
+        reward = (
+            reward
+            + info["is_grasped"].float()
+            + (info["is_grasped"] | info["on_base"]).float() * (1 - torch.tanh(5 * info["phone_to_cradle"]))
+        )
         reward = reward + info["on_base"].float() * (~info["is_grasped"]).float()
         return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
 

@@ -31,28 +31,54 @@ def render_material(rgb, roughness: float = 0.6, metallic: float = 0.0) -> sapie
     return sapien.render.RenderMaterial(base_color=[*map(float, rgb), 1.0], roughness=roughness, metallic=metallic)
 
 
-def add_box(builder, half_size, pos, rgb, q=(1.0, 0.0, 0.0, 0.0), collision: bool = True,
-            density: float = 1000.0, material=None) -> None:
+def add_box(
+    builder,
+    half_size,
+    pos,
+    rgb,
+    q=(1.0, 0.0, 0.0, 0.0),
+    collision: bool = True,
+    density: float = 1000.0,
+    material=None,
+) -> None:
     """A box part: visual in ``rgb`` and (optionally) the same box as collision."""
     pose = sapien.Pose(p=[float(x) for x in pos], q=[float(x) for x in q])
     builder.add_box_visual(pose=pose, half_size=[float(h) for h in half_size], material=render_material(rgb))
     if collision:
-        builder.add_box_collision(pose=pose, half_size=[float(h) for h in half_size], material=material,
-                                  density=density)
+        builder.add_box_collision(
+            pose=pose, half_size=[float(h) for h in half_size], material=material, density=density
+        )
 
 
-def add_z_cylinder(builder, radius: float, half_length: float, pos, rgb, collision: bool = True,
-                   density: float = 1000.0, material=None) -> None:
+def add_z_cylinder(
+    builder,
+    radius: float,
+    half_length: float,
+    pos,
+    rgb,
+    collision: bool = True,
+    density: float = 1000.0,
+    material=None,
+) -> None:
     """A cylinder part with its axis along local ``z``, centred at ``pos``."""
     pose = sapien.Pose(p=[float(x) for x in pos], q=list(_X_TO_Z))
     builder.add_cylinder_visual(pose=pose, radius=radius, half_length=half_length, material=render_material(rgb))
     if collision:
-        builder.add_cylinder_collision(pose=pose, radius=radius, half_length=half_length, material=material,
-                                       density=density)
+        builder.add_cylinder_collision(
+            pose=pose, radius=radius, half_length=half_length, material=material, density=density
+        )
 
 
-def add_mesh(builder, name: str, mesh: trimesh.Trimesh, rgb, pos=(0.0, 0.0, 0.0), collision: str | None = None,
-             density: float = 1000.0, material=None) -> None:
+def add_mesh(
+    builder,
+    name: str,
+    mesh: trimesh.Trimesh,
+    rgb,
+    pos=(0.0, 0.0, 0.0),
+    collision: str | None = None,
+    density: float = 1000.0,
+    material=None,
+) -> None:
     """A trimesh part. ``collision``: None (visual only), ``"convex"`` (its hull) or
     ``"pieces"`` (one convex hull per connected piece of the mesh)."""
     path = assets.mesh_file(name, mesh)
@@ -79,8 +105,7 @@ def revolved(profile, sections: int = 32) -> trimesh.Trimesh:
     return mesh
 
 
-def ring_segments(builder, inner: float, outer: float, z0: float, z1: float, n: int, rgb=None,
-                  material=None) -> None:
+def ring_segments(builder, inner: float, outer: float, z0: float, z1: float, n: int, rgb=None, material=None) -> None:
     """Collision boxes (visual too when ``rgb`` is given) approximating a tube wall
     between radii ``inner`` and ``outer`` from height ``z0`` to ``z1``."""
     mid = (inner + outer) / 2
@@ -146,4 +171,3 @@ def yaw_of(pose: Pose) -> torch.Tensor:
 def wrap_pi(a: torch.Tensor) -> torch.Tensor:
     """Angles wrapped to [-pi, pi)."""
     return torch.remainder(a + np.pi, 2 * np.pi) - np.pi
-

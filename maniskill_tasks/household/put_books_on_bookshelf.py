@@ -80,8 +80,11 @@ class PutBooksOnBookshelfEnv(SGRTaskEnv):
     - the gripper has released that book and it rests (speed < 0.02 m/s)
     """
 
-    INSTRUCTION_TEMPLATES = ("put a {} on the top shelf", "place a {} on the top shelf of the bookshelf",
-                             "put the {} on the bookshelf's top shelf")
+    INSTRUCTION_TEMPLATES = (
+        "put a {} on the top shelf",
+        "place a {} on the top shelf of the bookshelf",
+        "put the {} on the bookshelf's top shelf",
+    )
     MAX_DECISIONS = 10
     cfg = BookshelfConfig()
 
@@ -91,13 +94,18 @@ class PutBooksOnBookshelfEnv(SGRTaskEnv):
         self.books = []
         for k in range(c.num_books):
             b = self.scene.create_actor_builder()
-            props.add_box(b, c.book_half_size, (0, 0, 0), BOOK_COLORS[k], density=c.book_density,
-                          material=props.grip_material())
+            props.add_box(
+                b,
+                c.book_half_size,
+                (0, 0, 0),
+                BOOK_COLORS[k],
+                density=c.book_density,
+                material=props.grip_material(),
+            )
             # page block showing on three edges, a title band on the cover
             props.add_box(b, (hx - 0.004, 0.0006, hz - 0.002), (0, hy, 0), (0.95, 0.93, 0.85), collision=False)
             for s in (-1, 1):
-                props.add_box(b, (0.0006, hy - 0.004, hz - 0.002), (s * hx, 0, 0), (0.95, 0.93, 0.85),
-                              collision=False)
+                props.add_box(b, (0.0006, hy - 0.004, hz - 0.002), (s * hx, 0, 0), (0.95, 0.93, 0.85), collision=False)
             props.add_box(b, (hx * 0.5, hy * 0.25, 0.0006), (0, -hy * 0.3, hz), (0.95, 0.85, 0.3), collision=False)
             b.initial_pose = sapien.Pose(p=[-0.2, -0.2 + 0.15 * k, hz])
             self.books.append(b.build(name=f"book_{k}"))
@@ -114,8 +122,12 @@ class PutBooksOnBookshelfEnv(SGRTaskEnv):
         props.add_box(b, (t / 2, w - t, c.shelf_height / 2), (d - t / 2, 0, c.shelf_height / 2), wood)
         # a few books standing on the middle shelf (part of the furniture)
         y = -w + t + 0.012
-        for thick, height, rgb in ((0.02, 0.075, (0.5, 0.2, 0.35)), (0.016, 0.085, (0.3, 0.3, 0.35)),
-                                   (0.024, 0.07, (0.55, 0.5, 0.2)), (0.018, 0.08, (0.25, 0.4, 0.45))):
+        for thick, height, rgb in (
+            (0.02, 0.075, (0.5, 0.2, 0.35)),
+            (0.016, 0.085, (0.3, 0.3, 0.35)),
+            (0.024, 0.07, (0.55, 0.5, 0.2)),
+            (0.018, 0.08, (0.25, 0.4, 0.45)),
+        ):
             y += thick / 2 + 0.002
             props.add_box(b, (0.045, thick / 2, height / 2), (0.01, y, c.shelf_levels[0] + height / 2), rgb)
             y += thick / 2
@@ -132,8 +144,13 @@ class PutBooksOnBookshelfEnv(SGRTaskEnv):
             shelf_yaw.append(side * np.pi / 2 + rng.uniform(-c.shelf_yaw, c.shelf_yaw))
             shelf_xy.append(s)
             while True:
-                pts = sample_separated(rng, c.num_books, (c.book_x[0], c.book_y[0]), (c.book_x[1], c.book_y[1]),
-                                       c.book_separation) * [1, side]
+                pts = sample_separated(
+                    rng,
+                    c.num_books,
+                    (c.book_x[0], c.book_y[0]),
+                    (c.book_x[1], c.book_y[1]),
+                    c.book_separation,
+                ) * [1, side]
                 if (np.linalg.norm(pts - s, axis=1) >= c.book_shelf_separation).all():
                     break
             book_xy.append(pts)
@@ -184,7 +201,9 @@ class PutBooksOnBookshelfEnv(SGRTaskEnv):
         tcp_to_book = torch.stack([torch.linalg.norm(tcp - b.pose.p, dim=1) for b in self.books], 1).min(1).values
         grasped = info["is_grasped"].float()
         reward = 1 - torch.tanh(5 * tcp_to_book) + grasped
-        reward = reward + torch.maximum(grasped, info["book_on_shelf"].float()) * (1 - torch.tanh(5 * info["book_to_shelf"]))
+        reward = reward + torch.maximum(grasped, info["book_on_shelf"].float()) * (
+            1 - torch.tanh(5 * info["book_to_shelf"])
+        )
         reward = reward + info["book_on_shelf"].float() * (1 - grasped)
         return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
 

@@ -16,7 +16,13 @@ from maniskill_tasks.household import props
 @dataclass(frozen=True)
 class TakeUmbrellaConfig:
     canopy_profile: tuple[tuple[float, float], ...] = (
-        (0.02, 0.0), (0.024, 0.04), (0.027, 0.10), (0.026, 0.15), (0.016, 0.19), (0.007, 0.205))
+        (0.02, 0.0),
+        (0.024, 0.04),
+        (0.027, 0.10),
+        (0.026, 0.15),
+        (0.016, 0.19),
+        (0.007, 0.205),
+    )
     """(radius, z) outline of the furled canopy, bottom (the flat ferrule) to top (m); convex"""
     shaft_radius: float = 0.006
     """radius of the bare shaft between canopy and handle (m)"""
@@ -63,8 +69,11 @@ class TakeUmbrellaOutOfStandEnv(SGRTaskEnv):
     - the umbrella's bottom is at least 0.03 m above the stand's rim (z >= 0.18)
     """
 
-    INSTRUCTION_TEMPLATES = ("take the {} out of the stand", "lift the {} out of the umbrella stand",
-                             "pull the {} out of its stand")
+    INSTRUCTION_TEMPLATES = (
+        "take the {} out of the stand",
+        "lift the {} out of the umbrella stand",
+        "pull the {} out of its stand",
+    )
     MAX_DECISIONS = 6
     cfg = TakeUmbrellaConfig()
 
@@ -73,18 +82,35 @@ class TakeUmbrellaOutOfStandEnv(SGRTaskEnv):
         # ---- the umbrella; local origin at the centre of its bottom
         b = self.scene.create_actor_builder()
         canopy = props.revolved(c.canopy_profile)
-        props.add_mesh(b, "umbrella-canopy", canopy, (0.12, 0.15, 0.45), collision="convex",
-                       density=c.umbrella_density)
+        props.add_mesh(b, "umbrella-canopy", canopy, (0.12, 0.15, 0.45), collision="convex", density=c.umbrella_density)
         top = c.canopy_profile[-1][1]
         strap = trimesh.creation.cylinder(radius=0.0262, height=0.012, sections=32)
         props.add_mesh(b, "umbrella-strap", strap, (0.82, 0.75, 0.2), pos=(0, 0, 0.12))
-        props.add_z_cylinder(b, c.shaft_radius, (c.handle_z[0] - top + 0.005) / 2,
-                             (0, 0, (c.handle_z[0] + top - 0.005) / 2), (0.6, 0.6, 0.62), density=c.umbrella_density)
-        props.add_z_cylinder(b, c.handle_radius, (c.handle_z[1] - c.handle_z[0]) / 2,
-                             (0, 0, sum(c.handle_z) / 2), (0.55, 0.3, 0.12), density=c.umbrella_density,
-                             material=props.grip_material())
-        props.add_z_cylinder(b, c.handle_radius * 1.05, 0.003, (0, 0, c.handle_z[1] + 0.002), (0.3, 0.16, 0.06),
-                             collision=False)
+        props.add_z_cylinder(
+            b,
+            c.shaft_radius,
+            (c.handle_z[0] - top + 0.005) / 2,
+            (0, 0, (c.handle_z[0] + top - 0.005) / 2),
+            (0.6, 0.6, 0.62),
+            density=c.umbrella_density,
+        )
+        props.add_z_cylinder(
+            b,
+            c.handle_radius,
+            (c.handle_z[1] - c.handle_z[0]) / 2,
+            (0, 0, sum(c.handle_z) / 2),
+            (0.55, 0.3, 0.12),
+            density=c.umbrella_density,
+            material=props.grip_material(),
+        )
+        props.add_z_cylinder(
+            b,
+            c.handle_radius * 1.05,
+            0.003,
+            (0, 0, c.handle_z[1] + 0.002),
+            (0.3, 0.16, 0.06),
+            collision=False,
+        )
         b.initial_pose = sapien.Pose(p=[0, 0, c.stand_floor])
         self.umbrella = b.build(name="umbrella")
 
@@ -92,8 +118,9 @@ class TakeUmbrellaOutOfStandEnv(SGRTaskEnv):
         outer = c.stand_inner_radius + c.stand_wall
         b = self.scene.create_actor_builder()
         props.add_z_cylinder(b, outer, c.stand_floor / 2, (0, 0, c.stand_floor / 2), (0.1, 0.25, 0.28))
-        wall = trimesh.creation.annulus(r_min=c.stand_inner_radius, r_max=outer,
-                                        height=c.stand_height - c.stand_floor, sections=48)
+        wall = trimesh.creation.annulus(
+            r_min=c.stand_inner_radius, r_max=outer, height=c.stand_height - c.stand_floor, sections=48
+        )
         props.add_mesh(b, "umbrella-stand", wall, (0.15, 0.45, 0.5), pos=(0, 0, (c.stand_height + c.stand_floor) / 2))
         props.ring_segments(b, c.stand_inner_radius, outer, c.stand_floor, c.stand_height, 16)
         b.initial_pose = sapien.Pose(p=[0, 0, 0])
@@ -101,8 +128,10 @@ class TakeUmbrellaOutOfStandEnv(SGRTaskEnv):
 
     def _initialize_objects(self, env_idx, rngs):
         c = self.cfg
-        xy = torch.as_tensor(np.array([[r.uniform(*c.spawn_x), r.choice([-1, 1]) * r.uniform(*c.spawn_abs_y)]
-                                       for r in rngs]), dtype=torch.float32)
+        xy = torch.as_tensor(
+            np.array([[r.uniform(*c.spawn_x), r.choice([-1, 1]) * r.uniform(*c.spawn_abs_y)] for r in rngs]),
+            dtype=torch.float32,
+        )
         yaw = torch.as_tensor(np.array([r.uniform(0, 2 * np.pi) for r in rngs]), dtype=torch.float32)
         self.stand.set_pose(props.planar_pose(xy, 0.0, torch.zeros(len(env_idx))))
         props.place_at_rest(self.umbrella, props.planar_pose(xy, c.stand_floor, yaw))

@@ -74,12 +74,24 @@ class ToiletSeatUpEnv(HingedTaskEnv):
       ``toilet_seat_up_revolute_joint``)
     """
 
-    INSTRUCTION_TEMPLATES = ("lift the {} up", "put the {} up", "raise the {}",
-                             "grip the edge of the {} and lift it up to an upright position")
+    INSTRUCTION_TEMPLATES = (
+        "lift the {} up",
+        "put the {} up",
+        "raise the {}",
+        "grip the edge of the {} and lift it up to an upright position",
+    )
     OBJECT_NAME = "toilet seat"
     MAX_DECISIONS = 11
-    cfg = HingedConfig(spawn_x=(-0.15, -0.05), spawn_y=(0.18, 0.24), yaw=np.pi / 8, base_yaw=np.pi / 2,
-                       open_angle=1.40, damping=0.3, friction=0.02, door_density=400.0)
+    cfg = HingedConfig(
+        spawn_x=(-0.15, -0.05),
+        spawn_y=(0.18, 0.24),
+        yaw=np.pi / 8,
+        base_yaw=np.pi / 2,
+        open_angle=1.40,
+        damping=0.3,
+        friction=0.02,
+        door_density=400.0,
+    )
     geometry = ToiletGeometry()
 
     def _model(self) -> HingedModel:
@@ -99,13 +111,26 @@ class ToiletSeatUpEnv(HingedTaskEnv):
         seat = (
             Box((-g.seat_length / 2, 0, 0), (g.seat_length / 2, g.seat_width / 2, st), SEAT),
             Cylinder((lip_x, 0, 0), g.lip_radius, g.lip_half_length, "y", LIP),
-            *(Box((-g.seat_length - g.lip_offset / 2, s * (g.lip_half_length - 0.006), 0), (g.lip_offset / 2, 0.006, 0.005),
-                  LIP) for s in (-1, 1)),
+            *(
+                Box(
+                    (-g.seat_length - g.lip_offset / 2, s * (g.lip_half_length - 0.006), 0),
+                    (g.lip_offset / 2, 0.006, 0.005),
+                    LIP,
+                )
+                for s in (-1, 1)
+            ),
         )
         # TCP on the lip's axis, pointing forward-down at it; fingers close across the lip in the
         # vertical plane (TCP x along the lip, towards the seat's right: the Panda's wrist turns
         # the least from its rest pose with the toilet on the robot's left)
         c, s = np.cos(g.grasp_pitch), np.sin(g.grasp_pitch)
         q = frame_quat([0, -1, 0], [-s, 0, -c], [c, 0, -s])
-        return HingedModel(body=body, door=seat, hinge=(xh, 0.0, zh), axis=(0, 1, 0), limits=(0.0, g.max_angle),
-                           handle=(lip_x, 0.0, 0.0), grasp=sapien.Pose(p=[lip_x, 0, 0], q=list(q)))
+        return HingedModel(
+            body=body,
+            door=seat,
+            hinge=(xh, 0.0, zh),
+            axis=(0, 1, 0),
+            limits=(0.0, g.max_angle),
+            handle=(lip_x, 0.0, 0.0),
+            grasp=sapien.Pose(p=[lip_x, 0, 0], q=list(q)),
+        )

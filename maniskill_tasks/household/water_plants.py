@@ -77,8 +77,11 @@ class WaterPlantsEnv(SGRTaskEnv):
       is tilted at least 45 degrees toward the spout
     """
 
-    INSTRUCTION_TEMPLATES = ("water the {}", "pick up the watering can and water the {}",
-                             "pour water over the {}")
+    INSTRUCTION_TEMPLATES = (
+        "water the {}",
+        "pick up the watering can and water the {}",
+        "pour water over the {}",
+    )
     MAX_DECISIONS = 8
     cfg = WaterPlantsConfig()
 
@@ -87,26 +90,49 @@ class WaterPlantsEnv(SGRTaskEnv):
         # ---- the watering can; origin at the centre of its bottom, spout along +x
         b = self.scene.create_actor_builder()
         green, handle_rgb = (0.16, 0.55, 0.3), (0.95, 0.55, 0.08)
-        props.add_z_cylinder(b, c.body_radius, c.body_height / 2, (0, 0, c.body_height / 2), green,
-                             density=c.can_density)
-        props.add_z_cylinder(b, c.body_radius * 0.8, 0.001, (0, 0, c.body_height + 0.001), (0.1, 0.35, 0.2),
-                             collision=False)
+        props.add_z_cylinder(
+            b, c.body_radius, c.body_height / 2, (0, 0, c.body_height / 2), green, density=c.can_density
+        )
+        props.add_z_cylinder(
+            b, c.body_radius * 0.8, 0.001, (0, 0, c.body_height + 0.001), (0.1, 0.35, 0.2), collision=False
+        )
         d = self.spout_direction_local.numpy()
         pitch = sapien.Pose(q=[np.cos(-c.spout_elevation / 2), 0, np.sin(-c.spout_elevation / 2), 0]).q
         base = np.array([c.spout_base[0], 0.0, c.spout_base[1]])
-        props.add_box(b, (c.spout_length / 2, c.spout_half_width, c.spout_half_width),
-                      base + d * c.spout_length / 2, (0.12, 0.45, 0.25), q=pitch, density=c.can_density)
+        props.add_box(
+            b,
+            (c.spout_length / 2, c.spout_half_width, c.spout_half_width),
+            base + d * c.spout_length / 2,
+            (0.12, 0.45, 0.25),
+            q=pitch,
+            density=c.can_density,
+        )
         rose = sapien.Pose(p=base + d * (c.spout_length + c.rose_half_length), q=pitch)
-        b.add_cylinder_visual(pose=rose, radius=0.013, half_length=c.rose_half_length,
-                              material=props.render_material((0.95, 0.85, 0.15)))
+        b.add_cylinder_visual(
+            pose=rose,
+            radius=0.013,
+            half_length=c.rose_half_length,
+            material=props.render_material((0.95, 0.85, 0.15)),
+        )
         bx, by, bz = c.handle_bar_half_size
         px, py = c.post_half_size
-        props.add_box(b, c.handle_bar_half_size, (0, 0, c.handle_height), handle_rgb, density=c.can_density,
-                      material=props.grip_material())
+        props.add_box(
+            b,
+            c.handle_bar_half_size,
+            (0, 0, c.handle_height),
+            handle_rgb,
+            density=c.can_density,
+            material=props.grip_material(),
+        )
         post_h = (c.handle_height - bz - c.body_height) / 2
         for s in (-1, 1):
-            props.add_box(b, (px, py, post_h + bz / 2), (s * (bx - px), 0, c.body_height + post_h + bz / 2),
-                          handle_rgb, density=c.can_density)
+            props.add_box(
+                b,
+                (px, py, post_h + bz / 2),
+                (s * (bx - px), 0, c.body_height + post_h + bz / 2),
+                handle_rgb,
+                density=c.can_density,
+            )
         b.initial_pose = sapien.Pose(p=[-0.2, 0.0, 0.0])
         self.can = b.build(name="watering_can")
 
@@ -115,8 +141,9 @@ class WaterPlantsEnv(SGRTaskEnv):
         pot = props.revolved(c.pot_profile)
         props.add_mesh(b, "plant-pot", pot, (0.74, 0.36, 0.2), collision="convex")
         rim = self.pot_rim_height
-        props.add_z_cylinder(b, c.pot_profile[1][0] - 0.003, 0.001, (0, 0, rim + 0.001), (0.3, 0.2, 0.1),
-                             collision=False)
+        props.add_z_cylinder(
+            b, c.pot_profile[1][0] - 0.003, 0.001, (0, 0, rim + 0.001), (0.3, 0.2, 0.1), collision=False
+        )
         props.add_z_cylinder(b, 0.005, 0.03, (0, 0, rim + 0.03), (0.2, 0.5, 0.15), collision=False)
         leaf = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         leaf.apply_scale([0.035, 0.018, 0.008])
@@ -192,8 +219,13 @@ class WaterPlantsEnv(SGRTaskEnv):
         tip_dist = torch.linalg.norm(tip[:, :2] - self.plant.pose.p[:, :2], dim=1)
         over_pot = (tip_dist <= c.success_radius) & (tip[:, 2] >= self.pot_rim_height)
         pouring = pour_angle >= c.success_pour_angle
-        return dict(success=over_pot & pouring, over_pot=over_pot, pour_angle=pour_angle,
-                    tip_to_pot=tip_dist, is_grasped=self.agent.is_grasping(self.can))
+        return dict(
+            success=over_pot & pouring,
+            over_pot=over_pot,
+            pour_angle=pour_angle,
+            tip_to_pot=tip_dist,
+            is_grasped=self.agent.is_grasping(self.can),
+        )
 
     def compute_dense_reward(self, obs, action, info):
         tcp_to_handle = torch.linalg.norm(self.agent.tcp.pose.p - self.handle_position(), dim=1)
@@ -202,7 +234,9 @@ class WaterPlantsEnv(SGRTaskEnv):
         reward = reward + grasped * (1 - torch.tanh(5 * info["tip_to_pot"]))
         reward = reward + grasped * info["over_pot"].float() * torch.clamp(
             (info["pour_angle"] + self.cfg.spout_elevation) / (self.cfg.success_pour_angle + self.cfg.spout_elevation),
-            0.0, 1.0)
+            0.0,
+            1.0,
+        )
         return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
 
     def compute_normalized_dense_reward(self, obs, action, info):

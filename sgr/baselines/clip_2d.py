@@ -10,6 +10,7 @@ proprioception (4 -> 32) and, with language, the projected sentence embedding
 head follows. No point cloud and no 3D augmentation: batches carry the cached dense
 maps plus the raw views (``depth``), not points.
 """
+
 from __future__ import annotations
 
 import abc
@@ -62,7 +63,10 @@ class TwoDPolicy(KeyframePolicy):
         depth = batch[keys.DEPTH].to(dev, torch.float32)
         d_vec = self.depth_cnn(depth.reshape(b * k, *depth.shape[2:])).view(b, k, -1)
         views = torch.cat([self.rgb_proj(rgb_vec), d_vec], -1).reshape(b, -1)
-        parts = [views, self.proprio_emb(self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)))]
+        parts = [
+            views,
+            self.proprio_emb(self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32))),
+        ]
         if self.text_proj is not None:
             parts.append(self.text_proj(text))
         return self.fuse(torch.cat(parts, -1))

@@ -4,6 +4,7 @@ Batches of image methods (``MethodSpec.images``) carry ``rgb (B, K, H, W, 3) uin
 ``depth (B, K, H, W)`` metres, ``intrinsic_cv (B, K, 3, 3)``, ``extrinsic_cv (B, K, 3, 4)``,
 ``proprio (B, 4)``, ``instruction`` (list of B str) and ``image_hw`` (H, W).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -95,10 +96,10 @@ class ScratchImageCNN(nn.Module):
     def __init__(self, out_channels: int, stride: int, image_size: int) -> None:
         super().__init__()
         n = int(round(math.log2(stride)))
-        if 2 ** n != stride or n < 1:
+        if 2**n != stride or n < 1:
             raise ValueError(f"scratch CNN needs a power-of-two stride >= 2, got {stride!r}")
         self.image_size = int(image_size)
-        chans = [3] + [min(32 * 2 ** i, 512) for i in range(n)]
+        chans = [3] + [min(32 * 2**i, 512) for i in range(n)]
         self.body = nn.Sequential(*[conv_bn_relu(chans[i], chans[i + 1], 2) for i in range(n)])
         self.proj = nn.Conv2d(chans[-1], out_channels, 1)
 
@@ -106,6 +107,7 @@ class ScratchImageCNN(nn.Module):
         """rgb (N, H, W, 3) uint8 -> (N, out_channels, image_size / stride, image_size / stride)."""
         x = rgb.permute(0, 3, 1, 2).float() / 127.5 - 1.0
         if x.shape[-2:] != (self.image_size, self.image_size):
-            x = nn.functional.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear",
-                                          align_corners=False)
+            x = nn.functional.interpolate(
+                x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False
+            )
         return torch.relu(self.proj(self.body(x)))

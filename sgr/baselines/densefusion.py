@@ -11,6 +11,7 @@ embedding still comes from the frozen text encoder (the image side is what is
 learned from scratch). Batches carry the raw camera images (``rgb (B, K, H, W, 3)``)
 and the point cloud; no feature cache.
 """
+
 from __future__ import annotations
 
 from typing import Any, Mapping

@@ -27,6 +27,7 @@ Losses: cross-entropy of the Q-map against the cell holding the target position
 collision cross-entropies. Batches carry the raw views; no point or feature cache,
 and no 3D augmentation.
 """
+
 from __future__ import annotations
 
 from typing import Any, Mapping
@@ -43,8 +44,14 @@ from sgr.policy import KeyframePolicy
 VOXEL_FEATURES = 7  # rgb 3 | occupancy 1 | coordinates 3
 
 
-def voxelize(rgb: torch.Tensor, depth: torch.Tensor, intrinsic: torch.Tensor, extrinsic: torch.Tensor,
-             bounds: torch.Tensor, size: int) -> torch.Tensor:
+def voxelize(
+    rgb: torch.Tensor,
+    depth: torch.Tensor,
+    intrinsic: torch.Tensor,
+    extrinsic: torch.Tensor,
+    bounds: torch.Tensor,
+    size: int,
+) -> torch.Tensor:
     """Multi-view RGB-D -> voxel grid of the workspace.
 
     Args:
@@ -57,7 +64,7 @@ def voxelize(rgb: torch.Tensor, depth: torch.Tensor, intrinsic: torch.Tensor, ex
     b = rgb.shape[0]
     dev = depth.device
     lo, hi = bounds[:3].to(dev), bounds[3:].to(dev)
-    v3 = size ** 3
+    v3 = size**3
     flats, cols = [], []
     for i in range(b):
         pts, pix, valid = geometry.multiview_points(depth[i], intrinsic[i], extrinsic[i])
@@ -85,8 +92,11 @@ class _Attention(nn.Module):
         self.norm_q = nn.LayerNorm(dim)
         self.norm_k = nn.LayerNorm(ctx_dim)
         self.attn = nn.MultiheadAttention(dim, heads, kdim=ctx_dim, vdim=ctx_dim, batch_first=True)
-        self.ff = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim)) \
-            if ff else None
+        self.ff = (
+            nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
+            if ff
+            else None
+        )
 
     def forward(self, x: torch.Tensor, ctx: torch.Tensor | None = None) -> torch.Tensor:
         q = self.norm_q(x)
@@ -111,7 +121,7 @@ class PerActPolicy(KeyframePolicy):
         self.pre = nn.Sequential(nn.Conv3d(VOXEL_FEATURES, c, 1), act)
         self.patchify = nn.Sequential(nn.Conv3d(c, c, p, stride=p), act)
         self.proprio_emb = nn.Linear(keys.PROPRIO_DIM, c)
-        self.pos_emb = nn.Parameter(torch.randn(1, g ** 3, tok) * 0.02)
+        self.pos_emb = nn.Parameter(torch.randn(1, g**3, tok) * 0.02)
         self.lang = None
         if cfg.model.language:
             text_dim = encoder_class(cfg.model.encoder.name).text_dim
@@ -142,16 +152,21 @@ class PerActPolicy(KeyframePolicy):
         """Raw views (``rgb``, ``depth``, ``intrinsic_cv``, ``extrinsic_cv``), ``proprio`` -> (B, D_head + V^3)."""
         dev = self.centre.device
         pa = self.cfg.model.peract
-        grid = voxelize(batch[keys.B_RGB].to(dev), batch[keys.DEPTH].to(dev, torch.float32),
-                        batch[keys.INTRINSIC].to(dev, torch.float32), batch[keys.EXTRINSIC].to(dev, torch.float32),
-                        self.bounds, pa.voxel_size)
+        grid = voxelize(
+            batch[keys.B_RGB].to(dev),
+            batch[keys.DEPTH].to(dev, torch.float32),
+            batch[keys.INTRINSIC].to(dev, torch.float32),
+            batch[keys.EXTRINSIC].to(dev, torch.float32),
+            self.bounds,
+            pa.voxel_size,
+        )
         b = grid.shape[0]
-        d0 = self.pre(grid)                                   # (B, C, V, V, V)
-        x = self.patchify(d0)                                 # (B, C, G, G, G)
+        d0 = self.pre(grid)  # (B, C, V, V, V)
+        x = self.patchify(d0)  # (B, C, G, G, G)
         gs = x.shape[2:]
         z = self.proprio_emb(self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)))
         tokens = torch.cat([x.flatten(2).transpose(1, 2), z.unsqueeze(1).expand(-1, x[0, 0].numel(), -1)], -1)
-        tokens = tokens + self.pos_emb                        # (B, G^3, 2C)
+        tokens = tokens + self.pos_emb  # (B, G^3, 2C)
         n_lang = 0
         if self.lang is not None:
             lt = self.lang(self._text(batch)).view(b, pa.lang_tokens, -1) + self.lang_pos
@@ -160,10 +175,10 @@ class PerActPolicy(KeyframePolicy):
         lat = self.cross(self.latents.unsqueeze(0).expand(b, -1, -1), tokens)
         for layer in self.layers:
             lat = layer(lat)
-        tokens = self.decode(tokens, lat)[:, n_lang:]         # (B, G^3, 2C)
+        tokens = self.decode(tokens, lat)[:, n_lang:]  # (B, G^3, 2C)
         u = self.up(tokens.transpose(1, 2).reshape(b, -1, *gs))
-        u = self.final(torch.cat([u, d0], 1))                 # (B, C, V, V, V)
-        q = self.qmap(u).flatten(1)                           # (B, V^3)
+        u = self.final(torch.cat([u, d0], 1))  # (B, C, V, V, V)
+        q = self.qmap(u).flatten(1)  # (B, V^3)
         uf = u.flatten(2)
         weighted = (uf * torch.softmax(q, -1).unsqueeze(1)).sum(-1)
         feat = torch.cat([uf.max(-1).values, weighted, lat.max(1).values], -1)
@@ -187,14 +202,15 @@ class PerActPolicy(KeyframePolicy):
     def head_outputs(self, feat: torch.Tensor) -> dict[str, torch.Tensor]:
         """(B, D_head + V^3) -> the shared head's rot/open/collide logits, ``trans`` (B, 3) the argmax cell
         centre and ``trans_logits`` (B, V^3) the Q-map."""
-        g, q = feat[:, :self.global_dim], feat[:, self.global_dim:]
+        g, q = feat[:, : self.global_dim], feat[:, self.global_dim :]
         out = super().head_outputs(g)
         out["trans"] = self.cell_centres(q.argmax(-1))
         out["trans_logits"] = q
         return out
 
-    def compute_loss(self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
-                     ) -> tuple[torch.Tensor, dict[str, float]]:
+    def compute_loss(
+        self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """Q-map cross-entropy (x ``peract.loss_trans_ce``) + the shared rotation, open and collide terms."""
         m = self.cfg.model
         dev = out["rot"].device

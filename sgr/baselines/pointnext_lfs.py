@@ -9,6 +9,7 @@ embedding is a feature of every point (the paper's LfS scores 99.8% on ReachShap
 it had the instruction). Batches need points only, plus the cached sentence embeddings
 (``DS/text-<encoder>-<hash>.h5``) with language.
 """
+
 from __future__ import annotations
 
 from sgr.baselines.common import with_point_colours

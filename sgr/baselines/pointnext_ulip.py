@@ -8,6 +8,7 @@ normalisation), and no mapping of that layout onto :mod:`sgr.geometric`'s
 PointNeXt-S has been verified against a real checkpoint here, so loading one would
 be guesswork. Random weights are never used under this name.
 """
+
 from __future__ import annotations
 
 import os
@@ -16,8 +17,10 @@ from sgr.config import RunConfig
 from sgr.methods import WeightsUnavailable
 from sgr.policy import KeyframePolicy
 
-MESSAGE = ("pointnext-ulip: the pretrained ULIP PointNeXt weights cannot be had here (no package ships them, "
-           "no network); pass a local checkpoint with --weights PATH")
+MESSAGE = (
+    "pointnext-ulip: the pretrained ULIP PointNeXt weights cannot be had here (no package ships them, "
+    "no network); pass a local checkpoint with --weights PATH"
+)
 
 
 def build(cfg: RunConfig) -> KeyframePolicy:
@@ -26,5 +29,7 @@ def build(cfg: RunConfig) -> KeyframePolicy:
         raise WeightsUnavailable(MESSAGE)
     if not os.path.isfile(path):
         raise WeightsUnavailable(f"pointnext-ulip: weights file {path} does not exist")
-    raise WeightsUnavailable(f"pointnext-ulip: loading ULIP's openpoints-layout PointNeXt checkpoint {path} into "
-                             "sgr's PointNeXt-S is not supported (no verified key mapping)")
+    raise WeightsUnavailable(
+        f"pointnext-ulip: loading ULIP's openpoints-layout PointNeXt checkpoint {path} into "
+        "sgr's PointNeXt-S is not supported (no verified key mapping)"
+    )

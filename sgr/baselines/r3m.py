@@ -11,6 +11,7 @@ ImageNet-normalised; the 2048-d pooled vector of each view is the view's RGB
 vector. The trunk is frozen (eval mode, no gradient), rebuilt from the path on
 load and checked against the fingerprint of the weights training used.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -26,8 +27,10 @@ from sgr.baselines.clip_2d import TwoDPolicy
 from sgr.config import RunConfig
 from sgr.methods import WeightsUnavailable
 
-MESSAGE = ("r3m: the pretrained R3M ResNet-50 weights cannot be had here (no package ships them, no network); "
-           "copy R3M's model.pt to this machine and pass --weights PATH")
+MESSAGE = (
+    "r3m: the pretrained R3M ResNet-50 weights cannot be had here (no package ships them, no network); "
+    "copy R3M's model.pt to this machine and pass --weights PATH"
+)
 R3M_SIZE = 224
 R3M_DIM = 2048
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -68,10 +71,13 @@ def load_r3m_trunk(path: str) -> FrozenTrunk:
         from sgr.checkpoint import refuses_a_global
 
         if refuses_a_global(str(e)):
-            raise WeightsUnavailable(f"r3m: {path} holds objects other than tensors and plain data; refusing to "
-                                     "unpickle it (it could run code); save its 'r3m' state dict alone") from e
-        raise WeightsUnavailable(f"r3m: cannot read {path}: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
-                                 ) from e
+            raise WeightsUnavailable(
+                f"r3m: {path} holds objects other than tensors and plain data; refusing to "
+                "unpickle it (it could run code); save its 'r3m' state dict alone"
+            ) from e
+        raise WeightsUnavailable(
+            f"r3m: cannot read {path}: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
+        ) from e
     sd = state.get("r3m", state) if isinstance(state, dict) else None
     if not isinstance(sd, dict):
         raise WeightsUnavailable(f"r3m: {path} is not an R3M checkpoint (expected a dict with an 'r3m' state dict)")
@@ -80,8 +86,10 @@ def load_r3m_trunk(path: str) -> FrozenTrunk:
     net.fc = nn.Identity()
     missing, unexpected = net.load_state_dict(trunk, strict=False)
     if missing or unexpected:
-        raise WeightsUnavailable(f"r3m: {path} has no R3M ResNet-50 trunk ({len(missing)} missing, "
-                                 f"{len(unexpected)} unexpected keys under '{TRUNK_PREFIX}')")
+        raise WeightsUnavailable(
+            f"r3m: {path} has no R3M ResNet-50 trunk ({len(missing)} missing, "
+            f"{len(unexpected)} unexpected keys under '{TRUNK_PREFIX}')"
+        )
     return FrozenTrunk(net)
 
 
@@ -109,8 +117,10 @@ class R3MPolicy(TwoDPolicy):
         super().load_checkpoint_state(state)
         theirs = bytes(self.r3m_fingerprint.tolist()).decode()
         if theirs != mine:
-            raise ValueError(f"r3m weights at {self.cfg.model.pretrained_weights} (fingerprint {mine}) differ from "
-                             f"the ones the policy was trained with ({theirs})")
+            raise ValueError(
+                f"r3m weights at {self.cfg.model.pretrained_weights} (fingerprint {mine}) differ from "
+                f"the ones the policy was trained with ({theirs})"
+            )
 
     def view_features(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor | None]:
         dev = self.centre.device

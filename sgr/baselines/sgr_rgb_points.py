@@ -5,6 +5,7 @@ the 128-channel stage) whose geometric branch also embeds every point's colour
 (``pointnet.rgb_dim`` channels, 64 when the config says 0). Everything else - caches,
 augmentation (colour drop included), head, losses - is SGR's.
 """
+
 from __future__ import annotations
 
 from sgr.baselines.common import with_point_colours

@@ -15,6 +15,7 @@ name                      dense map (at 256 x 256 input)              text embed
 ``build_encoder(name, ...)`` raises :class:`EncoderUnavailable` with a one-line
 message when weights cannot be had (never a silent fallback).
 """
+
 from __future__ import annotations
 
 from sgr.encoders.base import EncoderUnavailable, FrozenEncoder
@@ -55,5 +56,11 @@ def build_encoder(name: str, image_size: int = 256, clip_weights: str | None = N
 # importing the modules registers them
 from sgr.encoders import clip_rn50, effnet_lite0, random_encoder  # noqa: E402,F401
 
-__all__ = ["EncoderUnavailable", "FrozenEncoder", "build_encoder", "encoder_class", "encoder_names",
-           "register_encoder"]
+__all__ = [
+    "EncoderUnavailable",
+    "FrozenEncoder",
+    "build_encoder",
+    "encoder_class",
+    "encoder_names",
+    "register_encoder",
+]

@@ -1,4 +1,5 @@
 """The frozen-encoder interface and the image preprocessing shared by cache builder and policy."""
+
 from __future__ import annotations
 
 import abc

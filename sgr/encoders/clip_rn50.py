@@ -11,6 +11,7 @@ Weights: ``clip_weights=PATH`` (an open_clip state dict - e.g.
 TorchScript ``RN50.pt``), else open_clip's ``pretrained="openai"`` download.
 Without either, :class:`EncoderUnavailable` says so in one line.
 """
+
 from __future__ import annotations
 
 import os
@@ -63,8 +64,9 @@ def load_open_clip_rn50(clip_weights: str | None) -> Any:
     try:
         return open_clip.create_model(OPEN_CLIP_NAME, pretrained="openai")
     except Exception as e:  # noqa: BLE001 - reported as one line
-        raise EncoderUnavailable(f"clip-rn50: pretrained='openai' weights could not be downloaded "
-                                 f"(offline?); fix: {_FIX}") from e
+        raise EncoderUnavailable(
+            f"clip-rn50: pretrained='openai' weights could not be downloaded (offline?); fix: {_FIX}"
+        ) from e
 
 
 @register_encoder

@@ -49,8 +49,13 @@ def test_schema(dataset, demo_root):
             assert f[keys.obs_key(cam, keys.INTRINSIC)].shape == (s, 3, 3)
             assert f[keys.obs_key(cam, keys.EXTRINSIC)].shape == (s, 3, 4)
         assert f[keys.PROPRIO].shape == (s, 4)
-        for k, shape in ((keys.ACTION_POS, (s, 3)), (keys.ACTION_QUAT, (s, 4)), (keys.ACTION_ROT_BINS, (s, 3)),
-                         (keys.ACTION_OPEN, (s,)), (keys.ACTION_IGNORE_COLLISIONS, (s,))):
+        for k, shape in (
+            (keys.ACTION_POS, (s, 3)),
+            (keys.ACTION_QUAT, (s, 4)),
+            (keys.ACTION_ROT_BINS, (s, 3)),
+            (keys.ACTION_OPEN, (s,)),
+            (keys.ACTION_IGNORE_COLLISIONS, (s,)),
+        ):
             assert f[k].shape == shape
         assert f[keys.ACTION_ROT_BINS][:].max() < 72
         instr = f[keys.INSTRUCTION][0].decode()
@@ -98,8 +103,10 @@ def test_parts_of_other_input_are_refused_not_mixed(demo_root, dataset, tmp_path
     (out / PARTS_DIR / PARTS_IDENTITY).write_text(json.dumps(build_identity(reach)))
     _render_worker((load_demos(reach.demos), reach, load_demos(reach.demos).episodes[:1]))
     before = sorted(p.name for p in (out / PARTS_DIR).iterdir())
-    for args, needle in ((["--demos", str(demo_root / "SlideBlockToColorTarget-v1")], "demos_fingerprint"),
-                         (["--demos", str(demo_root / "ReachShape-v1"), "--camera-size", "64"], "camera_size: 128 -> 64")):
+    for args, needle in (
+        (["--demos", str(demo_root / "SlideBlockToColorTarget-v1")], "demos_fingerprint"),
+        (["--demos", str(demo_root / "ReachShape-v1"), "--camera-size", "64"], "camera_size: 128 -> 64"),
+    ):
         res = _cli(*args, "--out", str(out))
         err = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(err) == 1 and needle in err[0] and "--overwrite" in err[0], res.stderr
@@ -121,14 +128,18 @@ def test_parts_of_other_input_are_refused_not_mixed(demo_root, dataset, tmp_path
     res = _cli("--demos", str(demo_root / "SlideBlockToColorTarget-v1"), "--out", str(slide), "--overwrite")
     assert res.returncode == 0, res.stderr
     assert json.loads((slide / keys.META_FILE).read_text())["samples"] == full_meta["samples"]
-    for bad, needle in ((["--max-episodes", "0"], "--max-episodes 0"), (["--max-episodes", "-1"], "--max-episodes -1")):
+    for bad, needle in (
+        (["--max-episodes", "0"], "--max-episodes 0"),
+        (["--max-episodes", "-1"], "--max-episodes -1"),
+    ):
         res = _cli("--demos", str(demo_root / "ReachShape-v1"), "--out", str(tmp_path / "x"), *bad)
         assert res.returncode == 2 and needle in res.stderr and not (tmp_path / "x").exists()
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "demos.build_dataset", *args], capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "demos.build_dataset", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.mark.parametrize("kind", ["missing", "truncated", "foreign", "other_robot"])
@@ -161,8 +172,12 @@ def test_bad_input_one_line_no_partial_dataset(demo_root, tmp_path, kind):
 def test_inspect_prints_count_first_and_writes_sheet(dataset, tmp_path):
     out, meta = dataset
     sheet = tmp_path / "sheet.png"
-    res = subprocess.run([sys.executable, "-m", "demos.inspect", str(out), "--out", str(sheet)], capture_output=True,
-                         text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "demos.inspect", str(out), "--out", str(sheet)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.splitlines()[0] == f"samples: {meta['samples']}"
     assert sheet.stat().st_size > 10_000
@@ -172,9 +187,11 @@ def test_inspect_bad_arguments_one_line(dataset, tmp_path, capsys):
     from demos.inspect import main
 
     out, _ = dataset
-    for args, needle in ((["--samples", "0"], "--samples 0"),
-                         (["--out", str(tmp_path / "dir")], "ending in .png"),
-                         (["--out", str(tmp_path / "missing" / "s.png")], "does not exist")):
+    for args, needle in (
+        (["--samples", "0"], "--samples 0"),
+        (["--out", str(tmp_path / "dir")], "ending in .png"),
+        (["--out", str(tmp_path / "missing" / "s.png")], "does not exist"),
+    ):
         assert main([str(out), *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err

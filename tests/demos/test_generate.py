@@ -26,8 +26,12 @@ def test_generate_records_replayable_successes(tmp_path):
         assert len(f.keys()) == 3 and "env_states" in f["traj_0"]
     assert not list(tmp_path.glob(".*tmp*")), "temporary directory left behind"
     # ManiSkill's own replay tool reproduces every success
-    res = subprocess.run([sys.executable, "-m", "demos.replay", "--traj-path", str(out / "trajectories.h5")],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-m", "demos.replay", "--traj-path", str(out / "trajectories.h5")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert "3/3=100.00%" in res.stdout, res.stdout + res.stderr
 
 
@@ -39,8 +43,14 @@ def test_generate_two_workers(tmp_path):
 
 
 def test_generate_cli_bad_input(tmp_path):
-    run = lambda *a: subprocess.run([sys.executable, "-m", "demos.generate", *a, "--out", str(tmp_path)],  # noqa: E731
-                                    capture_output=True, text=True, timeout=120)
+    def run(*a):
+        return subprocess.run(
+            [sys.executable, "-m", "demos.generate", *a, "--out", str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+
     res = run("--task", "NoSuchTask")
     assert res.returncode == 2 and "unknown task" in res.stderr and "Traceback" not in res.stderr
     res = run("--task", "ReachShape", "--num", "0")
@@ -51,8 +61,12 @@ def test_generate_cli_bad_input(tmp_path):
     res = run("--task", "ReachShape", "--num", "1")
     assert res.returncode == 2 and "--overwrite" in res.stderr
     (tmp_path / "file").write_text("")
-    res = subprocess.run([sys.executable, "-m", "demos.generate", "--task", "ReachShape", "--out",
-                          str(tmp_path / "file")], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "demos.generate", "--task", "ReachShape", "--out", str(tmp_path / "file")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2 and "is a file" in res.stderr and "Traceback" not in res.stderr
 
 
@@ -60,6 +74,10 @@ def test_generate_cli_bad_input(tmp_path):
 @pytest.mark.parametrize("env_id", __import__("maniskill_tasks").TASKS)
 def test_every_task_replays_with_maniskill_tool(env_id, tmp_path):
     generate(GenerateConfig(env_id, num=2, max_attempts=6), tmp_path, progress=False)
-    res = subprocess.run([sys.executable, "-m", "demos.replay", "--traj-path",
-                          str(tmp_path / env_id / "trajectories.h5")], capture_output=True, text=True, timeout=900)
+    res = subprocess.run(
+        [sys.executable, "-m", "demos.replay", "--traj-path", str(tmp_path / env_id / "trajectories.h5")],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert "2/2=100.00%" in res.stdout, res.stdout[-2000:] + res.stderr[-2000:]

@@ -63,11 +63,15 @@ def test_every_keyframe_of_a_real_demo_round_trips(demo_root):
     log = json.loads((demo_root / "SlideBlockToColorTarget-v1" / "keyframes.json").read_text())
     targets = [k for eps in log.values() for k in eps]
     quat = np.array([k["quat"] for k in targets], np.float32)
-    enc = action.encode_action(np.array([k["pos"] for k in targets], np.float32), quat,
-                               np.array([k["gripper_open"] for k in targets]),
-                               np.array([k["ignore_collisions"] for k in targets]))
-    dec = action.decode_action(enc["action/pos"], enc["action/rot_bins"], enc["action/open"],
-                               enc["action/ignore_collisions"])
+    enc = action.encode_action(
+        np.array([k["pos"] for k in targets], np.float32),
+        quat,
+        np.array([k["gripper_open"] for k in targets]),
+        np.array([k["ignore_collisions"] for k in targets]),
+    )
+    dec = action.decode_action(
+        enc["action/pos"], enc["action/rot_bins"], enc["action/open"], enc["action/ignore_collisions"]
+    )
     err = np.degrees(np.asarray(action.quat_angle_between(dec.quat, quat)))
     assert err.max() <= 2.5 * np.sqrt(3) + 1e-3  # per-axis half-bin error of 2.5 degrees
     eul = np.degrees(np.asarray(action.quat_to_euler(quat)))

@@ -10,14 +10,24 @@ from eval.protocol import PRESETS, ProtocolPreset, load_episodes
 
 
 def _results(env_id, splits, methods):
-    return {"env_id": env_id, "splits": splits, "preset": {"train_preset": "cpu"},
-            "methods": {m: {"splits": {s: {"mean": 50.0 + i, "std": 2.5, "per_seed": [50.0 + i]} for s in splits}}
-                        for i, m in enumerate(methods)}}
+    return {
+        "env_id": env_id,
+        "splits": splits,
+        "preset": {"train_preset": "cpu"},
+        "methods": {
+            m: {"splits": {s: {"mean": 50.0 + i, "std": 2.5, "per_seed": [50.0 + i]} for s in splits}}
+            for i, m in enumerate(methods)
+        },
+    }
 
 
 def test_markdown_has_a_row_per_method_and_paper_reference():
-    md = render_markdown([_results("ReachShape-v1", ["seen", "unseen"], ["sgr", "pointnext-lfs"]),
-                          _results("OpenDrawer-v1", ["seen"], ["sgr"])])
+    md = render_markdown(
+        [
+            _results("ReachShape-v1", ["seen", "unseen"], ["sgr", "pointnext-lfs"]),
+            _results("OpenDrawer-v1", ["seen"], ["sgr"]),
+        ]
+    )
     lines = md.splitlines()
     assert lines[0].startswith("| method | ReachShape (seen) | ReachShape (unseen) | OpenDrawer")
     sgr = next(line for line in lines if line.startswith("| sgr "))
@@ -40,22 +50,42 @@ def test_plots_and_cli(tmp_path):
     assert (tmp_path / "s.png").stat().st_size > 5000 and (tmp_path / "c.png").stat().st_size > 5000
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "results.json").write_text(json.dumps(r))
-    res = subprocess.run([sys.executable, "-m", "eval.leaderboard", str(tmp_path / "run")], capture_output=True,
-                         text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "eval.leaderboard", str(tmp_path / "run")], capture_output=True, text=True
+    )
     assert res.returncode == 0 and "| sgr |" in res.stdout
-    res = subprocess.run([sys.executable, "-m", "eval.leaderboard", str(tmp_path / "nope")], capture_output=True,
-                         text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "eval.leaderboard", str(tmp_path / "nope")], capture_output=True, text=True
+    )
     assert res.returncode == 2 and "missing" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_presets_validate():
     assert PRESETS["paper"].iters == 40_000 and PRESETS["paper"].final_episodes == 100
     with pytest.raises(ValueError, match="top_k"):
-        ProtocolPreset(demos=1, train_preset="smoke", iters=4, save_every=2, last_k=1, select_episodes=1, top_k=2,
-                       final_episodes=1, seeds=(0,))
+        ProtocolPreset(
+            demos=1,
+            train_preset="smoke",
+            iters=4,
+            save_every=2,
+            last_k=1,
+            select_episodes=1,
+            top_k=2,
+            final_episodes=1,
+            seeds=(0,),
+        )
     with pytest.raises(ValueError, match="checkpoints"):
-        ProtocolPreset(demos=1, train_preset="smoke", iters=4, save_every=4, last_k=2, select_episodes=1, top_k=1,
-                       final_episodes=1, seeds=(0,))
+        ProtocolPreset(
+            demos=1,
+            train_preset="smoke",
+            iters=4,
+            save_every=4,
+            last_k=2,
+            select_episodes=1,
+            top_k=1,
+            final_episodes=1,
+            seeds=(0,),
+        )
 
 
 def test_truncated_episode_line_is_ignored(tmp_path):

@@ -23,9 +23,7 @@ def _keys(recs):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("proto") / "run"
-    results = Protocol(
-        TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False
-    ).execute()
+    results = Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False).execute()
     return run, results
 
 
@@ -69,9 +67,7 @@ def test_smoke_protocol_outputs(smoke_run):
         }
     proto = json.loads((run / "protocol.json").read_text())
     demo_lo, demo_hi = proto["demo_seeds"]
-    assert all(
-        not demo_lo <= r["episode_seed"] < demo_hi for r in recs
-    )  # evaluation seeds are not demo seeds
+    assert all(not demo_lo <= r["episode_seed"] < demo_hi for r in recs)  # evaluation seeds are not demo seeds
     assert set(results["methods"]["sgr"]["splits"]) == {"seen", "unseen"}
     assert (run / "leaderboard.md").read_text().startswith("| method |")
     assert (run / "success.png").exists() and (run / "checkpoints.png").exists()
@@ -127,9 +123,7 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     before = (run / "episodes.jsonl").read_text()
     out = tmp_path / "bench.json"
     assert (
-        bench.main(
-            ["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--repeats", "2", "--out", str(out)]
-        )
+        bench.main(["--run", str(run), "--episodes", "2", "--workers", "1", "2", "--repeats", "2", "--out", str(out)])
         == 0
     )
     figures = json.loads(out.read_text())
@@ -140,13 +134,9 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
         (1, 1),
         (2, 1),
     ]  # counts take turns
-    assert all(
-        r["episodes"] == 2 and r["episodes_per_minute"] > 0 and r["cores_per_episode"] > 0 for r in rows
-    )
+    assert all(r["episodes"] == 2 and r["episodes_per_minute"] > 0 and r["cores_per_episode"] > 0 for r in rows)
     assert [m["workers"] for m in med] == [1, 2] and med[0]["speedup"] == 1.0
-    assert med[1]["episodes_per_minute"] == round(
-        statistics.median(r["episodes_per_minute"] for r in rows[1::2]), 2
-    )
+    assert med[1]["episodes_per_minute"] == round(statistics.median(r["episodes_per_minute"] for r in rows[1::2]), 2)
     assert med[1]["speedup"] == round(med[1]["episodes_per_minute"] / med[0]["episodes_per_minute"], 2)
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 6 and lines[1].startswith("workers 2: 2 episodes in")
@@ -154,10 +144,7 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     assert (run / "episodes.jsonl").read_text() == before
     protocol._CACHE.clear()
     assert (
-        bench.main(
-            ["--run", str(run), "--episodes", "1", "--workers", "1", "--threads", "1", "--out", str(out)]
-        )
-        == 0
+        bench.main(["--run", str(run), "--episodes", "1", "--workers", "1", "--threads", "1", "--out", str(out)]) == 0
     )
     assert json.loads(out.read_text())["measurements"][0]["threads"] == 1
     assert not protocol._CACHE  # with --threads even one worker ran in a pool process, not here
@@ -169,10 +156,7 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     mixed = tmp_path / "mixed"
     shutil.copytree(run, mixed)
     shutil.copytree(protocol.train_dir(mixed, "sgr", 0), protocol.train_dir(mixed, "pointnext-lfs", 0))
-    assert (
-        bench.main(["--run", str(mixed), "--method", "pointnext-lfs", "--episodes", "1", "--workers", "1"])
-        == 2
-    )
+    assert bench.main(["--run", str(mixed), "--method", "pointnext-lfs", "--episodes", "1", "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a 'sgr' checkpoint, not 'pointnext-lfs'" in err[0]
 
@@ -195,9 +179,7 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
     monkeypatch.setattr(trainer, "main", lambda argv: seen.append(list(argv)) or 0)
     monkeypatch.setattr(trainer, "checkpoint_paths", lambda out: [])
     for yaw, expect in ((None, None), (30.0, "30.0")):
-        ensure_trained(
-            tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"]
-        )
+        ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
         argv = seen.pop()
         assert (argv[argv.index("--yaw") + 1] if "--yaw" in argv else None) == expect
     assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2

@@ -1,4 +1,5 @@
 """Fixtures of the SGR tests: small synthetic datasets and small configurations."""
+
 from __future__ import annotations
 
 import os

@@ -1,4 +1,5 @@
 """Helpers shared by the SGR tests (a uniquely named module: tests/ has no packages)."""
+
 from __future__ import annotations
 
 

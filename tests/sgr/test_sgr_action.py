@@ -67,8 +67,12 @@ def test_encode_decode_action_dict():
     assert set(enc) == set(keys.ACTION_KEYS)
     assert enc[keys.ACTION_POS].dtype == np.float32 and enc[keys.ACTION_ROT_BINS].shape == (4, 3)
     assert enc[keys.ACTION_OPEN].tolist() == [1, 0, 1, 0]
-    dec = A.decode_action(enc[keys.ACTION_POS], enc[keys.ACTION_ROT_BINS], enc[keys.ACTION_OPEN],
-                          enc[keys.ACTION_IGNORE_COLLISIONS])
+    dec = A.decode_action(
+        enc[keys.ACTION_POS],
+        enc[keys.ACTION_ROT_BINS],
+        enc[keys.ACTION_OPEN],
+        enc[keys.ACTION_IGNORE_COLLISIONS],
+    )
     assert np.degrees(A.quat_angle_between(dec.quat, q)).max() <= 7.5 + 1e-6
     assert (dec.rot_bins == enc[keys.ACTION_ROT_BINS]).all()
 

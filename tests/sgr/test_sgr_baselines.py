@@ -1,4 +1,5 @@
 """Every registered method through the one trainer: train, save, reload exactly, predict a decodable action."""
+
 import h5py
 import numpy as np
 import pytest
@@ -78,7 +79,9 @@ def test_method_trains_saves_reloads_and_predicts(method, synth_ds, tmp_path):
     obs = _obs(synth_ds, cfg.data.cameras)
     a = pol.predict_action(obs)
     _assert_action(a)
-    assert np.all(a.pos >= np.asarray(cfg.model.bounds[:3]) - 1e-4) and np.all(a.pos <= np.asarray(cfg.model.bounds[3:]) + 1e-4)
+    assert np.all(a.pos >= np.asarray(cfg.model.bounds[:3]) - 1e-4) and np.all(
+        a.pos <= np.asarray(cfg.model.bounds[3:]) + 1e-4
+    )
     batched = {k: np.stack([v, v]) if not isinstance(v, str) else [v, v] for k, v in obs.items()}
     ab = pol.predict_action(batched)
     _assert_action(ab, (2,))
@@ -101,12 +104,17 @@ def test_variants_differ_from_sgr_where_they_say():
     from sgr.encoders import encoder_class
 
     enc = encoder_class(cfg.model.encoder.name)
-    assert feats.shape == (2, len(cfg.data.cameras), enc.dense_dim(False), *enc.feature_hw(cfg.model.encoder.image_size))
+    assert feats.shape == (
+        2,
+        len(cfg.data.cameras),
+        enc.dense_dim(False),
+        *enc.feature_hw(cfg.model.encoder.image_size),
+    )
     pa = build_policy(_tiny("peract"))
     assert isinstance(pa, PerActPolicy)
     v = _tiny("peract").model.peract.voxel_size
     pb = data.synthetic_batch(_tiny("peract"), get_method("peract"), 2, image_hw=(64, 64))
-    assert pa.encode(pb).shape == (2, pa.global_dim + v ** 3)
+    assert pa.encode(pb).shape == (2, pa.global_dim + v**3)
 
 
 def test_voxelize_places_points_in_their_cells():
@@ -135,7 +143,7 @@ def test_peract_translation_is_the_argmax_cell():
     centres = pol.cell_centres(cells)
     size = (pol.bounds[3:] - pol.bounds[:3]) / v
     assert torch.all((centres - pos).abs() <= size / 2 + 1e-6)
-    q = torch.full((2, v ** 3), -5.0)
+    q = torch.full((2, v**3), -5.0)
     q[torch.arange(2), cells] = 5.0
     out = pol.head_outputs(torch.cat([torch.zeros(2, pol.global_dim), q], 1))
     assert torch.allclose(out["trans"], centres)
@@ -148,8 +156,21 @@ def test_weights_methods_refuse_without_weights(method, synth_ds, tmp_path, caps
     with pytest.raises(WeightsUnavailable) as e:
         build_policy(_tiny(method))
     assert "cannot be had here" in str(e.value) and "\n" not in str(e.value)
-    args = ["--dataset", str(synth_ds), "--method", method, "--preset", "smoke", "--encoder", "random",
-            "--encoder-size", "64", "--out", str(tmp_path / "run"), "--no-progress"]
+    args = [
+        "--dataset",
+        str(synth_ds),
+        "--method",
+        method,
+        "--preset",
+        "smoke",
+        "--encoder",
+        "random",
+        "--encoder-size",
+        "64",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"error: {method}:") and "cannot be had here" in err[0]
@@ -191,8 +212,24 @@ def test_bench_covers_every_method(method, capsys):
 
     # PointNeXt-XL's strides 4^4 leave one point of 256 (BatchNorm then needs two clouds)
     points, batch = ("256", "2") if method == "sgrv2" else ("128", "1")
-    args = ["--method", method, "--batch", batch, "--points", points, "--voxels", "10", "--iters", "1", "--warmup", "0",
-            "--encoder", "random", "--device", "cpu"]
+    args = [
+        "--method",
+        method,
+        "--batch",
+        batch,
+        "--points",
+        points,
+        "--voxels",
+        "10",
+        "--iters",
+        "1",
+        "--warmup",
+        "0",
+        "--encoder",
+        "random",
+        "--device",
+        "cpu",
+    ]
     rc = main(args)
     out, err = capsys.readouterr()
     if get_method(method).weights:

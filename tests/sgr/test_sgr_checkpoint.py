@@ -1,4 +1,5 @@
 """Checkpoints hold tensors and plain data, load without running code, and resume past a broken newest one."""
+
 from __future__ import annotations
 
 import os
@@ -32,8 +33,23 @@ class _RunsCode:
 
 
 def _cli_args(synth_ds, run):
-    return ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64",
-            "--points", "128", "--out", str(run), "--no-progress", "--threads", "1"]
+    return [
+        "--dataset",
+        str(synth_ds),
+        "--preset",
+        "smoke",
+        "--encoder",
+        "random",
+        "--encoder-size",
+        "64",
+        "--points",
+        "128",
+        "--out",
+        str(run),
+        "--no-progress",
+        "--threads",
+        "1",
+    ]
 
 
 def test_a_checkpoint_whose_unpickling_runs_code_is_refused(tmp_path):
@@ -64,8 +80,12 @@ def test_rng_state_round_trips_as_plain_data(tmp_path):
     got = (torch.rand(3), np.random.rand(3), random.random())
     assert torch.equal(expected[0], got[0]) and np.array_equal(expected[1], got[1]) and expected[2] == got[2]
     # a format-1 checkpoint (numpy's state as an array) still reads and restores
-    legacy = {"step": 1, "config": {}, "model": {},
-              "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}}
+    legacy = {
+        "step": 1,
+        "config": {},
+        "model": {},
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
+    }
     torch.save(legacy, tmp_path / "old.pt")
     expected = np.random.rand(2)
     set_rng_state(read_checkpoint(tmp_path / "old.pt")["rng"])

@@ -1,4 +1,5 @@
 """Counting a training step on the meta device (``sgr.cost``, ``sgr.bench --count``), checked against real steps."""
+
 from __future__ import annotations
 
 import warnings
@@ -79,7 +80,11 @@ def test_counting_mode_on_known_ops():
 
 
 def test_count_leaves_no_patch_behind(tmp_path):
-    sdpa, chunks, flag = F.scaled_dot_product_attention, geometric.chunk_elems, fx_config.meta_nonzero_assume_all_nonzero
+    sdpa, chunks, flag = (
+        F.scaled_dot_product_attention,
+        geometric.chunk_elems,
+        fx_config.meta_nonzero_assume_all_nonzero,
+    )
     count_step(_cfg("peract", tmp_path), 1)
     count_step(_cfg("sgr", tmp_path), 1, target="cuda")
     assert F.scaled_dot_product_attention is sdpa and geometric.chunk_elems is chunks
@@ -109,14 +114,34 @@ def test_bench_count_at_paper_sizes(capsys):
 def test_bench_count_check_and_errors(capsys):
     from sgr.bench import main
 
-    assert main(["--count", "--check", "--method", "pointnext-lfs", "--preset", "cpu", "--batch", "2",
-                 "--points", "512", "--iters", "1"]) == 0
+    assert (
+        main(
+            [
+                "--count",
+                "--check",
+                "--method",
+                "pointnext-lfs",
+                "--preset",
+                "cpu",
+                "--batch",
+                "2",
+                "--points",
+                "512",
+                "--iters",
+                "1",
+            ]
+        )
+        == 0
+    )
     fig = _figures(capsys.readouterr().out)
-    assert fig["measured_mb"] > 0 and fig["achieved_gflops"] == pytest.approx(fig["gflop_step"] / fig["step_s"],
-                                                                             rel=0.05)
-    for argv, needle in ((["--count", "--method", "pointnext-ulip"], "pointnext-ulip"),
-                         (["--check", "--method", "sgr"], "--count"),
-                         (["--count", "--method", "sgr", "--batch", "0"], "--batch")):
+    assert fig["measured_mb"] > 0 and fig["achieved_gflops"] == pytest.approx(
+        fig["gflop_step"] / fig["step_s"], rel=0.05
+    )
+    for argv, needle in (
+        (["--count", "--method", "pointnext-ulip"], "pointnext-ulip"),
+        (["--check", "--method", "sgr"], "--count"),
+        (["--count", "--method", "sgr", "--batch", "0"], "--batch"),
+    ):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:") and needle in err[0]

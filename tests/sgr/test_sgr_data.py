@@ -17,8 +17,14 @@ def test_synthetic_dataset_follows_the_schema(synth_ds):
         s = f[keys.ACTION_POS].shape[0]
         assert s == 10
         for cam in keys.DEFAULT_CAMERAS:
-            assert f[keys.obs_key(cam, keys.RGB)].shape == (s, 64, 64, 3) and f[keys.obs_key(cam, keys.RGB)].dtype == np.uint8
-            assert f[keys.obs_key(cam, keys.DEPTH)].shape == (s, 64, 64) and f[keys.obs_key(cam, keys.DEPTH)].dtype == np.float32
+            assert (
+                f[keys.obs_key(cam, keys.RGB)].shape == (s, 64, 64, 3)
+                and f[keys.obs_key(cam, keys.RGB)].dtype == np.uint8
+            )
+            assert (
+                f[keys.obs_key(cam, keys.DEPTH)].shape == (s, 64, 64)
+                and f[keys.obs_key(cam, keys.DEPTH)].dtype == np.float32
+            )
             assert f[keys.obs_key(cam, keys.INTRINSIC)].shape == (s, 3, 3)
             assert f[keys.obs_key(cam, keys.EXTRINSIC)].shape == (s, 3, 4)
         assert f[keys.PROPRIO].shape == (s, 4) and f[keys.PROPRIO].dtype == np.float32
@@ -136,7 +142,9 @@ def test_dataset_and_predict_action_give_identical_network_inputs(synth_ds, meth
         obs[K.PROPRIO] = f[K.PROPRIO][0]
         obs[K.INSTRUCTION] = f[K.INSTRUCTION][0].decode()
     obs_batch, _ = pol.prepare_observation(obs)
-    for k in [K.B_POINTS, K.B_COLORS, K.B_PIXELS, K.B_PROPRIO] + [k for k in train_batch if k.startswith(("fps_", "nbr_"))]:
+    for k in [K.B_POINTS, K.B_COLORS, K.B_PIXELS, K.B_PROPRIO] + [
+        k for k in train_batch if k.startswith(("fps_", "nbr_"))
+    ]:
         assert torch.equal(train_batch[k].to(obs_batch[k].dtype), obs_batch[k]), k
     z = train_batch[K.B_POINTS][0, :, 2]
     assert (z >= 0.01).all(), "points below the box floor (the table) must be cropped"

@@ -42,7 +42,9 @@ def test_crop_and_resampling_keep_source_pixels():
     pts, pix, valid = geometry.multiview_points(depth, k.expand(3, 3, 3), e.expand(3, 3, 4))
     assert pts.shape == (3 * 24 * 32, 3) and pix.shape == pts.shape and not valid[: 4 * 32].any()
     bounds = torch.cat([pts[valid].min(0).values + 0.1, pts[valid].max(0).values - 0.1]).tolist()
-    sel = geometry.sample_point_indices(pts, valid, 200, bounds, num_draws=3, generator=torch.Generator().manual_seed(0))
+    sel = geometry.sample_point_indices(
+        pts, valid, 200, bounds, num_draws=3, generator=torch.Generator().manual_seed(0)
+    )
     assert sel.shape == (3, 200)
     assert not torch.equal(sel[0], sel[1])  # resampling differs between draws
     chosen = pts[sel]

@@ -1,4 +1,5 @@
 """SGRv2: the locality head's shapes and losses, point weights, save/load, and overfitting real samples."""
+
 import json
 
 import pytest

@@ -1,4 +1,5 @@
 """The method registry: every registered method is its own network."""
+
 import pytest
 from sgr_testutils import small_cfg
 

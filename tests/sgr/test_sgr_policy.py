@@ -26,8 +26,11 @@ def test_shapes_through_every_stage(language):
     enc = pol.fusion.encoder
     hooks = [enc.stem.register_forward_hook(lambda m, i, o: seen.__setitem__("stem", tuple(o.shape)))]
     for i, st in enumerate(enc.stages, 1):
-        hooks.append(st.register_forward_hook(
-            lambda m, inp, o, i=i: seen.__setitem__(i, tuple((o[1] if isinstance(o, tuple) else o).shape))))
+        hooks.append(
+            st.register_forward_hook(
+                lambda m, inp, o, i=i: seen.__setitem__(i, tuple((o[1] if isinstance(o, tuple) else o).shape))
+            )
+        )
     hooks.append(pol.fusion.semantic.register_forward_hook(lambda m, i, o: seen.__setitem__("sem", tuple(o.shape))))
     feat = pol.encode(batch)
     for h in hooks:
@@ -47,8 +50,10 @@ def test_shapes_through_every_stage(language):
     assert ((out["trans"] >= c - s - 1e-5) & (out["trans"] <= c + s + 1e-5)).all()
     loss, logs = pol(batch)
     assert loss.ndim == 0 and {"loss", "loss_trans", "loss_rot", "loss_open", "loss_collide"} <= set(logs)
-    assert abs(logs["loss"] - (300 * logs["loss_trans"] + logs["loss_rot"] + logs["loss_open"]
-                               + logs["loss_collide"])) < 1e-3
+    assert (
+        abs(logs["loss"] - (300 * logs["loss_trans"] + logs["loss_rot"] + logs["loss_open"] + logs["loss_collide"]))
+        < 1e-3
+    )
 
 
 def test_frozen_encoder_receives_no_gradient():

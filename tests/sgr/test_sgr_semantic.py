@@ -10,8 +10,14 @@ def test_bilinear_lift_equals_upsample_then_index():
     g = torch.Generator().manual_seed(0)
     b, k, c, h, w, hh, ww = 2, 3, 5, 4, 6, 32, 48
     maps = torch.randn(b, k, c, h, w, generator=g)
-    pix = torch.stack([torch.randint(0, k, (b, 70), generator=g), torch.randint(0, hh, (b, 70), generator=g),
-                       torch.randint(0, ww, (b, 70), generator=g)], -1)
+    pix = torch.stack(
+        [
+            torch.randint(0, k, (b, 70), generator=g),
+            torch.randint(0, hh, (b, 70), generator=g),
+            torch.randint(0, ww, (b, 70), generator=g),
+        ],
+        -1,
+    )
     out = bilinear_lift(maps, pix, (hh, ww))
     up = F.interpolate(maps.view(b * k, c, h, w), (hh, ww), mode="bilinear", align_corners=False).view(b, k, c, hh, ww)
     ref = torch.stack([up[i, pix[i, :, 0], :, pix[i, :, 1], pix[i, :, 2]].T for i in range(b)])
@@ -94,9 +100,17 @@ def test_clip_rn50_from_local_state_dict(tmp_path):
     assert g.shape == (1, 1024, 8, 8)
     # C_l(C_v(x)) equals the attention pool's v_proj then c_proj at every location
     pool = model.visual.attnpool
-    feat = enc._trunk(((torch.nn.functional.interpolate(x.permute(0, 3, 1, 2).float() / 255, (256, 256),
-                                                        mode="bilinear", align_corners=False)
-                        - enc.mean.view(1, 3, 1, 1)) / enc.std.view(1, 3, 1, 1)))
+    feat = enc._trunk(
+        (
+            (
+                torch.nn.functional.interpolate(
+                    x.permute(0, 3, 1, 2).float() / 255, (256, 256), mode="bilinear", align_corners=False
+                )
+                - enc.mean.view(1, 3, 1, 1)
+            )
+            / enc.std.view(1, 3, 1, 1)
+        )
+    )
     ref = pool.c_proj(pool.v_proj(feat.permute(0, 2, 3, 1))).permute(0, 3, 1, 2)
     assert torch.allclose(g, ref, atol=1e-3)
     assert enc.encode_text(["open the fridge"]).shape == (1, 1024)
@@ -107,10 +121,16 @@ def test_fingerprint_is_exact_and_independent_of_torch_threads():
     import subprocess
     import sys
 
-    code = ("import sys, torch; torch.set_num_threads(int(sys.argv[1])); from sgr.encoders import build_encoder; "
-            "print(build_encoder('effnet-lite0', 128).fingerprint())")
-    prints = {subprocess.run([sys.executable, "-c", code, str(n)], capture_output=True, text=True, check=True,
-                             timeout=300).stdout.strip() for n in (1, 2)}
+    code = (
+        "import sys, torch; torch.set_num_threads(int(sys.argv[1])); from sgr.encoders import build_encoder; "
+        "print(build_encoder('effnet-lite0', 128).fingerprint())"
+    )
+    prints = {
+        subprocess.run(
+            [sys.executable, "-c", code, str(n)], capture_output=True, text=True, check=True, timeout=300
+        ).stdout.strip()
+        for n in (1, 2)
+    }
     assert len(prints) == 1
     enc = build_encoder("effnet-lite0", 128)
     assert prints == {enc.fingerprint()}

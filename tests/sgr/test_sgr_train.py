@@ -28,8 +28,14 @@ def _tiny(ds, iters, **train):
 
 def _cli(*args, env=None, timeout=600):
     e = dict(os.environ, HF_HUB_OFFLINE="1", **(env or {}))
-    return subprocess.run([sys.executable, "-m", "sgr.train", *args], capture_output=True, text=True, cwd=REPO,
-                          env=e, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "sgr.train", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=e,
+        timeout=timeout,
+    )
 
 
 def _datasets(synth_ds):
@@ -45,9 +51,11 @@ def _first_ten(src: Path, dst: Path) -> Path:
 
     dst.mkdir(parents=True, exist_ok=True)
     with h5py.File(src / keys.SAMPLES_FILE, "r") as f, h5py.File(dst / keys.SAMPLES_FILE, "w") as g:
+
         def copy(name, obj):
             if isinstance(obj, h5py.Dataset):
                 g.create_dataset(name, data=obj[:10])
+
         f.visititems(copy)
         for k, v in f.attrs.items():
             g.attrs[k] = v
@@ -111,8 +119,23 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
     from sgr.train import main
 
     run = tmp_path / "cli"
-    base = ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64",
-            "--points", "128", "--out", str(run), "--no-progress", "--threads", "1"]
+    base = [
+        "--dataset",
+        str(synth_ds),
+        "--preset",
+        "smoke",
+        "--encoder",
+        "random",
+        "--encoder-size",
+        "64",
+        "--points",
+        "128",
+        "--out",
+        str(run),
+        "--no-progress",
+        "--threads",
+        "1",
+    ]
     assert main([*base, "--iters", "2", "--save-every", "2"]) == 0
     assert (run / "checkpoints" / "step_00000002.pt").is_file() and (run / "config.json").is_file()
     capsys.readouterr()
@@ -123,12 +146,25 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
     res = _cli("--dataset", str(tmp_path / "missing"), "--out", str(tmp_path / "x"), "--no-progress")
     assert res.returncode != 0 and "Traceback" not in res.stdout + res.stderr
     assert res.stderr.strip().splitlines() == [f"error: dataset directory {tmp_path / 'missing'} does not exist"]
-    for args, msg in [(["--dataset", str(tmp_path)], "no samples.h5"),
-                      ([*base, "--iters", "0"], "train.iters"),
-                      ([*base, "--points", "0"], "--points 0"),
-                      ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
-                      (["--dataset", str(synth_ds), "--encoder", "clip-rn50", "--clip-weights", str(tmp_path / "no.pt"),
-                        "--preset", "smoke"], "--clip-weights")]:
+    for args, msg in [
+        (["--dataset", str(tmp_path)], "no samples.h5"),
+        ([*base, "--iters", "0"], "train.iters"),
+        ([*base, "--points", "0"], "--points 0"),
+        ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
+        (
+            [
+                "--dataset",
+                str(synth_ds),
+                "--encoder",
+                "clip-rn50",
+                "--clip-weights",
+                str(tmp_path / "no.pt"),
+                "--preset",
+                "smoke",
+            ],
+            "--clip-weights",
+        ),
+    ]:
         if "--out" not in args:
             args = [*args, "--out", str(tmp_path / "y"), "--no-progress"]
         assert main(args) == 2
@@ -150,10 +186,37 @@ def test_warmup_follows_short_runs(synth_ds, tmp_path):
 
 def test_ddp_two_gloo_processes(synth_ds, tmp_path):
     run = tmp_path / "ddp"
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "sgr.train", "--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random",
-           "--encoder-size", "64", "--points", "128", "--iters", "3", "--save-every", "3", "--out", str(run),
-           "--no-progress", "--threads", "1", "--device", "cpu"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "sgr.train",
+        "--dataset",
+        str(synth_ds),
+        "--preset",
+        "smoke",
+        "--encoder",
+        "random",
+        "--encoder-size",
+        "64",
+        "--points",
+        "128",
+        "--iters",
+        "3",
+        "--save-every",
+        "3",
+        "--out",
+        str(run),
+        "--no-progress",
+        "--threads",
+        "1",
+        "--device",
+        "cpu",
+    ]
     env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env, timeout=600)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
@@ -167,14 +230,33 @@ def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
     from sgr.train import main
 
     run = tmp_path / "run"
-    base = ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64",
-            "--out", str(run), "--no-progress", "--threads", "1", "--iters", "2", "--save-every", "2"]
+    base = [
+        "--dataset",
+        str(synth_ds),
+        "--preset",
+        "smoke",
+        "--encoder",
+        "random",
+        "--encoder-size",
+        "64",
+        "--out",
+        str(run),
+        "--no-progress",
+        "--threads",
+        "1",
+        "--iters",
+        "2",
+        "--save-every",
+        "2",
+    ]
     assert main([*base, "--points", "128"]) == 0
     before = sorted(p.name for p in (run / "checkpoints").iterdir())
     capsys.readouterr()
-    for extra, needle in ((["--points", "256"], "data.num_points: 128 -> 256"),
-                          (["--points", "128", "--method", "pointnext-lfs"], "model.method: 'sgr' -> 'pointnext-lfs'"),
-                          (["--points", "128", "--seed", "1"], "train.seed: 0 -> 1")):
+    for extra, needle in (
+        (["--points", "256"], "data.num_points: 128 -> 256"),
+        (["--points", "128", "--method", "pointnext-lfs"], "model.method: 'sgr' -> 'pointnext-lfs'"),
+        (["--points", "128", "--seed", "1"], "train.seed: 0 -> 1"),
+    ):
         assert main([*base, *extra]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err

@@ -20,6 +20,8 @@ setup: system $(STAMP)
 system:
 	@bash scripts/setup-debian.sh
 
+venv: $(VENV)/bin/python
+
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 
@@ -42,8 +44,17 @@ DEMO_OUT ?= runs/demo-ReachShape
 demo: setup
 	$(PY) -m eval.protocol --task ReachShape --preset cpu --methods sgrv2 pointnext-lfs --workers 2 --out $(DEMO_OUT)
 
-lint: setup
-	$(PY) -m ruff check .
+# Lint needs only ruff (its own small venv, the version constraints.txt pins), not the project.
+LINT_VENV := .venv-lint
+RUFF := $(LINT_VENV)/bin/ruff
+$(RUFF): constraints.txt
+	$(PYTHON) -m venv $(LINT_VENV)
+	$(LINT_VENV)/bin/pip install -q "$$(grep -E '^ruff==' constraints.txt)"
+	@touch $(RUFF)
+
+lint: $(RUFF)
+	$(RUFF) format --check .
+	$(RUFF) check .
 
 clean-venv:
 	rm -rf $(VENV)

@@ -123,7 +123,7 @@ ATTR_CAMERA_SIZE = "camera_size"
 # Keys of the dict that :class:`sgr.data.SGRDataset` yields and ``policy.forward`` takes.
 # N = points, K = cameras, M_s = points after stage s of the point network.
 B_POINTS = "points"  # (B, N, 3) float32 world frame (after augmentation)
-B_COLORS = "colors"  # (B, N, 3) float32 in [0, 1]
+B_COLORS = "colors"  # (B, N, 3) float32 in [-1, 1] (geometry.colors_to_unit)
 B_PIXELS = "pixels"  # (B, N, 3) int64 (camera index, row, col) of every point
 B_PROPRIO = "proprio"  # (B, 4) float32
 B_IMAGE_FEATS = "image_feats"  # (B, K, C_img, h, w) float32 frozen dense features (cached)

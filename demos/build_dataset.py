@@ -155,7 +155,7 @@ def _make_render_env(demo: DemoSet, cfg: BuildConfig):
     import gymnasium as gym
 
     import maniskill_tasks  # noqa: F401
-    from maniskill_tasks.observations import RenderOnDemand
+    from maniskill_tasks.wrappers import RenderOnDemand
 
     kwargs = {
         k: v
@@ -179,7 +179,7 @@ def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[
     """All samples of one episode as arrays with leading dim = samples (schema of ``sgr.keys``)."""
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
-    from maniskill_tasks.observations import camera_arrays, proprio_vector
+    from demos.observations import camera_arrays, proprio_vector
     from sgr.action import encode_action
 
     base = env.unwrapped

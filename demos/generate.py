@@ -10,7 +10,7 @@ attempts. Successes only are recorded, state-only (``obs_mode="none"``), with Ma
 - ``trajectories.h5`` / ``trajectories.json``: ManiSkill's trajectory format, replayable by
   ``mani_skill.trajectory.replay_trajectory`` (``python -m demos.replay`` registers the tasks first);
 - ``keyframes.json``: per episode seed, the exact target of every planner call
-  (``demos.solutions.common.Keyframe``);
+  (``maniskill_tasks.planner.Keyframe``);
 - ``summary.json``: ``env_id``, ``split``, ``attempted``, ``succeeded``, ``seeds``, ``failed_seeds``
   (with reasons), ``seconds``, ``demos_per_minute``.
 
@@ -93,7 +93,7 @@ def _process_worker(threads: int, *args) -> None:
 def _worker(cfg: GenerateConfig, part_dir: str, name: str, counters, lock, events) -> None:
     """Claim seeds from the shared counter, solve, keep successes until ``cfg.num`` are kept."""
     from demos.solutions import SOLUTIONS
-    from demos.solutions.common import PlanningFailed, Solver
+    from maniskill_tasks.planner import PlanningFailed, Solver
 
     env = make_env(cfg.env_id, cfg.split, part_dir, name)
     env.reset(seed=cfg.seed_start)

@@ -18,7 +18,7 @@ def record(env_id: str, seed: int, out: str | Path) -> Path:
 
     import maniskill_tasks  # noqa: F401
     from demos.solutions import SOLUTIONS
-    from demos.solutions.common import Solver
+    from maniskill_tasks.planner import Solver
 
     folder = Path(out) / env_id
     env = gym.make(env_id, obs_mode="none", control_mode="pd_joint_pos", render_mode="rgb_array")
@@ -41,7 +41,7 @@ def record(env_id: str, seed: int, out: str | Path) -> Path:
 
 def main(argv=None) -> int:
     import maniskill_tasks
-    from demos.solutions.common import PlanningFailed
+    from maniskill_tasks.planner import PlanningFailed
 
     parser = argparse.ArgumentParser(prog="python -m demos.video", description=__doc__.splitlines()[0])
     parser.add_argument("--task", nargs="+", required=True, help="one or more tasks, or 'all'")

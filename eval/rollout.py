@@ -51,7 +51,7 @@ class EpisodeResult:
 def observation_dict(base_env, obs: dict, cameras, gripper_open: bool, decision: int) -> dict:
     """A policy observation in the dataset's layout, unbatched:
     ``obs/<camera>/{rgb, depth, intrinsic_cv, extrinsic_cv}``, ``proprio`` (4,), ``instruction``."""
-    from maniskill_tasks.observations import camera_arrays, proprio_vector
+    from demos.observations import camera_arrays, proprio_vector
 
     out = {keys.obs_key(c, f): v for c, d in camera_arrays(obs, cameras).items() for f, v in d.items()}
     qpos = base_env.agent.robot.get_qpos()[0].cpu().numpy()
@@ -80,8 +80,8 @@ class Evaluator:
         import gymnasium as gym
 
         import maniskill_tasks  # noqa: F401
-        from demos.solutions.common import Solver
-        from maniskill_tasks.observations import RenderOnDemand
+        from maniskill_tasks.planner import Solver
+        from maniskill_tasks.wrappers import RenderOnDemand
 
         self.env_id, self.split, self.cameras = env_id, split, tuple(cameras)
         env = gym.make(
@@ -112,7 +112,7 @@ class Evaluator:
 
     def run(self, policy: Policy, seed: int, video_name: str | None = None) -> EpisodeResult:
         """One episode from ``seed``."""
-        from demos.solutions.common import PlanningFailed
+        from maniskill_tasks.planner import PlanningFailed
 
         t0, c0 = time.perf_counter(), time.process_time()
         base = self.env.unwrapped
@@ -186,7 +186,7 @@ class PlannerKeyframePolicy:
     def __init__(self, env_id: str, split: str = "seen"):
         from demos.generate import make_env
         from demos.solutions import SOLUTIONS
-        from demos.solutions.common import Solver
+        from maniskill_tasks.planner import Solver
 
         self.env = make_env(env_id, split)
         self.env.reset(seed=0)
@@ -196,7 +196,7 @@ class PlannerKeyframePolicy:
         self._decision = 0
 
     def reset(self, seed: int) -> None:
-        from demos.solutions.common import PlanningFailed
+        from maniskill_tasks.planner import PlanningFailed
 
         self.env.reset(seed=seed)
         self.solver.begin()

@@ -11,7 +11,7 @@ either side of the bar.
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver
+from maniskill_tasks.planner import Solver
 
 ENV_ID = "OpenDoor-v1"
 

@@ -11,7 +11,7 @@ lift clear (screw).
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver
+from maniskill_tasks.planner import Solver
 
 ENV_ID = "OpenFridge-v1"
 

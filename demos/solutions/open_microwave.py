@@ -9,7 +9,7 @@ motions about the hinge axis that keep the grip fixed on the door); open the gri
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver
+from maniskill_tasks.planner import Solver
 
 ENV_ID = "OpenMicrowave-v1"
 

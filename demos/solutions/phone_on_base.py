@@ -8,7 +8,7 @@ the handset is just above the cradle floor (screw); open; up clear of it (screw)
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver, down_pose
+from maniskill_tasks.planner import Solver, down_pose
 
 GRASP_ABOVE_CENTRE = 0.003  # TCP above the handset's centre: the fingertips stay off the table
 APPROACH = 0.08  # pre-grasp and retreat height above the grasp (m)

@@ -8,7 +8,7 @@ the bookshelf's panels (screw); over the top shelf with the book turned along it
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver, down_pose
+from maniskill_tasks.planner import Solver, down_pose
 
 GRASP_ABOVE_CENTRE = 0.003  # TCP above the book's centre: the fingertips stay off the table
 APPROACH = 0.08  # pre-grasp height above the grasp (m)

@@ -1,6 +1,6 @@
 """ReachShape-v1: one move, TCP hovering 1 cm above the target shape's top face."""
 
-from demos.solutions.common import Solver, down_pose
+from maniskill_tasks.planner import Solver, down_pose
 
 ENV_ID = "ReachShape-v1"
 

@@ -1,6 +1,6 @@
 """ReachTarget-v1: one move, TCP into the target ball's centre, pointing down."""
 
-from demos.solutions.common import Solver, down_pose
+from maniskill_tasks.planner import Solver, down_pose
 
 ENV_ID = "ReachTarget-v1"
 

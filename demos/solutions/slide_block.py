@@ -7,7 +7,7 @@ centre (screw); lift clear (screw) so that the block rests.
 
 import numpy as np
 
-from demos.solutions.common import PlanningFailed, Solver, down_pose
+from maniskill_tasks.planner import PlanningFailed, Solver, down_pose
 
 PUSH_HEIGHT = 0.02  # TCP height while pushing (block half size is 0.025)
 FINGER_HALF_THICKNESS = 0.012  # from the TCP to the finger face that touches the block

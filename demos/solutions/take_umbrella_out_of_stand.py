@@ -6,7 +6,7 @@ finger pads cover the top of the handle (screw); close; straight up until the
 umbrella's bottom clears the rim by 0.06 m (screw).
 """
 
-from demos.solutions.common import Solver, down_pose
+from maniskill_tasks.planner import Solver, down_pose
 
 GRASP_BELOW_TOP = 0.025  # TCP below the handle's top: the pads hold its upper part, the palm stays clear
 APPROACH = 0.12  # pre-grasp height above the grasp (m)

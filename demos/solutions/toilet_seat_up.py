@@ -11,7 +11,7 @@ the hinge than the arm comfortably goes).
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver
+from maniskill_tasks.planner import Solver
 
 ENV_ID = "ToiletSeatUp-v1"
 

@@ -10,7 +10,7 @@ about the TCP).
 import numpy as np
 import sapien
 
-from demos.solutions.common import Solver, down_pose
+from maniskill_tasks.planner import Solver, down_pose
 
 APPROACH = 0.08  # pre-grasp height above the grasp (m)
 LIFT = 0.12  # lift above the grasp (m)

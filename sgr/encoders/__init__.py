@@ -12,23 +12,18 @@ name                      dense map (at 256 x 256 input)              text embed
 ``random``                32 x 8 x 8, random frozen convs             hashed n-grams, 32     learned
 ========================  ==========================================  =====================  ===========
 
-``build_encoder(name, ...)`` raises :class:`EncoderUnavailable` with a one-line
+An encoder is one file here: a ``FrozenEncoder`` subclass decorated with
+``@register_encoder`` (from :mod:`sgr.encoders.base`); every module of the package is
+imported, so nothing else needs an edit. ``build_encoder(name, ...)`` raises :class:`EncoderUnavailable` with a one-line
 message when weights cannot be had (never a silent fallback).
 """
 
 from __future__ import annotations
 
-from sgr.encoders.base import EncoderUnavailable, FrozenEncoder
+import importlib
+import pkgutil
 
-_REGISTRY: dict[str, type[FrozenEncoder]] = {}
-
-
-def register_encoder(cls: type[FrozenEncoder]) -> type[FrozenEncoder]:
-    """Class decorator registering a :class:`FrozenEncoder` subclass under its ``name``."""
-    if not cls.name or cls.name in _REGISTRY:
-        raise ValueError(f"encoder name {cls.name!r} is empty or registered twice")
-    _REGISTRY[cls.name] = cls
-    return cls
+from sgr.encoders.base import _REGISTRY, EncoderUnavailable, FrozenEncoder, register_encoder
 
 
 def encoder_names() -> tuple[str, ...]:
@@ -53,8 +48,10 @@ def build_encoder(name: str, image_size: int = 256, clip_weights: str | None = N
     return enc
 
 
-# importing the modules registers them
-from sgr.encoders import clip_rn50, effnet_lite0, random_encoder  # noqa: E402,F401
+# every module of this package is imported, which registers its encoders: a new encoder is one new file
+for _info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+    if _info.name != "base":
+        importlib.import_module(f"{__name__}.{_info.name}")
 
 __all__ = [
     "EncoderUnavailable",

@@ -138,3 +138,14 @@ class FrozenEncoder(nn.Module, abc.ABC):
             h.update(f"{k}:{tuple(t.shape)}:{t.dtype}".encode())
             h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
         return h.hexdigest()[:16]
+
+
+_REGISTRY: dict[str, type[FrozenEncoder]] = {}
+
+
+def register_encoder(cls: type[FrozenEncoder]) -> type[FrozenEncoder]:
+    """Class decorator registering a :class:`FrozenEncoder` subclass under its ``name``."""
+    if not cls.name or cls.name in _REGISTRY:
+        raise ValueError(f"encoder name {cls.name!r} is empty or registered twice")
+    _REGISTRY[cls.name] = cls
+    return cls

@@ -20,8 +20,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from sgr.encoders import register_encoder
-from sgr.encoders.base import EncoderUnavailable, FrozenEncoder
+from sgr.encoders.base import EncoderUnavailable, FrozenEncoder, register_encoder
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)

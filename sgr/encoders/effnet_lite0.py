@@ -15,8 +15,7 @@ from typing import Any
 
 import torch
 
-from sgr.encoders import register_encoder
-from sgr.encoders.base import EncoderUnavailable, FrozenEncoder
+from sgr.encoders.base import EncoderUnavailable, FrozenEncoder, register_encoder
 
 #: TF-Lite preprocessing of EfficientNet-Lite: (x * 255 - 127) / 128.
 LITE_MEAN = (127.0 / 255, 127.0 / 255, 127.0 / 255)

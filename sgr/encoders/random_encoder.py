@@ -13,8 +13,7 @@ import zlib
 import torch
 import torch.nn as nn
 
-from sgr.encoders import register_encoder
-from sgr.encoders.base import FrozenEncoder
+from sgr.encoders.base import FrozenEncoder, register_encoder
 
 _BUCKETS = 256
 _SEED = 1234

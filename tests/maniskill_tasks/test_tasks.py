@@ -95,7 +95,7 @@ def test_resolve_task_names_choices():
 @pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
 def test_solution_succeeds(env_id):
     from demos.solutions import SOLUTIONS
-    from demos.solutions.common import Solver
+    from maniskill_tasks.planner import Solver
 
     env = _make(env_id)
     env.reset(seed=0)

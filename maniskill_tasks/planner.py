@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import sapien
-from mani_skill.examples.motionplanning.panda.motionplanner import PandaArmMotionPlanningSolver
 
 
 class PlanningFailed(RuntimeError):
@@ -56,6 +55,9 @@ class Solver:
     """
 
     def __init__(self, env, joint_vel_limits: float = 0.9, joint_acc_limits: float = 0.9):
+        # imported here: mplib is only needed where a planner is built, not by every `import maniskill_tasks`
+        from mani_skill.examples.motionplanning.panda.motionplanner import PandaArmMotionPlanningSolver
+
         base = env.unwrapped
         self.mp = PandaArmMotionPlanningSolver(
             env,

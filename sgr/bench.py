@@ -83,7 +83,7 @@ def bench(cfg: RunConfig, batch_size: int, iters: int, warmup: int, device: torc
     batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
     torch.manual_seed(cfg.train.seed)
     policy = build_policy(cfg).to(device).train()
-    opt = torch.optim.AdamW(policy.trainable_parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
+    opt = cost.step_optimizer(policy, cfg)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     times = []

@@ -195,7 +195,7 @@ def _nbytes(tensors: Any) -> int:
     return total
 
 
-def _optimizer(policy: torch.nn.Module, cfg: RunConfig) -> torch.optim.Optimizer:
+def step_optimizer(policy: torch.nn.Module, cfg: RunConfig) -> torch.optim.Optimizer:
     return torch.optim.AdamW(policy.trainable_parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
 
 
@@ -230,7 +230,7 @@ def count_step(cfg: RunConfig, batch_size: int, target: str = "cpu", *, real: bo
     policy = build_policy(cfg).train()
     if not real:
         batch, policy = _on_meta(batch), policy.to("meta")
-    opt = _optimizer(policy, cfg)
+    opt = step_optimizer(policy, cfg)
     tensors = [*policy.parameters(), *policy.buffers()]
     params = _nbytes(tensors)
     mode = _CountingMode()
@@ -319,7 +319,7 @@ def measure_step(cfg: RunConfig, batch_size: int, device: torch.device, *, iters
     batch = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
     # first-use costs (thread pools, kernel caches, the modules the optimizer imports) outside the measurement
     warm = build_policy(cfg).to(device).train()
-    warm_opt = _optimizer(warm, cfg)
+    warm_opt = step_optimizer(warm, cfg)
     loss, _ = warm(batch)
     loss.backward()
     warm_opt.step()
@@ -328,7 +328,7 @@ def measure_step(cfg: RunConfig, batch_size: int, device: torch.device, *, iters
     start()
     torch.manual_seed(cfg.train.seed)
     policy = build_policy(cfg).to(device).train()
-    opt = _optimizer(policy, cfg)
+    opt = step_optimizer(policy, cfg)
     times = []
     for i in range(1 + iters):
         if device.type == "cuda":

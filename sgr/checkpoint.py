@@ -161,11 +161,12 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
     """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``.
     Raises :class:`CheckpointError` for a file that cannot be used."""
     from sgr.config import RunConfig
-    from sgr.methods import build_policy
+    from sgr.methods import build_policy, get_method
 
     state = read_checkpoint(path)
     try:
         cfg = RunConfig.from_dict(state["config"])
+        get_method(cfg.model.method)
     except ValueError as e:
         raise CheckpointError(f"checkpoint {path}: its configuration does not validate: {e}") from e
     policy = build_policy(cfg)

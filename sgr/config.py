@@ -322,7 +322,8 @@ class ModelConfig:
     """The policy: method, encoder, branches, head and loss."""
 
     method: str = "sgr"
-    """Method registry name (:mod:`sgr.methods`)."""
+    """Method registry name (:mod:`sgr.methods`; checked when the policy is built, so that a
+    configuration validates without importing every model)."""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     pointnet: PointNetConfig = field(default_factory=PointNetConfig)
     peract: PerActConfig = field(default_factory=PerActConfig)
@@ -355,9 +356,10 @@ class ModelConfig:
             self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
             f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}",
         )
-        from sgr.methods import method_names
-
-        _check(self.method in method_names(), f"unknown method {self.method!r}; choose from {method_names()}")
+        _check(
+            isinstance(self.method, str) and self.method != "",
+            f"model.method must be a method name, got {self.method!r}",
+        )
         _positive_int("model.semantic_dim", self.semantic_dim)
         self.bounds = tuple(float(b) for b in self.bounds)
         _check(

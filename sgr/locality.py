@@ -35,6 +35,7 @@ from sgr import keys
 from sgr.config import RunConfig
 from sgr.encoders import encoder_class
 from sgr.geometric import PointNeXtDecoder
+from sgr.methods import register_method
 from sgr.policy import SGRPolicy
 
 NB = keys.ROT_BINS
@@ -176,5 +177,10 @@ class SGRv2Policy(SGRPolicy):
         return loss, logs
 
 
+@register_method(
+    "sgrv2",
+    description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
+    "softmax point weights, dense supervision)",
+)
 def build(cfg: RunConfig) -> SGRv2Policy:
     return SGRv2Policy(cfg)

@@ -1,23 +1,40 @@
 """Method registry: every ``--method`` of ``sgr.train`` and ``sgr.bench``.
 
-A method is a :class:`MethodSpec`: a builder ``RunConfig -> KeyframePolicy`` plus
-what its batches need from the data pipeline. All methods share the dataset,
-caches, augmentation, action encoding, head, losses, trainer and benchmark;
-adding one is registering a spec (baselines live in ``sgr/baselines/`` and
-register themselves when that package is imported, which :func:`method_names`
-does when it exists).
+A method is a builder ``RunConfig -> KeyframePolicy`` decorated with :func:`register_method`,
+which records a :class:`MethodSpec` (the builder plus what its batches need from the data
+pipeline). All methods share the dataset, caches, augmentation, action encoding, head,
+losses, trainer and benchmark.
+
+Where methods live: the paper's two beside their policies (``sgr`` in :mod:`sgr.policy`,
+``sgrv2`` in :mod:`sgr.locality`) and every module of ``sgr/baselines/``, which is
+discovered (``pkgutil``) the first time a name is looked up. **A new method is one new
+file** ``sgr/baselines/<name>.py``::
+
+    from sgr.methods import register_method
+    from sgr.policy import SGRPolicy
+
+    @register_method("my-method", description="one line for --help")
+    def build(cfg):
+        return SGRPolicy(cfg, semantic=False)
+
+This module imports no other module of the library at run time, so any module may import
+it without a cycle; names are checked when something is built or looked up
+(:func:`get_method` raises ``ValueError`` naming the choices), not when a config is made,
+so validating a configuration imports no model.
 """
 
 from __future__ import annotations
 
 import importlib
-import importlib.util
+import pkgutil
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
 if TYPE_CHECKING:
     from sgr.config import RunConfig
     from sgr.policy import KeyframePolicy
+
+Builder = Callable[["RunConfig"], "KeyframePolicy"]
 
 
 @dataclass(frozen=True)
@@ -39,7 +56,7 @@ class MethodSpec:
     """
 
     name: str
-    build: Callable[[RunConfig], KeyframePolicy]
+    build: Builder
     image_features: bool = True
     points: bool = True
     images: bool = False
@@ -51,22 +68,34 @@ class WeightsUnavailable(RuntimeError):
     """A method's pretrained weights are missing or unusable; the message is one line."""
 
 
-def check_weights(cfg: RunConfig) -> None:
-    """Raise :class:`WeightsUnavailable` (one line) when ``cfg``'s method needs weights it was not given."""
-    spec = get_method(cfg.model.method)
-    if spec.weights and not cfg.model.pretrained_weights:
-        raise WeightsUnavailable(spec.weights)
-
+#: Modules that define methods besides the discovered package (the paper's SGR and SGRv2).
+CORE_MODULES: tuple[str, ...] = ("sgr.policy", "sgr.locality")
+#: Packages whose every module is imported to find methods (one file a method).
+METHOD_PACKAGES: tuple[str, ...] = ("sgr.baselines",)
 
 _REGISTRY: dict[str, MethodSpec] = {}
 _DISCOVERED = False
 
 
-def register_method(spec: MethodSpec) -> MethodSpec:
-    if spec.name in _REGISTRY:
-        raise ValueError(f"method {spec.name!r} registered twice")
-    _REGISTRY[spec.name] = spec
-    return spec
+def register_method(
+    name: str,
+    *,
+    image_features: bool = True,
+    points: bool = True,
+    images: bool = False,
+    description: str = "",
+    weights: str = "",
+) -> Callable[[Builder], Builder]:
+    """Decorator registering a builder ``RunConfig -> KeyframePolicy`` as method ``name``
+    (the keyword arguments are :class:`MethodSpec`'s fields); returns the builder unchanged."""
+
+    def decorate(build: Builder) -> Builder:
+        if not name or name in _REGISTRY:
+            raise ValueError(f"method name {name!r} is empty or registered twice")
+        _REGISTRY[name] = MethodSpec(name, build, image_features, points, images, description, weights)
+        return build
+
+    return decorate
 
 
 def _discover() -> None:
@@ -74,8 +103,12 @@ def _discover() -> None:
     if _DISCOVERED:
         return
     _DISCOVERED = True
-    if importlib.util.find_spec("sgr.baselines") is not None:
-        importlib.import_module("sgr.baselines")
+    for mod in CORE_MODULES:
+        importlib.import_module(mod)
+    for pkg_name in METHOD_PACKAGES:
+        pkg = importlib.import_module(pkg_name)
+        for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
+            importlib.import_module(f"{pkg_name}.{info.name}")
 
 
 def method_names() -> tuple[str, ...]:
@@ -84,43 +117,20 @@ def method_names() -> tuple[str, ...]:
 
 
 def get_method(name: str) -> MethodSpec:
+    """The spec of method ``name``; ``ValueError`` naming the registered ones when there is none."""
     _discover()
     if name not in _REGISTRY:
         raise ValueError(f"unknown method {name!r}; choose from {method_names()}")
     return _REGISTRY[name]
 
 
+def check_weights(cfg: RunConfig) -> None:
+    """Raise :class:`WeightsUnavailable` (one line) when ``cfg``'s method needs weights it was not given."""
+    spec = get_method(cfg.model.method)
+    if spec.weights and not cfg.model.pretrained_weights:
+        raise WeightsUnavailable(spec.weights)
+
+
 def build_policy(cfg: RunConfig) -> KeyframePolicy:
-    """Instantiate ``cfg.model.method``."""
+    """Instantiate ``cfg.model.method`` (``ValueError`` for an unknown name)."""
     return get_method(cfg.model.method).build(cfg)
-
-
-def _build_sgr(cfg: RunConfig) -> KeyframePolicy:
-    from sgr.policy import SGRPolicy
-
-    return SGRPolicy(cfg, semantic=True)
-
-
-register_method(
-    MethodSpec(
-        name="sgr",
-        build=_build_sgr,
-        description="SGR: frozen 2D features lifted to points + PointNeXt-S, fused at the 128-channel stage",
-    )
-)
-
-
-def _build_sgrv2(cfg: RunConfig) -> KeyframePolicy:
-    from sgr.locality import SGRv2Policy
-
-    return SGRv2Policy(cfg)
-
-
-register_method(
-    MethodSpec(
-        name="sgrv2",
-        build=_build_sgrv2,
-        description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
-        "softmax point weights, dense supervision)",
-    )
-)

@@ -28,6 +28,7 @@ from sgr.config import RunConfig
 from sgr.encoders import FrozenEncoder, build_encoder, encoder_class
 from sgr.fusion import SGRFusion
 from sgr.geometric import PointFeatures, build_plan
+from sgr.methods import register_method
 from sgr.semantic import SemanticBranch
 
 #: Head output layout: translation 3 | rotation 3 x 72 | open 2 | collide 2.
@@ -378,3 +379,11 @@ class SGRPolicy(KeyframePolicy):
         }
         batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.cfg.model.point_net()))
         return batch, batched
+
+
+@register_method(
+    "sgr",
+    description="SGR: frozen 2D features lifted to points + PointNeXt-S, fused at the 128-channel stage",
+)
+def build_sgr(cfg: RunConfig) -> SGRPolicy:
+    return SGRPolicy(cfg, semantic=True)

@@ -184,7 +184,7 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
     if a.workers is not None:
         d.num_workers = a.workers
     d.seed = a.seed
-    m.method = a.method
+    m.method = get_method(a.method).name  # an unknown name: ValueError naming the choices
     if a.encoder:
         m.encoder.name = a.encoder
     if a.encoder_size:

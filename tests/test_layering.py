@@ -2,7 +2,8 @@
 
 ``sgr`` (the policy library) and ``maniskill_tasks`` (the ManiSkill side: tasks, robot, cameras,
 planner, wrappers) import nothing of each other, nor of ``demos`` or ``eval``; ``demos`` and
-``eval`` join them (``eval`` may use ``demos``, not the reverse). No module-level import cycle.
+``eval`` join them (``eval`` may use ``demos``, not the reverse). No import cycle, counting imports
+inside functions too (only ``TYPE_CHECKING`` blocks, which never run, are left out of that check).
 """
 
 from __future__ import annotations
@@ -29,9 +30,10 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _imports(path: Path, top_level_only: bool, name: str | None = None) -> set[str]:
+def _imports(path: Path, top_level_only: bool, name: str | None = None, type_checking: bool = True) -> set[str]:
     """Project modules ``path`` (module ``name``) imports, absolute and relative: at module level
-    (``if``/``try`` blocks included, ``TYPE_CHECKING`` blocks and function bodies not) or anywhere."""
+    (``if``/``try`` blocks included, ``TYPE_CHECKING`` blocks and function bodies not) or anywhere
+    (``TYPE_CHECKING`` blocks included unless ``type_checking`` is False)."""
     tree = ast.parse(path.read_text(), filename=str(path))
     me = name or _module_name(path)
     pkg = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
@@ -40,7 +42,7 @@ def _imports(path: Path, top_level_only: bool, name: str | None = None) -> set[s
         nodes = [n for stmt in tree.body if not isinstance(stmt, defs) for n in ast.walk(stmt)]
         nodes = [n for n in nodes if not _under_type_checking(tree, n)]
     else:
-        nodes = list(ast.walk(tree))
+        nodes = [n for n in ast.walk(tree) if type_checking or not _under_type_checking(tree, n)]
     out = set()
     for n in nodes:
         if isinstance(n, ast.Import):
@@ -82,36 +84,67 @@ def test_imports_follow_the_layering(name):
     assert not bad, f"{path.relative_to(REPO)} imports {bad}; {top} may import only {sorted(ALLOWED[top])}"
 
 
-def test_no_module_level_import_cycle():
-    """Module-level imports between project modules form no cycle (imports inside functions may break one
-    on purpose; none should be needed)."""
+def _import_graph(modules: dict[str, Path], top_level_only: bool) -> dict[str, set[str]]:
+    """Module -> the project modules it imports (``from pkg import name`` counts as ``pkg`` when
+    ``name`` is not a module); ``TYPE_CHECKING`` imports are left out."""
     graph = {}
-    for name, path in MODULES.items():
+    for name, path in modules.items():
         deps = set()
-        for m in _imports(path, top_level_only=True):
-            while m and m not in MODULES:  # `from pkg import name` names a module or an attribute
+        for m in _imports(path, top_level_only=top_level_only, name=name, type_checking=False):
+            while m and m not in modules:  # `from pkg import name` names a module or an attribute
                 m = m.rpartition(".")[0]
             if m and m != name:
                 deps.add(m)
         graph[name] = deps
+    return graph
+
+
+def _find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle ``[a, b, ..., a]`` of ``graph``, or None."""
     state: dict[str, int] = {}
     stack: list[str] = []
 
-    def visit(n: str) -> None:
+    def visit(n: str) -> list[str] | None:
         state[n] = 1
         stack.append(n)
         for d in sorted(graph[n]):
             if state.get(d) == 1:
-                cycle = stack[stack.index(d) :] + [d]
-                raise AssertionError("import cycle: " + " -> ".join(cycle))
+                return stack[stack.index(d) :] + [d]
             if d not in state:
-                visit(d)
+                found = visit(d)
+                if found:
+                    return found
         stack.pop()
         state[n] = 2
+        return None
 
     for n in sorted(graph):
         if n not in state:
-            visit(n)
+            found = visit(n)
+            if found:
+                return found
+    return None
+
+
+@pytest.mark.parametrize("top_level_only", [True, False], ids=["module-level", "with-function-level"])
+def test_no_import_cycle(top_level_only):
+    """Imports between project modules form no cycle, neither at module level nor counting the
+    imports inside functions (an import moved into a function must not be what breaks a cycle)."""
+    cycle = _find_cycle(_import_graph(MODULES, top_level_only))
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_cycle_check_sees_a_function_level_cycle(tmp_path):
+    """A cycle closed only by an import inside a function is found by the full check, not by the
+    module-level one (so the test above can fail)."""
+    (tmp_path / "a.py").write_text("import sgr.b\n")
+    (tmp_path / "b.py").write_text("def f():\n    from sgr import a\n")
+    (tmp_path / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import sgr.a\n")
+    mods = {"sgr.a": tmp_path / "a.py", "sgr.b": tmp_path / "b.py", "sgr.c": tmp_path / "c.py"}
+    assert _find_cycle(_import_graph(mods, top_level_only=True)) is None
+    assert _find_cycle(_import_graph(mods, top_level_only=False)) == ["sgr.a", "sgr.b", "sgr.a"]
+    mods["sgr.b"].write_text("import sgr.c\n")  # a TYPE_CHECKING import closes no cycle
+    assert _find_cycle(_import_graph(mods, top_level_only=False)) is None
 
 
 def test_the_checker_sees_a_violation(tmp_path):

@@ -1,4 +1,4 @@
-"""The paper's baselines and ablations, registered as methods of :mod:`sgr.methods`.
+"""The paper's baselines and ablations, one file a method.
 
 =================  ===========================================================  ======================
 method             what it is                                                   batches carry
@@ -13,77 +13,8 @@ method             what it is                                                   
 =================  ===========================================================  ======================
 
 Single-view variants are any method with ``--cameras front``.
+
+Every module here is imported by :mod:`sgr.methods` when a method is first looked up; a module
+registers its method with ``@register_method(name, ...)`` on its builder. A new baseline is one new
+file here (``common.py`` holds shared pieces and registers nothing).
 """
-
-from __future__ import annotations
-
-from sgr.baselines import clip_2d, densefusion, peract, pointnext_lfs, pointnext_ulip, r3m, sgr_rgb_points
-from sgr.methods import MethodSpec, register_method
-
-register_method(
-    MethodSpec(
-        name="pointnext-lfs",
-        build=pointnext_lfs.build,
-        image_features=False,
-        points=True,
-        description="PointNeXt-S alone, learned from scratch, RGB as point features",
-    )
-)
-register_method(
-    MethodSpec(
-        name="densefusion",
-        build=densefusion.build,
-        image_features=False,
-        points=True,
-        images=True,
-        description="SGR with its frozen encoder replaced by a same-shaped CNN trained from scratch",
-    )
-)
-register_method(
-    MethodSpec(
-        name="sgr-rgb-points",
-        build=sgr_rgb_points.build,
-        description="SGR with RGB added to the geometric branch's points (ablation)",
-    )
-)
-register_method(
-    MethodSpec(
-        name="clip-2d",
-        build=clip_2d.build,
-        image_features=True,
-        points=False,
-        images=True,
-        description="frozen 2D encoder on the RGB views + 2D CNN on depth, fused, MLP head",
-    )
-)
-register_method(
-    MethodSpec(
-        name="r3m",
-        build=r3m.build,
-        image_features=False,
-        points=False,
-        images=True,
-        weights=r3m.MESSAGE,
-        description="as clip-2d with R3M's frozen ResNet-50 (local weights: --weights PATH)",
-    )
-)
-register_method(
-    MethodSpec(
-        name="pointnext-ulip",
-        build=pointnext_ulip.build,
-        image_features=False,
-        points=True,
-        weights=pointnext_ulip.MESSAGE,
-        description="ULIP-pretrained frozen PointNeXt (local weights: --weights PATH)",
-    )
-)
-register_method(
-    MethodSpec(
-        name="peract",
-        build=peract.build,
-        image_features=False,
-        points=False,
-        images=True,
-        description="PerAct-style voxel grid + Perceiver, translation Q-map (single level)",
-    )
-)

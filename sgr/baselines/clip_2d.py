@@ -23,6 +23,7 @@ from sgr import keys
 from sgr.baselines.common import DepthCNN, image_observation
 from sgr.config import RunConfig
 from sgr.encoders import FrozenEncoder, encoder_class
+from sgr.methods import register_method
 from sgr.policy import KeyframePolicy, SGRPolicy
 
 #: Width of a view's projected RGB feature, of the fused vector, of the text projection.
@@ -97,5 +98,12 @@ class Clip2DPolicy(TwoDPolicy):
         return feats.mean((3, 4)), text
 
 
+@register_method(
+    "clip-2d",
+    image_features=True,
+    points=False,
+    images=True,
+    description="frozen 2D encoder on the RGB views + 2D CNN on depth, fused, MLP head",
+)
 def build(cfg: RunConfig) -> Clip2DPolicy:
     return Clip2DPolicy(cfg)

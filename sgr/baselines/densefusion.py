@@ -22,6 +22,7 @@ from sgr import keys
 from sgr.baselines.common import ScratchImageCNN
 from sgr.config import RunConfig
 from sgr.encoders import encoder_class
+from sgr.methods import register_method
 from sgr.policy import SGRPolicy
 
 
@@ -43,5 +44,12 @@ class DenseFusionPolicy(SGRPolicy):
         return maps.view(b, k, *maps.shape[1:]), self._text_embedding(batch)
 
 
+@register_method(
+    "densefusion",
+    image_features=False,
+    points=True,
+    images=True,
+    description="SGR with its frozen encoder replaced by a same-shaped CNN trained from scratch",
+)
 def build(cfg: RunConfig) -> DenseFusionPolicy:
     return DenseFusionPolicy(cfg)

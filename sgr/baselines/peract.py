@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from sgr import geometry, keys
 from sgr.baselines.common import image_observation
 from sgr.config import RunConfig
+from sgr.methods import register_method
 from sgr.policy import KeyframePolicy
 
 VOXEL_FEATURES = 7  # rgb 3 | occupancy 1 | coordinates 3
@@ -243,5 +244,12 @@ class PerActPolicy(KeyframePolicy):
         return image_observation(obs, self.cfg.data.cameras)
 
 
+@register_method(
+    "peract",
+    image_features=False,
+    points=False,
+    images=True,
+    description="PerAct-style voxel grid + Perceiver, translation Q-map (single level)",
+)
 def build(cfg: RunConfig) -> PerActPolicy:
     return PerActPolicy(cfg)

@@ -14,9 +14,16 @@ from __future__ import annotations
 
 from sgr.baselines.common import with_point_colours
 from sgr.config import RunConfig
+from sgr.methods import register_method
 from sgr.policy import SGRPolicy
 
 
+@register_method(
+    "pointnext-lfs",
+    image_features=False,
+    points=True,
+    description="PointNeXt-S alone, learned from scratch, RGB as point features",
+)
 def build(cfg: RunConfig) -> SGRPolicy:
     """PointNeXt-S + colour features + head; ``encode`` gives (B, 512)."""
     return SGRPolicy(with_point_colours(cfg), semantic=False)

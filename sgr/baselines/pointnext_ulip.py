@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 
 from sgr.config import RunConfig
-from sgr.methods import WeightsUnavailable
+from sgr.methods import WeightsUnavailable, register_method
 from sgr.policy import KeyframePolicy
 
 MESSAGE = (
@@ -23,6 +23,13 @@ MESSAGE = (
 )
 
 
+@register_method(
+    "pointnext-ulip",
+    image_features=False,
+    points=True,
+    weights=MESSAGE,
+    description="ULIP-pretrained frozen PointNeXt (local weights: --weights PATH)",
+)
 def build(cfg: RunConfig) -> KeyframePolicy:
     path = cfg.model.pretrained_weights
     if not path:

@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from sgr import keys
 from sgr.baselines.clip_2d import TwoDPolicy
 from sgr.config import RunConfig
-from sgr.methods import WeightsUnavailable
+from sgr.methods import WeightsUnavailable, register_method
 
 MESSAGE = (
     "r3m: the pretrained R3M ResNet-50 weights cannot be had here (no package ships them, no network); "
@@ -144,5 +144,13 @@ class R3MPolicy(TwoDPolicy):
         return v.view(b, k, -1), text
 
 
+@register_method(
+    "r3m",
+    image_features=False,
+    points=False,
+    images=True,
+    weights=MESSAGE,
+    description="as clip-2d with R3M's frozen ResNet-50 (local weights: --weights PATH)",
+)
 def build(cfg: RunConfig) -> R3MPolicy:
     return R3MPolicy(cfg)

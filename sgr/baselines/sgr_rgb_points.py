@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from sgr.baselines.common import with_point_colours
 from sgr.config import RunConfig
+from sgr.methods import register_method
 from sgr.policy import SGRPolicy
 
 
+@register_method("sgr-rgb-points", description="SGR with RGB added to the geometric branch's points (ablation)")
 def build(cfg: RunConfig) -> SGRPolicy:
     """SGR with colour point features; ``encode`` gives (B, 512)."""
     return SGRPolicy(with_point_colours(cfg), semantic=True)

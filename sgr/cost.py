@@ -7,7 +7,7 @@ that
 * counts FLOPs with torch's own formulas (:data:`torch.utils.flop_counter.flop_registry`:
   matrix products, convolutions, attention; elementwise ops, gathers and reductions are
   not counted, as in every FLOP counter) plus ``2 * nnz * columns`` for the sparse
-  products of the fused grouped-MLP kernel (:mod:`sgr.geometric`);
+  products of the fused grouped-MLP kernel (:mod:`sgr.grouped_mlp`);
 * tracks every storage an op creates and when it dies (a weak reference to the storage),
   so the peak of live bytes is what an allocator without fragmentation would need;
 * answers the few data-dependent ops a step has (``Tensor.item`` in the logs,

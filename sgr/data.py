@@ -39,7 +39,8 @@ from torch.utils.data import Dataset
 from sgr import action as act
 from sgr import geometry, keys
 from sgr.config import RunConfig
-from sgr.geometric import build_plan, transpose_order
+from sgr.geometric import build_plan
+from sgr.grouped_mlp import transpose_order
 from sgr.methods import MethodSpec
 
 CACHE_VERSION = 1

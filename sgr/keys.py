@@ -152,5 +152,5 @@ def nbr_key(stage: int) -> str:
 
 
 def order_key(stage: int) -> str:
-    """Batch key of the transposed-neighbour order (see ``sgr.geometric.transpose_order``) of ``stage``."""
+    """Batch key of the transposed-neighbour order (see ``sgr.grouped_mlp.transpose_order``) of ``stage``."""
     return f"{B_ORDER_PREFIX}{stage}"

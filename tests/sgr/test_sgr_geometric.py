@@ -66,7 +66,7 @@ def test_fused_and_plain_paths_agree_with_chunking():
     sa.double()
     plain = copy.deepcopy(sa)
     plain.fused = False
-    from sgr.geometric import grouped_mlp_max
+    from sgr.grouped_mlp import grouped_mlp_max
 
     s = torch.randn(3, 200, 8, dtype=torch.float64, requires_grad=True)
     c = torch.randn(3, 50, 8, dtype=torch.float64, requires_grad=True)

@@ -1,0 +1,82 @@
+"""Dataset directories: the checks of ``DS/samples.h5`` and ``DS/meta.json`` and what the trainer
+reads of a dataset without loading it (schema in :mod:`sgr.keys`)."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+
+from sgr import keys
+
+
+class DatasetError(RuntimeError):
+    """A dataset is missing or malformed; the message is one line."""
+
+
+def check_dataset_dir(path: str | os.PathLike) -> Path:
+    """The dataset directory as a Path, or :class:`DatasetError` naming what is missing."""
+    p = Path(path)
+    if not p.is_dir():
+        raise DatasetError(f"dataset directory {p} does not exist")
+    if not (p / keys.SAMPLES_FILE).is_file():
+        raise DatasetError(f"dataset {p} has no {keys.SAMPLES_FILE}")
+    if not (p / keys.META_FILE).is_file():
+        raise DatasetError(f"dataset {p} has no {keys.META_FILE}")
+    try:
+        with h5py.File(p / keys.SAMPLES_FILE, "r") as f:
+            if keys.ACTION_POS not in f:
+                raise DatasetError(f"dataset {p}/{keys.SAMPLES_FILE} has no {keys.ACTION_POS}")
+    except OSError as e:
+        raise DatasetError(f"dataset {p}/{keys.SAMPLES_FILE} cannot be read: {e}") from e
+    return p
+
+
+def read_strings(ds: h5py.Dataset) -> list[str]:
+    return [v.decode() if isinstance(v, bytes) else str(v) for v in ds[()]]
+
+
+@dataclass
+class DatasetInfo:
+    """What the trainer needs to know about one dataset without loading it."""
+
+    path: Path
+    num_samples: int
+    cameras: list[str]
+    camera_size: tuple[int, int]
+    env_id: str
+    distinct_instructions: int
+    has_target_attributes: bool
+    workspace_bounds: tuple[float, ...] | None = None
+    """``meta.json``'s optional ``workspace_bounds`` (x0, y0, z0, x1, y1, z1)."""
+
+
+def dataset_info(path: str | os.PathLike) -> DatasetInfo:
+    p = check_dataset_dir(path)
+    with h5py.File(p / keys.SAMPLES_FILE, "r") as f:
+        n = int(f[keys.ACTION_POS].shape[0])
+        cams = [c.decode() if isinstance(c, bytes) else str(c) for c in f.attrs.get(keys.ATTR_CAMERAS, [])]
+        size = tuple(int(v) for v in f.attrs.get(keys.ATTR_CAMERA_SIZE, (0, 0)))
+        env_id = str(f.attrs.get(keys.ATTR_ENV_ID, ""))
+        instr = read_strings(f[keys.INSTRUCTION]) if keys.INSTRUCTION in f else [""]
+        attrs = read_strings(f[keys.TARGET_ATTRIBUTE]) if keys.TARGET_ATTRIBUTE in f else []
+    try:
+        meta = json.loads((p / keys.META_FILE).read_text())
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"dataset {p}/{keys.META_FILE} is not valid JSON: {e}") from e
+    wb = meta.get("workspace_bounds") if isinstance(meta, dict) else None
+    if wb is not None and (not isinstance(wb, list) or len(wb) != 6):
+        raise DatasetError(f"dataset {p}/{keys.META_FILE}: workspace_bounds must be 6 numbers, got {wb!r}")
+    return DatasetInfo(
+        p,
+        n,
+        cams,
+        (size[0], size[-1]) if size else (0, 0),
+        env_id,
+        len(set(instr)),
+        any(a.strip() for a in attrs),
+        tuple(float(v) for v in wb) if wb else None,
+    )

@@ -129,20 +129,33 @@ class KeyframePolicy(nn.Module, abc.ABC):
         o = 3 + 3 * nb
         return {"trans": trans, "rot": rot, "open": out[:, o : o + 2], "collide": out[:, o + 2 : o + 4]}
 
+    def translation_loss(
+        self, out: Mapping[str, torch.Tensor], pos: torch.Tensor
+    ) -> tuple[torch.Tensor, float, dict[str, float]]:
+        """The translation term of :meth:`compute_loss`, the one part a method may replace.
+
+        Args:
+            out: :meth:`head_outputs`. pos: (B, 3) target positions, world metres.
+        Returns:
+            (scalar loss, its weight, extra float logs). Here: L1 of ``trans`` (B, 3), weight
+            ``model.loss_trans`` (300), no extra logs."""
+        return F.l1_loss(out["trans"], pos), self.cfg.model.loss_trans, {}
+
     def compute_loss(
         self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """L1 translation (x300) + CE rotation per axis + CE open + CE collide (x1 each)."""
+        """The translation term (:meth:`translation_loss`: L1 x300) + CE rotation per axis + CE open +
+        CE collide (x1 each)."""
         m = self.cfg.model
         pos = batch[keys.B_ACT_POS].to(out["trans"])
         bins = batch[keys.B_ACT_ROT_BINS].long().to(out["rot"].device)
         opn = batch[keys.B_ACT_OPEN].long().to(out["open"].device)
         col = batch[keys.B_ACT_COLLIDE].long().to(out["collide"].device)
-        l_trans = F.l1_loss(out["trans"], pos)
+        l_trans, w_trans, trans_logs = self.translation_loss(out, pos)
         l_rot = sum(F.cross_entropy(out["rot"][:, i], bins[:, i]) for i in range(3))
         l_open = F.cross_entropy(out["open"], opn)
         l_col = F.cross_entropy(out["collide"], col)
-        loss = m.loss_trans * l_trans + m.loss_rot * l_rot + m.loss_open * l_open + m.loss_collide * l_col
+        loss = w_trans * l_trans + m.loss_rot * l_rot + m.loss_open * l_open + m.loss_collide * l_col
         with torch.no_grad():
             logs = {
                 "loss": float(loss.detach()),
@@ -151,6 +164,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
                 "loss_open": float(l_open.detach()),
                 "loss_collide": float(l_col.detach()),
                 "trans_err_m": float((out["trans"] - pos).norm(dim=-1).mean()),
+                **trans_logs,
                 "rot_acc": float((out["rot"].argmax(-1) == bins).float().mean()),
                 "open_acc": float((out["open"].argmax(-1) == opn).float().mean()),
                 "collide_acc": float((out["collide"].argmax(-1) == col).float().mean()),

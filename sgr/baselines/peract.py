@@ -209,36 +209,15 @@ class PerActPolicy(KeyframePolicy):
         out["trans_logits"] = q
         return out
 
-    def compute_loss(
-        self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
-    ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Q-map cross-entropy (x ``peract.loss_trans_ce``) + the shared rotation, open and collide terms."""
-        m = self.cfg.model
-        dev = out["rot"].device
-        pos = batch[keys.B_ACT_POS].to(dev, torch.float32)
-        bins = batch[keys.B_ACT_ROT_BINS].long().to(dev)
-        opn = batch[keys.B_ACT_OPEN].long().to(dev)
-        col = batch[keys.B_ACT_COLLIDE].long().to(dev)
+    def translation_loss(
+        self, out: Mapping[str, torch.Tensor], pos: torch.Tensor
+    ) -> tuple[torch.Tensor, float, dict[str, float]]:
+        """Q-map cross-entropy against the cell holding the target (weight ``peract.loss_trans_ce``);
+        the rotation, open and collide terms are the shared ones."""
         cells = self.target_cells(pos)
-        l_trans = F.cross_entropy(out["trans_logits"], cells)
-        l_rot = sum(F.cross_entropy(out["rot"][:, i], bins[:, i]) for i in range(3))
-        l_open = F.cross_entropy(out["open"], opn)
-        l_col = F.cross_entropy(out["collide"], col)
-        loss = m.peract.loss_trans_ce * l_trans + m.loss_rot * l_rot + m.loss_open * l_open + m.loss_collide * l_col
         with torch.no_grad():
-            logs = {
-                "loss": float(loss.detach()),
-                "loss_trans": float(l_trans.detach()),
-                "loss_rot": float(l_rot.detach()),
-                "loss_open": float(l_open.detach()),
-                "loss_collide": float(l_col.detach()),
-                "trans_err_m": float((out["trans"] - pos).norm(dim=-1).mean()),
-                "trans_cell_acc": float((out["trans_logits"].argmax(-1) == cells).float().mean()),
-                "rot_acc": float((out["rot"].argmax(-1) == bins).float().mean()),
-                "open_acc": float((out["open"].argmax(-1) == opn).float().mean()),
-                "collide_acc": float((out["collide"].argmax(-1) == col).float().mean()),
-            }
-        return loss, logs
+            acc = float((out["trans_logits"].argmax(-1) == cells).float().mean())
+        return F.cross_entropy(out["trans_logits"], cells), self.cfg.model.peract.loss_trans_ce, {"trans_cell_acc": acc}
 
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
         return image_observation(obs, self.cfg.data.cameras)

@@ -1,7 +1,7 @@
 """Turn recorded demonstrations into a keyframe dataset.
 
     python -m demos.build_dataset --demos DIR/ReachShape-v1 --out DS [--every-n 10] [--workers 2]
-        [--cameras front left_shoulder right_shoulder hand_camera] [--camera-size 128]
+        [--cameras CAM [CAM ...]] [--camera-size 128]
 
 Replays each episode's recorded env states and renders observations only at sample
 steps: the first step, every keyframe step, and every ``--every-n``-th step between them
@@ -33,6 +33,7 @@ import numpy as np
 from tqdm import tqdm
 
 from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
+from maniskill_tasks.base import CAMERAS
 from sgr import keys
 from sgr.threads import limit_blas, limit_threads, threads_per_worker
 
@@ -56,7 +57,7 @@ class BuildConfig:
     every_n: int = 10
     """render every n-th step between keyframes (demo_augmentation_every_n); 0: only the decision
     states (step 0 and every keyframe: the arm at rest, as closed-loop evaluation decides)"""
-    cameras: tuple[str, ...] = keys.DEFAULT_CAMERAS
+    cameras: tuple[str, ...] = CAMERAS
     camera_size: int = 128
     workers: int = 1
     max_episodes: int | None = None
@@ -71,9 +72,9 @@ class BuildConfig:
             raise ValueError(f"--camera-size {self.camera_size}: must be >= 16")
         if self.max_episodes is not None and self.max_episodes < 1:
             raise ValueError(f"--max-episodes {self.max_episodes}: must be >= 1 (omit it for all episodes)")
-        unknown = [c for c in self.cameras if c not in keys.DEFAULT_CAMERAS]
+        unknown = [c for c in self.cameras if c not in CAMERAS]
         if unknown or not self.cameras:
-            raise ValueError(f"--cameras {list(self.cameras)}: choose from {list(keys.DEFAULT_CAMERAS)}")
+            raise ValueError(f"--cameras {list(self.cameras)}: choose from {list(CAMERAS)}")
 
 
 @dataclass
@@ -427,7 +428,7 @@ def main(argv=None) -> int:
         default=10,
         help="render every n-th step between keyframes; 0 = only the decision states (arm at rest)",
     )
-    parser.add_argument("--cameras", nargs="+", default=list(keys.DEFAULT_CAMERAS))
+    parser.add_argument("--cameras", nargs="+", default=list(CAMERAS))
     parser.add_argument("--camera-size", type=int, default=128)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--max-episodes", type=int, default=None)

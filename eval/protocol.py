@@ -381,7 +381,7 @@ class Protocol:
         train_options: dict[str, str] | None = None,
     ):
         from maniskill_tasks import GENERALIZATION_TASKS
-        from sgr import keys
+        from maniskill_tasks.base import CAMERAS
 
         if device == "auto":
             import torch
@@ -389,7 +389,7 @@ class Protocol:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.env_id, self.methods, self.preset, self.run = env_id, methods, preset, Path(run)
         self.runner, self.device, self.progress, self.videos = runner, device, progress, videos
-        self.cameras = tuple(cameras or keys.DEFAULT_CAMERAS)
+        self.cameras = tuple(cameras or CAMERAS)
         self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
         self.episodes_path = self.run / "episodes.jsonl"
         self.oracle = oracle
@@ -635,6 +635,7 @@ def _top_reasons(eps: list[dict], k: int = 3) -> dict:
 def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None, weights: str | None) -> None:
     """Load what the methods will need (encoder, CLIP weights, backbone weights) before any demo is
     recorded; ``ValueError`` with one line otherwise."""
+    from maniskill_tasks.base import CAMERAS
     from sgr.config import RunConfig, preset
     from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
     from sgr.methods import WeightsUnavailable, build_policy, get_method
@@ -650,6 +651,7 @@ def check_train_options(methods: list[str], encoder: str | None, clip_weights: s
             if get_method(m).weights:
                 cfg = preset("smoke")
                 cfg.model.method, cfg.model.pretrained_weights = m, weights
+                cfg.data.cameras = CAMERAS
                 build_policy(RunConfig.from_dict(cfg.to_dict()))
     except (EncoderUnavailable, WeightsUnavailable) as e:
         raise ValueError(str(e)) from e

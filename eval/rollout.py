@@ -72,7 +72,7 @@ class Evaluator:
         self,
         env_id: str,
         split: str = "seen",
-        cameras=keys.DEFAULT_CAMERAS,
+        cameras=None,
         camera_size: int = 128,
         max_decisions: int | None = None,
         video_dir: str | None = None,
@@ -80,10 +80,11 @@ class Evaluator:
         import gymnasium as gym
 
         import maniskill_tasks  # noqa: F401
+        from maniskill_tasks.base import CAMERAS
         from maniskill_tasks.planner import Solver
         from maniskill_tasks.wrappers import RenderOnDemand
 
-        self.env_id, self.split, self.cameras = env_id, split, tuple(cameras)
+        self.env_id, self.split, self.cameras = env_id, split, tuple(CAMERAS if cameras is None else cameras)
         env = gym.make(
             env_id,
             obs_mode="rgb+depth",

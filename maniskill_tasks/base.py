@@ -26,8 +26,6 @@ ROBOT_UID = robot.UID
 ROBOT_BASE = (-0.615, 0.0, 0.0)
 WRIST_CAMERA = "hand_camera"
 """ManiSkill's name for the Panda wrist camera (of ``panda_wristcam``)."""
-CAMERAS = ("front", "left_shoulder", "right_shoulder", WRIST_CAMERA)
-"""The paper's four views, in the order datasets and policies use."""
 TABLE_TOP_Z = 0.0
 """height of the table top (m): points below it (table legs, floor) are never part of a task's box"""
 
@@ -51,6 +49,10 @@ STATIC_CAMERAS: dict[str, CameraPlacement] = {
     "left_shoulder": CameraPlacement(eye=(-0.55, 0.5, 0.6), target=(0.0, 0.05, 0.0), fov=np.deg2rad(60)),
     "right_shoulder": CameraPlacement(eye=(-0.55, -0.5, 0.6), target=(0.0, -0.05, 0.0), fov=np.deg2rad(60)),
 }
+CAMERAS: tuple[str, ...] = (*STATIC_CAMERAS, WRIST_CAMERA)
+"""The four RGB-D cameras of every task, in the order datasets and policies stack them: the one
+definition of their names (``demos`` and ``eval`` take them from here; ``sgr`` reads them from a
+dataset's ``cameras`` attribute or its configuration)."""
 
 
 def set_actor_color(actor, env_idx, rgb) -> None:

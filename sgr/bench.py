@@ -42,7 +42,7 @@ import torch
 
 from sgr import cost
 from sgr.config import RunConfig, preset
-from sgr.data import synthetic_batch
+from sgr.data import synthetic_batch, with_synthetic_cameras
 from sgr.encoders import encoder_names
 from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method, method_names
 
@@ -269,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg.model.peract.voxel_size = a.voxels
         cfg.model.pretrained_weights = a.weights
         cfg.train.batch_size = a.batch
-        cfg = RunConfig.from_dict(cfg.to_dict())
+        cfg = with_synthetic_cameras(RunConfig.from_dict(cfg.to_dict()))
         if a.table:
             return table_main(cfg, a, device)
         if a.count:

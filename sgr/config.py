@@ -14,8 +14,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from sgr import keys
-
 #: Default workspace box (x0, y0, z0, x1, y1, z1), metres, world frame: a 1 m cube over the
 #: table in front of a ManiSkill Panda (table top at z = 0, robot base near x = -0.615).
 DEFAULT_BOUNDS: tuple[float, ...] = (-0.7, -0.5, -0.02, 0.3, 0.5, 0.98)
@@ -383,7 +381,9 @@ class DataConfig:
 
     datasets: tuple[str, ...] = ()
     """Dataset directories (each with samples.h5 and meta.json); several = multi-task, task-balanced."""
-    cameras: tuple[str, ...] = keys.DEFAULT_CAMERAS
+    cameras: tuple[str, ...] = ()
+    """Camera names, in the order the policy stacks them; () = every camera the datasets record, in
+    their order (``sgr.train`` resolves it from the datasets' ``cameras`` attribute)."""
     num_points: int = 4096
     """N, points per sample after the crop and FPS resampling."""
     candidates_ratio: float = 1200 / 1024
@@ -399,7 +399,7 @@ class DataConfig:
         self.datasets = tuple(str(d) for d in self.datasets)
         self.cameras = tuple(self.cameras)
         _check(
-            len(self.cameras) > 0 and len(set(self.cameras)) == len(self.cameras),
+            all(isinstance(c, str) and c for c in self.cameras) and len(set(self.cameras)) == len(self.cameras),
             f"data.cameras must be distinct names, got {self.cameras!r}",
         )
         _positive_int("data.num_points", self.num_points)

@@ -41,12 +41,9 @@ TEXT_CACHE_PREFIX = "text"
 POINT_CACHE_PREFIX = "points"
 
 # --------------------------------------------------------------------------- cameras
-CAM_FRONT = "front"
-CAM_LEFT_SHOULDER = "left_shoulder"
-CAM_RIGHT_SHOULDER = "right_shoulder"
-#: The wrist camera, as ManiSkill's ``panda_wristcam`` names it.
-CAM_HAND = "hand_camera"
-DEFAULT_CAMERAS: tuple[str, ...] = (CAM_FRONT, CAM_LEFT_SHOULDER, CAM_RIGHT_SHOULDER, CAM_HAND)
+# The library names no camera: a dataset records its cameras (``ATTR_CAMERAS``), a run takes them
+# as configuration (``DataConfig.cameras``, by default the datasets' own). The task scenes' cameras
+# are named once, on the ManiSkill side (``maniskill_tasks.base.CAMERAS``).
 
 # --------------------------------------------------------------------------- observations
 OBS = "obs"

@@ -28,7 +28,6 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from sgr import keys
 from sgr.checkpoint import (
     CKPT_DIR,
     CheckpointError,
@@ -144,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
         "steps (default 45, 0 for generalization tasks)",
     )
-    ap.add_argument("--cameras", nargs="+", help=f"camera names (default {' '.join(keys.DEFAULT_CAMERAS)})")
+    ap.add_argument("--cameras", nargs="+", help="camera names (default: every camera the datasets record)")
     ap.add_argument(
         "--bounds",
         nargs=6,
@@ -169,6 +168,11 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
     d.datasets = tuple(str(i.path) for i in infos)
     if a.cameras:
         d.cameras = tuple(a.cameras)
+    else:
+        recorded = {tuple(i.cameras) for i in infos}
+        if len(recorded) > 1 or not next(iter(recorded)):
+            raise UserError(f"the datasets record different or no cameras {sorted(recorded)}; pass --cameras")
+        d.cameras = recorded.pop()
     if a.bounds:
         m.bounds = tuple(a.bounds)
     else:

@@ -156,3 +156,36 @@ def test_the_checker_sees_a_violation(tmp_path):
     found = _imports(probe, top_level_only=False, name="sgr.probe")
     assert {"maniskill_tasks", "sgr.config.RunConfig", "eval.rollout"} <= found
     assert _imports(probe, top_level_only=True, name="sgr.probe") == {"eval.rollout"}
+
+
+def _task_camera_names() -> set[str]:
+    """The task cameras' names as ``maniskill_tasks/base.py`` spells them (the keys of ``STATIC_CAMERAS``
+    and ``WRIST_CAMERA``), read from its source."""
+    tree = ast.parse((REPO / "maniskill_tasks" / "base.py").read_text())
+    names = set()
+    for stmt in tree.body:
+        target = (
+            stmt.target
+            if isinstance(stmt, ast.AnnAssign)
+            else (stmt.targets[0] if isinstance(stmt, ast.Assign) else None)
+        )
+        if isinstance(target, ast.Name) and target.id == "STATIC_CAMERAS":
+            names |= {k.value for k in stmt.value.keys}
+        if isinstance(target, ast.Name) and target.id == "WRIST_CAMERA":
+            names.add(stmt.value.value)
+    return names
+
+
+def test_the_camera_names_are_defined_once():
+    """No module but ``maniskill_tasks/base.py`` spells a task camera's name: ``demos`` and ``eval`` import
+    them, ``sgr`` takes them from the data or its configuration."""
+    names = _task_camera_names()
+    assert names == {"front", "left_shoulder", "right_shoulder", "hand_camera"}
+    found = []
+    for mod, path in sorted(MODULES.items()):
+        if mod == "maniskill_tasks.base":
+            continue
+        for n in ast.walk(ast.parse(path.read_text())):
+            if isinstance(n, ast.Constant) and n.value in names:
+                found.append(f"{path.relative_to(REPO)}:{n.lineno} {n.value!r}")
+    assert not found, f"camera names spelled outside maniskill_tasks/base.py: {found}"

@@ -41,10 +41,11 @@ from sgr.data.caches import (
 )
 from sgr.data.dataset import SGRDataset, StepSampler, collate
 from sgr.data.files import DatasetError, DatasetInfo, check_dataset_dir, dataset_info
-from sgr.data.synthetic import synthetic_batch, write_synthetic_dataset
+from sgr.data.synthetic import SYNTHETIC_CAMERAS, synthetic_batch, with_synthetic_cameras, write_synthetic_dataset
 
 __all__ = [
     "CACHE_VERSION",
+    "SYNTHETIC_CAMERAS",
     "DatasetError",
     "DatasetInfo",
     "SGRDataset",
@@ -61,5 +62,6 @@ __all__ = [
     "point_cache_path",
     "se3_perturbation",
     "synthetic_batch",
+    "with_synthetic_cameras",
     "write_synthetic_dataset",
 ]

@@ -18,6 +18,19 @@ from sgr.config import RunConfig
 from sgr.geometric import build_plan
 from sgr.methods import MethodSpec
 
+#: The synthetic scene's cameras: three fixed views and one above the target (a wrist view). Also the
+#: cameras of dataset-free configurations (benchmarks, tests) through :func:`with_synthetic_cameras`.
+SYNTHETIC_CAMERAS: tuple[str, ...] = ("view0", "view1", "view2", "wrist")
+
+
+def with_synthetic_cameras(cfg: RunConfig) -> RunConfig:
+    """``cfg`` itself when it names cameras, else a copy with :data:`SYNTHETIC_CAMERAS` (a configuration
+    that meets no dataset: benchmarks and counts on synthetic batches)."""
+    if cfg.data.cameras:
+        return cfg
+    return RunConfig.from_dict({**cfg.to_dict(), "data": {**cfg.to_dict()["data"], "cameras": SYNTHETIC_CAMERAS}})
+
+
 _COLOURS = {
     "red": (220, 40, 40),
     "green": (40, 190, 60),
@@ -88,7 +101,7 @@ def write_synthetic_dataset(
     path: str | os.PathLike,
     num_samples: int = 10,
     *,
-    cameras: Sequence[str] = keys.DEFAULT_CAMERAS,
+    cameras: Sequence[str] = SYNTHETIC_CAMERAS,
     image_size: tuple[int, int] = (128, 128),
     seed: int = 0,
     env_id: str = "SyntheticReach-v0",
@@ -102,7 +115,7 @@ def write_synthetic_dataset(
     random yaw, so a policy can learn the task from the points and colours.
 
     Args:
-        path: dataset directory (created). num_samples: S. cameras: names (four by default).
+        path: dataset directory (created). num_samples: S. cameras: names (:data:`SYNTHETIC_CAMERAS`).
         image_size: (H, W). seed: RNG seed. env_id: stored as a file attribute.
         keyframes_per_episode: samples per episode. bounds: workspace box the spheres lie in
             (defaults to :data:`sgr.config.DEFAULT_BOUNDS`).
@@ -241,7 +254,7 @@ def synthetic_batch(
     from sgr.encoders import encoder_class
 
     g = torch.Generator().manual_seed(seed)
-    n, k = cfg.data.num_points, len(cfg.data.cameras)
+    n, k = cfg.data.num_points, len(cfg.data.cameras or SYNTHETIC_CAMERAS)
     bd = torch.tensor(cfg.model.bounds)
     lo, hi = bd[:3], bd[3:]
     # half the points on the table plane, half on spheres

@@ -17,6 +17,7 @@ from demos.build_dataset import (
     load_demos,
 )
 from demos.keyframes import ROBOT_UID
+from maniskill_tasks.base import CAMERAS
 from sgr import keys
 
 pytestmark = pytest.mark.render
@@ -39,8 +40,8 @@ def test_schema(dataset, demo_root):
     with h5py.File(out / keys.SAMPLES_FILE) as f:
         s = len(f[keys.STEP])
         assert s == meta["samples"]
-        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(keys.DEFAULT_CAMERAS)
-        for cam in keys.DEFAULT_CAMERAS:
+        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(CAMERAS)
+        for cam in CAMERAS:
             assert f[keys.obs_key(cam, keys.RGB)].shape == (s, 128, 128, 3)
             assert f[keys.obs_key(cam, keys.RGB)].dtype == np.uint8
             assert f[keys.obs_key(cam, keys.RGB)].compression is not None

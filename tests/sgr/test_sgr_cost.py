@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from sgr import geometric
 from sgr.config import RunConfig, preset
 from sgr.cost import MB, _CountingMode, count_step, measure_in_subprocess, r3m_layout_weights
+from sgr.data import with_synthetic_cameras
 from sgr.methods import get_method, method_names
 
 #: Every method that can be built here (pointnext-ulip has no loadable weights by design).
@@ -19,7 +20,7 @@ BUILDABLE = [m for m in method_names() if m != "pointnext-ulip"]
 
 
 def _cfg(method: str, tmp_path, points: int = 1024, voxels: int = 20) -> RunConfig:
-    cfg = preset("cpu")
+    cfg = with_synthetic_cameras(preset("cpu"))
     cfg.model.method = method
     cfg.data.num_points = points
     cfg.model.peract.voxel_size = voxels

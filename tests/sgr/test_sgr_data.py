@@ -16,7 +16,7 @@ def test_synthetic_dataset_follows_the_schema(synth_ds):
     with h5py.File(synth_ds / keys.SAMPLES_FILE, "r") as f:
         s = f[keys.ACTION_POS].shape[0]
         assert s == 10
-        for cam in keys.DEFAULT_CAMERAS:
+        for cam in data.SYNTHETIC_CAMERAS:
             assert (
                 f[keys.obs_key(cam, keys.RGB)].shape == (s, 64, 64, 3)
                 and f[keys.obs_key(cam, keys.RGB)].dtype == np.uint8
@@ -32,7 +32,7 @@ def test_synthetic_dataset_follows_the_schema(synth_ds):
         for k in (keys.ACTION_OPEN, keys.ACTION_IGNORE_COLLISIONS, keys.EPISODE_ID, keys.SEED, keys.STEP):
             assert f[k].shape == (s,) and f[k].dtype == np.int64
         assert f[keys.INSTRUCTION][0].decode().startswith("reach the")
-        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(keys.DEFAULT_CAMERAS)
+        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(data.SYNTHETIC_CAMERAS)
         assert (A.quat_to_bins(f[keys.ACTION_QUAT][()].astype(np.float64)) == f[keys.ACTION_ROT_BINS][()]).all()
     assert (synth_ds / keys.META_FILE).is_file()
 

@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import h5py
 import pytest
 import torch
 from sgr_testutils import small_cfg
@@ -268,3 +269,21 @@ def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     assert main([*base[:8], "--out", str(tmp_path / "file"), "--iters", "2"]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_cameras_default_to_the_datasets_own(synth_ds, tmp_path):
+    """Without --cameras a run takes the cameras the dataset records, in its order; datasets that record
+    different ones need --cameras."""
+    from sgr.data import write_synthetic_dataset
+    from sgr.train import UserError, build_parser, config_from_args
+
+    def cfg(*args):
+        return config_from_args(build_parser().parse_args(["--out", str(tmp_path / "run"), *args]))
+
+    with h5py.File(synth_ds / keys.SAMPLES_FILE, "r") as f:
+        recorded = tuple(str(c) for c in f.attrs[keys.ATTR_CAMERAS])
+    assert cfg("--dataset", str(synth_ds)).data.cameras == recorded
+    assert cfg("--dataset", str(synth_ds), "--cameras", recorded[1]).data.cameras == (recorded[1],)
+    two = write_synthetic_dataset(tmp_path / "two", 2, cameras=("a", "b"), image_size=(16, 16))
+    with pytest.raises(UserError, match="pass --cameras"):
+        cfg("--dataset", str(synth_ds), str(two))

@@ -35,6 +35,7 @@ from tqdm import tqdm
 from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
 from maniskill_tasks.base import CAMERAS
 from sgr import keys
+from sgr.identity import differences
 from sgr.threads import limit_blas, limit_threads, threads_per_worker
 
 TRAJ_H5 = "trajectories.h5"
@@ -341,7 +342,7 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
             old = json.loads((parts / PARTS_IDENTITY).read_text())
         except (OSError, ValueError):
             old = {}
-        diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in identity.items() if old.get(k) != v]
+        diff = differences(old, identity)
         if diff:
             raise FileExistsError(
                 f"{parts} holds an interrupted build of other input ({'; '.join(diff[:2])}); "

@@ -33,6 +33,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from sgr.identity import differences
+
 DEMO_SEED_START = 0
 SELECT_SEED_START = 1_000_000
 """episodes that choose checkpoints"""
@@ -455,18 +457,11 @@ class Protocol:
             train_options=old.get("train_options", {}),
         )
         new_id = self.identity()
-        diff = [f"env_id: {old_id['env_id']!r} -> {new_id['env_id']!r}"] if old_id["env_id"] != new_id["env_id"] else []
-        diff += [
-            f"{k}: {old_id['preset'].get(k)!r} -> {v!r}"
-            for k, v in new_id["preset"].items()
-            if old_id["preset"].get(k) != v
-        ]
-        diff += [
-            f"{k}: {old_id[k]!r} -> {new_id[k]!r}"
-            for k in ("cameras", "splits", "train_options")
-            if old_id[k] != new_id[k]
-        ]
-        return diff
+        return (
+            differences(old_id, new_id, ["env_id"])
+            + differences(old_id["preset"], new_id["preset"])
+            + differences(old_id, new_id, ["cameras", "splits", "train_options"])
+        )
 
     def execute(self) -> dict:
         p = self.preset

@@ -47,6 +47,7 @@ from sgr.data import (
     ensure_caches,
 )
 from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
+from sgr.identity import differences, flatten
 from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method, method_names
 
 
@@ -406,24 +407,10 @@ RESUMABLE_CHANGES = frozenset(
 )
 
 
-def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = list(v) if isinstance(v, tuple) else v
-    return out
-
-
 def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
     """``'key: run value -> this command's value'`` for every setting that makes ``fresh`` another run."""
-    a, b = _flat(saved.to_dict()), _flat(fresh.to_dict())
-    return [
-        f"{k}: {a.get(k)!r} -> {b.get(k)!r}"
-        for k in sorted(set(a) | set(b))
-        if k not in RESUMABLE_CHANGES and a.get(k) != b.get(k)
-    ]
+    a, b = flatten(saved.to_dict()), flatten(fresh.to_dict())
+    return differences(a, b, sorted(set(a) | set(b)), ignore=RESUMABLE_CHANGES)
 
 
 def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfig, run: Path) -> RunConfig:

@@ -86,19 +86,7 @@ def bench(cfg: RunConfig, batch_size: int, iters: int, warmup: int, device: torc
     opt = cost.step_optimizer(policy, cfg)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    times = []
-    for i in range(warmup + iters):
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        t = time.perf_counter()
-        loss, _ = policy(batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        if i >= warmup:
-            times.append(time.perf_counter() - t)
+    times = cost.timed_steps(policy, opt, batch, device, warmup + iters)[warmup:]
     if device.type == "cuda":
         peak = torch.cuda.max_memory_allocated(device) / 2**20
     else:

@@ -199,6 +199,36 @@ def step_optimizer(policy: torch.nn.Module, cfg: RunConfig) -> torch.optim.Optim
     return torch.optim.AdamW(policy.trainable_parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
 
 
+def timed_steps(
+    policy: torch.nn.Module,
+    opt: torch.optim.Optimizer,
+    batch: dict[str, Any],
+    device: torch.device,
+    steps: int,
+    after: Callable[[int], None] | None = None,
+) -> list[float]:
+    """Run ``steps`` training steps (forward, backward, optimizer step) on one batch; the seconds of
+    each (CUDA synchronised before and after). ``after(i)`` runs after step ``i``, outside its time
+    (:func:`measure_step` reads the memory high-water mark there). Shared by ``sgr.bench`` and
+    :func:`measure_step`."""
+    times = []
+    for i in range(steps):
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        t = time.perf_counter()
+        loss, _ = policy(batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        del loss
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        times.append(time.perf_counter() - t)
+        if after is not None:
+            after(i)
+    return times
+
+
 @contextlib.contextmanager
 def _as_device(target: str) -> Iterator[None]:
     """Device-dependent choices (the fused kernel's chunk size) made as on ``target`` ('cpu' or 'cuda')."""
@@ -329,23 +359,10 @@ def measure_step(cfg: RunConfig, batch_size: int, device: torch.device, *, iters
     torch.manual_seed(cfg.train.seed)
     policy = build_policy(cfg).to(device).train()
     opt = step_optimizer(policy, cfg)
-    times = []
-    for i in range(1 + iters):
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        t = time.perf_counter()
-        loss, _ = policy(batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        del loss
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        if i == 0:
-            peak_mb = peak()
-        else:
-            times.append(time.perf_counter() - t)
-    times.sort()
+    peaks: list[float] = []
+    times = timed_steps(policy, opt, batch, device, 1 + iters, after=lambda i: peaks.append(peak()) if i == 0 else None)
+    peak_mb = peaks[0]
+    times = sorted(times[1:])
     return {"peak_mb": peak_mb, "step_s": times[len(times) // 2] if times else float("nan")}
 
 

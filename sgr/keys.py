@@ -28,6 +28,10 @@ File attributes: ``env_id`` (str), ``cameras`` (list of names), ``camera_size``
 
 from __future__ import annotations
 
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
 # --------------------------------------------------------------------------- files
 SAMPLES_FILE = "samples.h5"
 META_FILE = "meta.json"
@@ -59,6 +63,14 @@ def obs_key(camera: str, field: str) -> str:
     if field not in CAMERA_FIELDS:
         raise ValueError(f"unknown camera field {field!r}; expected one of {CAMERA_FIELDS}")
     return f"{OBS}/{camera}/{field}"
+
+
+def stack_cameras(
+    read: Callable[[str], Any], cameras: Sequence[str], fields: Sequence[str] = CAMERA_FIELDS, axis: int = 0
+) -> dict[str, np.ndarray]:
+    """``{field: np.stack([read(obs_key(camera, field)) for camera in cameras], axis)}``: the camera
+    dimension K of an observation, a dataset slice or a sample (``read`` looks a key up in any of them)."""
+    return {f: np.stack([np.asarray(read(obs_key(c, f))) for c in cameras], axis) for f in fields}
 
 
 # --------------------------------------------------------------------------- proprioception

@@ -15,7 +15,7 @@ against the fingerprint of the weights the training features came from.
 from __future__ import annotations
 
 import abc
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -42,6 +42,41 @@ def _mlp(dims: list[int]) -> nn.Sequential:
         if i < len(dims) - 2:
             layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
+
+
+def image_observation(obs: Mapping[str, Any], cameras: Sequence[str]) -> tuple[dict[str, Any], bool]:
+    """Raw observation(s) -> (the views as a batch, was_batched).
+
+    Args:
+        obs: one observation (``obs/<cam>/rgb (H, W, 3)`` ..., ``proprio (4,)``, ``instruction`` str) or a
+            batch of them (leading dim B everywhere, ``instruction`` a list).
+        cameras: the K cameras, in the policy's order.
+    Returns:
+        ``rgb (B, K, H, W, 3)`` uint8, ``depth (B, K, H, W)`` metres, ``intrinsic_cv (B, K, 3, 3)``,
+        ``extrinsic_cv (B, K, 3, 4)``, ``proprio (B, 4)`` (float32), ``instruction`` (list of B str) and
+        ``image_hw`` (H, W).
+    """
+    if not cameras:
+        raise ValueError("data.cameras is empty: the policy's configuration names no camera")
+    batched = np.asarray(obs[keys.obs_key(cameras[0], keys.RGB)]).ndim == 4
+    views = keys.stack_cameras(lambda k: obs[k], cameras, axis=1 if batched else 0)
+
+    def tensor(a: Any) -> torch.Tensor:
+        t = torch.as_tensor(np.asarray(a))
+        return t if batched else t.unsqueeze(0)
+
+    rgb = tensor(views[keys.RGB])
+    batch: dict[str, Any] = {
+        keys.B_RGB: rgb,
+        keys.DEPTH: tensor(views[keys.DEPTH]).float(),
+        keys.INTRINSIC: tensor(views[keys.INTRINSIC]).float(),
+        keys.EXTRINSIC: tensor(views[keys.EXTRINSIC]).float(),
+        keys.B_PROPRIO: tensor(obs[keys.PROPRIO]).float().reshape(-1, keys.PROPRIO_DIM),
+        keys.B_IMAGE_HW: (int(rgb.shape[2]), int(rgb.shape[3])),
+    }
+    instr = obs.get(keys.INSTRUCTION, "")
+    batch[keys.B_INSTRUCTION] = list(instr) if batched and not isinstance(instr, str) else [str(instr)] * rgb.shape[0]
+    return batch, batched
 
 
 PROPRIO_MIN_STD = 1e-2
@@ -349,21 +384,10 @@ class SGRPolicy(KeyframePolicy):
     # ------------------------------------------------------------------ observations
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
         """Raw observation(s) -> (batch, was_batched): back-projection, crop, FPS resampling, plan."""
-        cams = self.cfg.data.cameras
-        first = np.asarray(obs[keys.obs_key(cams[0], keys.RGB)])
-        batched = first.ndim == 4
-
-        def arr(key: str) -> torch.Tensor:
-            a = torch.as_tensor(np.asarray(obs[key]))
-            return a if batched else a.unsqueeze(0)
-
-        rgb = torch.stack([arr(keys.obs_key(c, keys.RGB)) for c in cams], 1)  # (B, K, H, W, 3)
-        depth = torch.stack([arr(keys.obs_key(c, keys.DEPTH)) for c in cams], 1).float()
-        intr = torch.stack([arr(keys.obs_key(c, keys.INTRINSIC)) for c in cams], 1).float()
-        extr = torch.stack([arr(keys.obs_key(c, keys.EXTRINSIC)) for c in cams], 1).float()
-        proprio = arr(keys.PROPRIO).float().reshape(-1, keys.PROPRIO_DIM)
-        instr = obs.get(keys.INSTRUCTION, "")
-        instructions = list(instr) if batched and not isinstance(instr, str) else [str(instr)] * rgb.shape[0]
+        views, batched = image_observation(obs, self.cfg.data.cameras)
+        rgb, depth = views[keys.B_RGB], views[keys.DEPTH]  # (B, K, H, W, 3), (B, K, H, W)
+        intr, extr = views[keys.INTRINSIC], views[keys.EXTRINSIC]
+        proprio, instructions = views[keys.B_PROPRIO], views[keys.B_INSTRUCTION]
         b, _, h, w = depth.shape
         pts, cols, pixs = [], [], []
         for i in range(b):  # the point cache's function, its first draw of sample 0 at seed 0

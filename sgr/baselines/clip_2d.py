@@ -20,11 +20,11 @@ import torch
 import torch.nn as nn
 
 from sgr import keys
-from sgr.baselines.common import DepthCNN, image_observation
+from sgr.baselines.common import DepthCNN
 from sgr.config import RunConfig
 from sgr.encoders import FrozenEncoder, encoder_class
 from sgr.methods import register_method
-from sgr.policy import KeyframePolicy, SGRPolicy
+from sgr.policy import KeyframePolicy, SGRPolicy, image_observation
 
 #: Width of a view's projected RGB feature, of the fused vector, of the text projection.
 RGB_PROJ_DIM = 256

@@ -1,21 +1,18 @@
 """Pieces the baselines share: raw-view observations, the from-scratch 2D CNNs and the colour switch.
 
-Batches of image methods (``MethodSpec.images``) carry ``rgb (B, K, H, W, 3) uint8``,
-``depth (B, K, H, W)`` metres, ``intrinsic_cv (B, K, 3, 3)``, ``extrinsic_cv (B, K, 3, 4)``,
-``proprio (B, 4)``, ``instruction`` (list of B str) and ``image_hw`` (H, W).
+Batches of image methods (``MethodSpec.images``) carry the views as
+:func:`sgr.policy.image_observation` gives them (``rgb``, ``depth``, ``intrinsic_cv``,
+``extrinsic_cv``, ``proprio``, ``instruction``, ``image_hw``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping
 
-import numpy as np
 import torch
 import torch.nn as nn
 
-from sgr import keys
 from sgr.config import RunConfig
 
 #: Colour embedding width the colour-using baselines fall back to when ``pointnet.rgb_dim`` is 0.
@@ -30,29 +27,6 @@ def with_point_colours(cfg: RunConfig) -> RunConfig:
         return cfg
     pn = dataclasses.replace(cfg.model.pointnet, rgb_dim=DEFAULT_RGB_DIM)
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, pointnet=pn))
-
-
-def image_observation(obs: Mapping[str, Any], cameras: tuple[str, ...]) -> tuple[dict[str, Any], bool]:
-    """Raw observation(s) -> (image batch as described in the module docstring, was_batched)."""
-    first = np.asarray(obs[keys.obs_key(cameras[0], keys.RGB)])
-    batched = first.ndim == 4
-
-    def arr(key: str) -> torch.Tensor:
-        a = torch.as_tensor(np.asarray(obs[key]))
-        return a if batched else a.unsqueeze(0)
-
-    rgb = torch.stack([arr(keys.obs_key(c, keys.RGB)) for c in cameras], 1)
-    batch: dict[str, Any] = {
-        keys.B_RGB: rgb,
-        keys.DEPTH: torch.stack([arr(keys.obs_key(c, keys.DEPTH)) for c in cameras], 1).float(),
-        keys.INTRINSIC: torch.stack([arr(keys.obs_key(c, keys.INTRINSIC)) for c in cameras], 1).float(),
-        keys.EXTRINSIC: torch.stack([arr(keys.obs_key(c, keys.EXTRINSIC)) for c in cameras], 1).float(),
-        keys.B_PROPRIO: arr(keys.PROPRIO).float().reshape(-1, keys.PROPRIO_DIM),
-        keys.B_IMAGE_HW: (int(rgb.shape[2]), int(rgb.shape[3])),
-    }
-    instr = obs.get(keys.INSTRUCTION, "")
-    batch[keys.B_INSTRUCTION] = list(instr) if batched and not isinstance(instr, str) else [str(instr)] * rgb.shape[0]
-    return batch, batched
 
 
 def conv_bn_relu(c_in: int, c_out: int, stride: int) -> nn.Sequential:

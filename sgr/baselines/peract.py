@@ -37,10 +37,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from sgr import geometry, keys
-from sgr.baselines.common import image_observation
 from sgr.config import RunConfig
 from sgr.methods import register_method
-from sgr.policy import KeyframePolicy
+from sgr.policy import KeyframePolicy, image_observation
 
 VOXEL_FEATURES = 7  # rgb 3 | occupancy 1 | coordinates 3
 

@@ -108,10 +108,9 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
         it = range(0, s_total, chunk)
         for a in tqdm(it, desc=f"points {ds.name}", disable=not progress, leave=False):
             e = min(a + chunk, s_total)
-            depth = np.stack([src[keys.obs_key(c, keys.DEPTH)][a:e] for c in cfg.data.cameras], 1)
-            rgb = np.stack([src[keys.obs_key(c, keys.RGB)][a:e] for c in cfg.data.cameras], 1)
-            intr = np.stack([src[keys.obs_key(c, keys.INTRINSIC)][a:e] for c in cfg.data.cameras], 1)
-            extr = np.stack([src[keys.obs_key(c, keys.EXTRINSIC)][a:e] for c in cfg.data.cameras], 1)
+            views = keys.stack_cameras(lambda k, a=a, e=e: src[k][a:e], cfg.data.cameras, axis=1)  # (b, K, ...)
+            depth, rgb = views[keys.DEPTH], views[keys.RGB]
+            intr, extr = views[keys.INTRINSIC], views[keys.EXTRINSIC]
             xyz_l, rgb_l, pix_l = [], [], []
             for i in range(e - a):
                 xyz_i, rgb_i, pix_i = geometry.observation_points(
@@ -175,7 +174,9 @@ def build_feature_cache(
             leave=False,
         ):
             e = min(a + chunk, s_total)
-            rgb = np.stack([src[keys.obs_key(cam, keys.RGB)][a:e] for cam in cams], 1)  # (b, K, H, W, 3)
+            rgb = keys.stack_cameras(lambda k, a=a, e=e: src[k][a:e], cams, (keys.RGB,), axis=1)[
+                keys.RGB
+            ]  # (b, K, H, W, 3)
             imgs = torch.from_numpy(rgb.reshape(-1, *rgb.shape[2:])).to(dev)
             d = encoder.dense(imgs, grounded=lang).cpu()
             if d.shape[-2:] != (fh, fw):

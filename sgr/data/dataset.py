@@ -146,10 +146,9 @@ class SGRDataset(Dataset):
         if self.spec.images:
             f = self._file(d, "samples")
             cams = self.cfg.data.cameras
-            out[keys.B_RGB] = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.RGB)][i] for c in cams]))
-            out["depth"] = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.DEPTH)][i] for c in cams]))
-            out["intrinsic_cv"] = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.INTRINSIC)][i] for c in cams]))
-            out["extrinsic_cv"] = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.EXTRINSIC)][i] for c in cams]))
+            views = keys.stack_cameras(lambda k: f[k][i], cams)  # (K, ...) each
+            for field in (keys.RGB, keys.DEPTH, keys.INTRINSIC, keys.EXTRINSIC):  # B_RGB is keys.RGB
+                out[field] = torch.from_numpy(views[field])
         out[keys.B_ACT_POS] = torch.from_numpy(np.asarray(pos, np.float32))
         out[keys.B_ACT_ROT_BINS] = torch.from_numpy(
             np.asarray(act.quat_to_bins(np.asarray(quat, np.float64)), np.int64)

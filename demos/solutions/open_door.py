@@ -8,9 +8,9 @@ keep the grip fixed on the leaf); open the gripper; lift 0.04 m (screw), the ope
 either side of the bar.
 """
 
-import numpy as np
 import sapien
 
+from demos.solutions.hinged import grasp_pose, open_hinged
 from maniskill_tasks.planner import Solver
 
 ENV_ID = "OpenDoor-v1"
@@ -21,17 +21,7 @@ ARC_DEG = (14, 27, 40)
 
 
 def solve(env, solver: Solver) -> None:
-    e = env.unwrapped
-    grasp = e.door_pose_at(0.0) * e.model.grasp
+    grasp = grasp_pose(env)
     pre = grasp * sapien.Pose(p=[0, 0, -PRE_GRASP])
-    tcp = e.agent.tcp.pose.sp
-    solver.screw(sapien.Pose(p=[pre.p[0], tcp.p[1], pre.p[2]], q=grasp.q))
-    solver.screw(pre)
-    solver.screw(grasp)
-    solver.close_gripper()
-    tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
-    for deg in ARC_DEG:
-        solver.screw(e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
-    solver.open_gripper()
-    tcp = e.agent.tcp.pose.sp
-    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    tcp = env.unwrapped.agent.tcp.pose.sp
+    open_hinged(env, solver, [sapien.Pose(p=[pre.p[0], tcp.p[1], pre.p[2]], q=grasp.q), pre, grasp], ARC_DEG, RETREAT)

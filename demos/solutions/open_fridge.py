@@ -8,9 +8,9 @@ onto the bar (screw); close the gripper; pulls along the door's arc to 20, 38 an
 lift clear (screw).
 """
 
-import numpy as np
 import sapien
 
+from demos.solutions.hinged import grasp_pose, open_hinged
 from maniskill_tasks.planner import Solver
 
 ENV_ID = "OpenFridge-v1"
@@ -21,17 +21,12 @@ ARC_DEG = (20, 38, 55)
 
 
 def solve(env, solver: Solver) -> None:
-    e = env.unwrapped
-    grasp = e.door_pose_at(0.0) * e.model.grasp
-    safe_z = e.geometry.height + CLEARANCE
-    tcp = e.agent.tcp.pose.sp
-    solver.screw(sapien.Pose(p=[tcp.p[0], tcp.p[1], safe_z], q=grasp.q))
-    solver.screw(sapien.Pose(p=[grasp.p[0], grasp.p[1], safe_z], q=grasp.q))
-    solver.screw(grasp)
-    solver.close_gripper()
-    tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
-    for deg in ARC_DEG:
-        solver.screw(e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
-    solver.open_gripper()
-    tcp = e.agent.tcp.pose.sp
-    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    grasp = grasp_pose(env)
+    safe_z = env.unwrapped.geometry.height + CLEARANCE
+    tcp = env.unwrapped.agent.tcp.pose.sp
+    approach = [
+        sapien.Pose(p=[tcp.p[0], tcp.p[1], safe_z], q=grasp.q),
+        sapien.Pose(p=[grasp.p[0], grasp.p[1], safe_z], q=grasp.q),
+        grasp,
+    ]
+    open_hinged(env, solver, approach, ARC_DEG, RETREAT)

@@ -6,9 +6,9 @@ motions about the hinge axis that keep the grip fixed on the door); open the gri
 0.08 m clear (screw).
 """
 
-import numpy as np
 import sapien
 
+from demos.solutions.hinged import grasp_pose, open_hinged
 from maniskill_tasks.planner import Solver
 
 ENV_ID = "OpenMicrowave-v1"
@@ -19,14 +19,5 @@ ARC_DEG = (25, 50, 72, 92)
 
 
 def solve(env, solver: Solver) -> None:
-    e = env.unwrapped
-    grasp = e.door_pose_at(0.0) * e.model.grasp
-    solver.screw(sapien.Pose(p=grasp.p + [0, 0, PRE_GRASP], q=grasp.q))
-    solver.screw(grasp)
-    solver.close_gripper()
-    tcp_in_door = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
-    for deg in ARC_DEG:
-        solver.screw(e.tcp_on_arc(tcp_in_door, np.deg2rad(deg)))
-    solver.open_gripper()
-    tcp = e.agent.tcp.pose.sp
-    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    grasp = grasp_pose(env)
+    open_hinged(env, solver, [sapien.Pose(p=grasp.p + [0, 0, PRE_GRASP], q=grasp.q), grasp], ARC_DEG, RETREAT)

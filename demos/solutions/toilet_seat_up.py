@@ -8,9 +8,9 @@ degrees); lift 0.05 m (screw; backing off along the approach axis would reach fu
 the hinge than the arm comfortably goes).
 """
 
-import numpy as np
 import sapien
 
+from demos.solutions.hinged import grasp_pose, open_hinged
 from maniskill_tasks.planner import Solver
 
 ENV_ID = "ToiletSeatUp-v1"
@@ -21,14 +21,5 @@ ARC_DEG = (25, 50, 75, 96)
 
 
 def solve(env, solver: Solver) -> None:
-    e = env.unwrapped
-    grasp = e.door_pose_at(0.0) * e.model.grasp
-    solver.screw(sapien.Pose(p=grasp.p + [0, 0, PRE_GRASP], q=grasp.q))
-    solver.screw(grasp)
-    solver.close_gripper()
-    tcp_in_seat = e.door_link.pose.sp.inv() * e.agent.tcp.pose.sp
-    for deg in ARC_DEG:
-        solver.screw(e.tcp_on_arc(tcp_in_seat, np.deg2rad(deg)))
-    solver.open_gripper()
-    tcp = e.agent.tcp.pose.sp
-    solver.screw(sapien.Pose(p=tcp.p + [0, 0, RETREAT], q=tcp.q))
+    grasp = grasp_pose(env)
+    open_hinged(env, solver, [sapien.Pose(p=grasp.p + [0, 0, PRE_GRASP], q=grasp.q), grasp], ARC_DEG, RETREAT)

@@ -21,7 +21,6 @@ import argparse
 import hashlib
 import json
 import multiprocessing as mp
-import os
 import shutil
 import sys
 import time
@@ -33,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
-from sgr import keys
+from sgr import interrupt, keys
 from sgr.threads import limit_blas, limit_threads, threads_per_worker
 
 TRAJ_H5 = "trajectories.h5"
@@ -233,14 +232,14 @@ STR_DTYPE = h5py.string_dtype("utf-8")
 
 
 def _write_part(path: Path, data: dict[str, np.ndarray]) -> None:
-    tmp = path.with_suffix(".tmp")
+    tmp = interrupt.scratch(path.with_suffix(".tmp"))
     with h5py.File(tmp, "w") as f:
         for name, v in data.items():
             if v.dtype == object:
                 f.create_dataset(name, data=v.astype(STR_DTYPE), dtype=STR_DTYPE)
             else:
                 f.create_dataset(name, data=v)
-    os.replace(tmp, path)
+    interrupt.commit(tmp, path)
 
 
 def _part_path(parts: Path, episode: dict) -> Path:
@@ -281,7 +280,7 @@ def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) 
         with h5py.File(p, "r") as f:
             counts.append(len(f[keys.STEP]))
     total = int(sum(counts))
-    partial = out / (keys.SAMPLES_FILE + ".partial")
+    partial = interrupt.scratch(out / (keys.SAMPLES_FILE + ".partial"))
     with h5py.File(partial, "w") as dst:
         for n, (shape, dtype) in specs.items():
             chunk = (1, *shape) if len(shape) >= 2 else (min(total, 1024), *shape)
@@ -298,7 +297,7 @@ def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) 
         dst.attrs[keys.ATTR_ENV_ID] = demo.env_id
         dst.attrs[keys.ATTR_CAMERAS] = list(cfg.cameras)
         dst.attrs[keys.ATTR_CAMERA_SIZE] = (cfg.camera_size, cfg.camera_size)
-    os.replace(partial, out / keys.SAMPLES_FILE)
+    interrupt.commit(partial, out / keys.SAMPLES_FILE)
     return total
 
 
@@ -372,16 +371,22 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
                 _, rendered, render_s = _render_worker((demo, cfg, todo), on_episode)
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=limit_threads, initargs=(threads_per_worker(workers),)) as pool:
-                results = pool.map_async(_render_worker, [(demo, cfg, c) for c in chunks])
-                while not results.ready():
-                    done = sum(1 for ep in todo if _part_path(parts, ep).exists())
-                    bar.n = resumed + done
-                    bar.refresh()
-                    results.wait(0.5)
-                for _, n, s in results.get():
-                    rendered += n
-                    render_s += s
+            with interrupt.sigint_ignored():  # Ctrl-C stops the pool from here (terminate), not in a worker
+                pool = ctx.Pool(workers, initializer=limit_threads, initargs=(threads_per_worker(workers),))
+            try:
+                with pool:
+                    results = pool.map_async(_render_worker, [(demo, cfg, c) for c in chunks])
+                    while not results.ready():
+                        done = sum(1 for ep in todo if _part_path(parts, ep).exists())
+                        bar.n = resumed + done
+                        bar.refresh()
+                        results.wait(0.5)
+                    for _, n, s in results.get():
+                        rendered += n
+                        render_s += s
+            finally:  # a worker stopped while writing leaves a half-written part; finished ones stay
+                for half in parts.glob("*.tmp"):
+                    half.unlink(missing_ok=True)
             bar.n = len(demo.episodes)
             bar.refresh()
     bar.close()
@@ -463,4 +468,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(interrupt.run_main(main, "demos.build_dataset"))

@@ -68,8 +68,10 @@ def measure(
             seconds.append(rec["seconds"])
             cpu.append(rec["cpu_seconds"])
             successes += rec["success"]
-    finally:
-        runner.close()
+    except BaseException:
+        runner.terminate()
+        raise
+    runner.close()
     wall = done[-1]
     first = done[min(workers, episodes) - 1]
     steady_n = episodes - min(workers, episodes)
@@ -173,4 +175,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from sgr.interrupt import run_main
+
+    sys.exit(run_main(main, "eval.bench"))

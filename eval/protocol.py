@@ -310,13 +310,19 @@ class Runner:
             if self._pool is None:
                 import multiprocessing as mp
 
+                from sgr.interrupt import sigint_ignored
                 from sgr.threads import limit_threads, threads_per_worker
 
                 threads = self.threads or threads_per_worker(self.workers)
-                self._pool = mp.get_context("spawn").Pool(
-                    max(1, self.workers), initializer=limit_threads, initargs=(threads,)
-                )
-            yield from self._pool.imap_unordered(_evaluate_unit, args)
+                with sigint_ignored():  # Ctrl-C reaches this process only; it terminates the pool
+                    self._pool = mp.get_context("spawn").Pool(
+                        max(1, self.workers), initializer=limit_threads, initargs=(threads,)
+                    )
+            try:
+                yield from self._pool.imap_unordered(_evaluate_unit, args)
+            except BaseException:  # Ctrl-C, an error, or the caller stopped early: no one waits for the rest
+                self.terminate()
+                raise
 
     def _ray(self, units, env_id, run, cameras, device):
         import ray
@@ -340,6 +346,13 @@ class Runner:
     def close(self):
         if self._pool is not None:
             self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def terminate(self):
+        """Stop the worker processes now (their unfinished episodes are not recorded)."""
+        if self._pool is not None:
+            self._pool.terminate()
             self._pool.join()
             self._pool = None
 
@@ -752,4 +765,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from sgr.interrupt import run_main
+
+    sys.exit(run_main(main, "eval.protocol"))

@@ -69,4 +69,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # one line and the shell's status for SIGINT (as sgr.interrupt.run_main)
+        print("maniskill_tasks.contact_sheet: interrupted", file=sys.stderr)
+        sys.exit(130)

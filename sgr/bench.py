@@ -295,4 +295,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from sgr.interrupt import run_main
+
+    sys.exit(run_main(main, "sgr.bench"))

@@ -404,4 +404,6 @@ __all__ = [
 if __name__ == "__main__":
     import sys
 
-    sys.exit(_main(sys.argv[1:]))
+    from sgr.interrupt import run_main
+
+    sys.exit(run_main(_main, "sgr.cost", sys.argv[1:]))

@@ -37,7 +37,7 @@ import torch
 from torch.utils.data import Dataset
 
 from sgr import action as act
-from sgr import geometry, keys
+from sgr import geometry, interrupt, keys
 from sgr.config import RunConfig
 from sgr.geometric import build_plan, transpose_order
 from sgr.methods import MethodSpec
@@ -292,7 +292,7 @@ def write_synthetic_dataset(
             cam_arrays[cam][keys.INTRINSIC].append(intr.astype(np.float32))
             cam_arrays[cam][keys.EXTRINSIC].append(ext.astype(np.float32))
     rot_bins = act.quat_to_bins(np.stack(arrays[keys.ACTION_QUAT]).astype(np.float64))
-    tmp = out / f".{keys.SAMPLES_FILE}.tmp-{os.getpid()}"
+    tmp = interrupt.scratch(out / f".{keys.SAMPLES_FILE}.tmp-{os.getpid()}")
     str_dt = h5py.string_dtype("utf-8")
     with h5py.File(tmp, "w") as f:
         for cam in cameras:
@@ -309,7 +309,7 @@ def write_synthetic_dataset(
         f.attrs[keys.ATTR_ENV_ID] = env_id
         f.attrs[keys.ATTR_CAMERAS] = list(cameras)
         f.attrs[keys.ATTR_CAMERA_SIZE] = [h, w]
-    os.replace(tmp, out / keys.SAMPLES_FILE)
+    interrupt.commit(tmp, out / keys.SAMPLES_FILE)
     meta = {
         "env_id": env_id,
         "num_samples": num_samples,
@@ -390,7 +390,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
     centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
     sizes = pn.stage_sizes(n)
     downs = pn.down_stages()
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp = interrupt.scratch(out.with_name(f".{out.name}.tmp-{os.getpid()}"))
     with h5py.File(ds / keys.SAMPLES_FILE, "r") as src, h5py.File(tmp, "w") as dst:
         s_total = int(src[keys.ACTION_POS].shape[0])
         missing = [c for c in cfg.data.cameras if keys.obs_key(c, keys.DEPTH) not in src]
@@ -441,7 +441,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
                     v = plan[key].numpy()
                     dst[key][a:e] = v.reshape(e - a, r, *v.shape[1:]).astype(dst[key].dtype)
         dst.attrs["complete"] = True
-    os.replace(tmp, out)
+    interrupt.commit(tmp, out)
     return out
 
 
@@ -460,7 +460,7 @@ def build_feature_cache(
 
     lang = cfg.model.language or not dense
     cams = cfg.data.cameras
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp = interrupt.scratch(out.with_name(f".{out.name}.tmp-{os.getpid()}"))
     dev = encoder.mean.device
     with h5py.File(ds / keys.SAMPLES_FILE, "r") as src, h5py.File(tmp, "w") as dst:
         s_total = int(src[keys.ACTION_POS].shape[0])
@@ -493,7 +493,7 @@ def build_feature_cache(
         dst.attrs["fingerprint"] = encoder.fingerprint()
         dst.attrs["encoder"] = encoder.name
         dst.attrs["complete"] = True
-    os.replace(tmp, out)
+    interrupt.commit(tmp, out)
     return out
 
 

@@ -240,4 +240,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from sgr.interrupt import run_main
+
+    sys.exit(run_main(main, "sgr.doctor"))

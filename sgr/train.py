@@ -28,7 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from sgr import keys
+from sgr import interrupt, keys
 from sgr.checkpoint import (
     CKPT_DIR,
     CheckpointError,
@@ -242,9 +242,9 @@ def _truncate_metrics(path: Path, step: int) -> None:
                 keep.append(line)
         except (ValueError, KeyError, TypeError):
             continue
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = interrupt.scratch(path.with_name(f".{path.name}.tmp-{os.getpid()}"))
     tmp.write_text("".join(ln + "\n" for ln in keep))
-    os.replace(tmp, path)
+    interrupt.commit(tmp, path)
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -491,4 +491,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(interrupt.run_main(main, "sgr.train"))

@@ -196,3 +196,59 @@ def test_inspect_bad_arguments_one_line(dataset, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
     assert not list(tmp_path.iterdir())
+
+
+def _children(pid: int) -> list[str]:
+    try:
+        return open(f"/proc/{pid}/task/{pid}/children").read().split()
+    except OSError:
+        return []
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_leaves_finished_parts_only_and_the_rerun_builds_the_same_dataset(
+    demo_root, dataset, tmp_path, interrupter, workers
+):
+    """Ctrl-C: status 130, one line, no half-written part or samples file; the rerun resumes and gives
+    the uninterrupted build's samples."""
+    import time
+
+    full_out, _ = dataset
+    out = tmp_path / "ds"
+    parts = out / PARTS_DIR
+    cmd = [sys.executable, "-m", "demos.build_dataset", "--demos", str(demo_root / "SlideBlockToColorTarget-v1")]
+    cmd += ["--out", str(out), "--workers", str(workers)]
+    started = []
+
+    def ready():
+        if workers == 1:
+            return bool(list(parts.glob("ep*.h5")))
+        if len(_children(proc_pid[0])) >= 2 and not started:
+            started.append(time.time())
+        return bool(started) and time.time() - started[0] > 3  # the workers are rendering
+
+    proc_pid = []
+    real_popen = subprocess.Popen
+
+    class Popen(real_popen):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            proc_pid.append(self.pid)
+
+    subprocess.Popen = Popen
+    try:
+        rc, _, err = interrupter.run(cmd, ready)
+    finally:
+        subprocess.Popen = real_popen
+    interrupter.assert_interrupted(rc, err, "demos.build_dataset")
+    assert sorted(p.name for p in out.iterdir()) == [PARTS_DIR]
+    assert all(p.name == PARTS_IDENTITY or p.name.endswith(".h5") for p in parts.iterdir()), list(parts.iterdir())
+    for p in parts.glob("*.h5"):
+        with h5py.File(p) as f:  # every part left is complete
+            assert len(f[keys.STEP]) > 0
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    with h5py.File(out / keys.SAMPLES_FILE) as a, h5py.File(full_out / keys.SAMPLES_FILE) as b:
+        assert sorted(a) == sorted(b)
+        for k in (keys.STEP, keys.SEED, keys.ACTION_POS, keys.obs_key("front", keys.RGB)):
+            assert np.array_equal(a[k][:], b[k][:])

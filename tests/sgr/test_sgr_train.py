@@ -268,3 +268,29 @@ def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     assert main([*base[:8], "--out", str(tmp_path / "file"), "--iters", "2"]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_ctrl_c_exits_130_in_one_line_and_the_rerun_ends_as_an_uninterrupted_run(synth_ds, tmp_path, interrupter):
+    import shutil
+
+    from sgr.checkpoint import checkpoint_paths, read_checkpoint
+    from sgr.train import main
+
+    ds = tmp_path / "ds"
+    shutil.copytree(synth_ds, ds)  # the caches are built beside it by the interrupted run
+    args = ["--dataset", str(ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64"]
+    args += ["--points", "128", "--iters", "60", "--save-every", "5", "--threads", "1", "--no-progress"]
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "sgr.train", *args, "--out", str(run)]
+    rc, _, err = interrupter.run(cmd, lambda: len(checkpoint_paths(run)) >= 1, cwd=REPO)
+    interrupter.assert_interrupted(rc, err, "sgr.train")
+    stopped = checkpoint_paths(run)[-1][0]
+    assert stopped < 60, "interrupted too late to test resuming"
+    for d in (run, ds):  # no temporary file anywhere (checkpoints, metrics, caches)
+        assert not [p for p in d.rglob("*") if "tmp" in p.name], sorted(d.rglob("*"))
+    res = _cli(*args, "--out", str(run))
+    assert res.returncode == 0 and f"step {stopped}" in res.stderr, res.stderr[-2000:]
+    assert main([*args, "--out", str(tmp_path / "straight")]) == 0
+    a = read_checkpoint(checkpoint_paths(run)[-1][1])["model"]
+    b = read_checkpoint(checkpoint_paths(tmp_path / "straight")[-1][1])["model"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

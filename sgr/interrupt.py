@@ -1,0 +1,128 @@
+"""Ctrl-C in every command: one line, exit status 130, no temporary file left behind.
+
+Every ``python -m`` entry point runs its ``main`` through :func:`run_main`. A
+``KeyboardInterrupt`` (Ctrl-C, or SIGINT sent to the process) then
+
+- removes the temporary files this process registered with :func:`scratch` and had
+  not yet renamed into place (:func:`commit`): a half-written cache, part or dataset
+  never stays in the user's directory;
+- prints ``<prog>: interrupted; rerun the same command to resume`` on stderr, and
+- returns :data:`EXIT_INTERRUPTED` (130, the shell's status for SIGINT).
+
+Worker processes do not answer Ctrl-C themselves (a terminal sends SIGINT to the
+whole process group, and a worker's traceback would be a second message): they are
+started inside :func:`sigint_ignored` (a spawned interpreter keeps an ignored SIGINT
+ignored) or call :func:`ignore_sigint` first; the parent stops them. A section that
+must finish once started (writing one record and its index) runs inside
+:func:`deferred_sigint`: a SIGINT that arrives in it takes effect when it ends.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+EXIT_INTERRUPTED = 130
+MESSAGE = "interrupted; rerun the same command to resume"
+
+_SCRATCH: set[Path] = set()
+
+
+def scratch(path: str | os.PathLike) -> Path:
+    """Register ``path`` (a file or directory about to be written under a temporary name);
+    :func:`run_main` deletes it if the command stops before :func:`commit` renames it."""
+    p = Path(path)
+    _SCRATCH.add(p)
+    return p
+
+
+def commit(tmp: str | os.PathLike, final: str | os.PathLike) -> None:
+    """``os.replace(tmp, final)`` and forget ``tmp`` (it is no longer temporary)."""
+    os.replace(tmp, final)
+    _SCRATCH.discard(Path(tmp))
+
+
+def discard(tmp: str | os.PathLike) -> None:
+    """Delete ``tmp`` (file or directory) if it exists and forget it."""
+    p = Path(tmp)
+    _SCRATCH.discard(p)
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+
+
+def remove_scratch() -> None:
+    """Delete every registered temporary path that still exists."""
+    for p in sorted(_SCRATCH, key=lambda q: len(str(q)), reverse=True):
+        discard(p)
+
+
+def ignore_sigint() -> None:
+    """Ignore SIGINT in this process (a worker: its parent decides what Ctrl-C does)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored inside the block, so that processes spawned in it start with SIGINT ignored.
+
+    Python installs its ``KeyboardInterrupt`` handler only where SIGINT is at its default, so
+    a spawned worker keeps ignoring it from its first instruction (no window before an
+    initializer could run). Start the workers inside the block, do the work outside it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def deferred_sigint() -> Iterator[None]:
+    """Hold back SIGINT inside the block; one that arrived raises ``KeyboardInterrupt`` at its end."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = signal.getsignal(signal.SIGINT)
+    ignored = previous is signal.SIG_IGN
+    signal.signal(signal.SIGINT, signal.SIG_IGN if ignored else (lambda signum, frame: pending.append(signum)))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pending and not ignored:
+        raise KeyboardInterrupt
+
+
+def _close_progress_bars() -> None:
+    """End the progress bars still drawn (tqdm's own list), so the message starts a line of its own."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        with contextlib.suppress(Exception):
+            bar.close()
+
+
+def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Sequence[str] | None = None) -> int:
+    """``main(argv)``; Ctrl-C becomes one line and :data:`EXIT_INTERRUPTED`. Temporary files
+    registered with :func:`scratch` are deleted however the command ends."""
+    try:
+        return main(argv)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while cleaning up stays quiet
+        remove_scratch()
+        _close_progress_bars()
+        print(f"{prog}: {MESSAGE}", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    finally:
+        remove_scratch()

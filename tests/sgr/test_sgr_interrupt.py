@@ -1,0 +1,118 @@
+"""sgr.interrupt: Ctrl-C gives one line and status 130, and takes the temporary files with it."""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from sgr_testutils import small_cfg
+
+from sgr import interrupt
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_run_main_turns_ctrl_c_into_one_line_and_130(tmp_path, capsys):
+    kept = tmp_path / "done.h5"
+
+    def main(argv):
+        tmp = interrupt.scratch(tmp_path / ".done.h5.tmp-1")
+        tmp.write_text("x")
+        interrupt.commit(tmp, kept)  # renamed into place: no longer temporary
+        half = interrupt.scratch(tmp_path / ".half.h5.tmp-1")
+        half.write_text("half")
+        d = interrupt.scratch(tmp_path / ".dir.tmp-1")
+        (d / "sub").mkdir(parents=True)
+        raise KeyboardInterrupt
+
+    assert interrupt.run_main(main, "prog", []) == interrupt.EXIT_INTERRUPTED == 130
+    assert capsys.readouterr().err == "prog: interrupted; rerun the same command to resume\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["done.h5"]
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def test_run_main_removes_temporaries_on_errors_and_passes_the_status(tmp_path):
+    def failing(argv):
+        interrupt.scratch(tmp_path / ".x.tmp").write_text("x")
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError):
+        interrupt.run_main(failing, "prog", [])
+    assert not list(tmp_path.iterdir())
+    assert interrupt.run_main(lambda argv: 3, "prog", []) == 3
+
+
+def test_deferred_sigint_holds_the_signal_until_the_block_ends():
+    steps = []
+    with pytest.raises(KeyboardInterrupt):
+        with interrupt.deferred_sigint():
+            os.kill(os.getpid(), signal.SIGINT)
+            steps.append("after the signal")
+    assert steps == ["after the signal"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with interrupt.deferred_sigint():  # nothing pending: no exception
+        steps.append("quiet")
+
+
+def test_processes_started_in_sigint_ignored_ignore_ctrl_c(tmp_path):
+    code = (
+        "import multiprocessing as mp, signal\n"
+        "from sgr.interrupt import sigint_ignored\n"
+        "def f(q): q.put(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)\n"
+        "if __name__ == '__main__':\n"
+        "    ctx = mp.get_context('spawn'); q = ctx.Queue()\n"
+        "    with sigint_ignored():\n"
+        "        p = ctx.Process(target=f, args=(q,)); p.start()\n"
+        "    print(q.get(timeout=60), signal.getsignal(signal.SIGINT) == signal.default_int_handler); p.join()\n"
+    )
+    (tmp_path / "spawn_check.py").write_text(code)
+    out = subprocess.run(
+        [sys.executable, str(tmp_path / "spawn_check.py")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )
+    assert out.stdout.split() == ["True", "True"]
+
+
+@pytest.mark.parametrize("cache", ["features", "points"])
+def test_ctrl_c_while_a_cache_is_built_leaves_no_temporary_file(synth_ds, tmp_path, monkeypatch, cache):
+    """The caches beside a dataset are written under ``.<name>.tmp-<pid>``; Ctrl-C takes that file."""
+    import shutil
+
+    from sgr import data, geometry
+    from sgr.encoders import build_encoder
+
+    ds = tmp_path / "ds"
+    shutil.copytree(synth_ds, ds)
+    cfg = small_cfg(datasets=(str(ds),), num_points=64, resamples=1)
+    calls = []
+
+    def stop_on_second(real):
+        def f(*a, **kw):
+            calls.append(1)
+            if len(calls) == 2:
+                raise KeyboardInterrupt
+            return real(*a, **kw)
+
+        return f
+
+    if cache == "features":
+        enc = build_encoder("random", 64)
+        monkeypatch.setattr(enc, "dense", stop_on_second(enc.dense))
+        out = data.feature_cache_path(ds, cfg)
+        run = lambda argv: data.build_feature_cache(ds, cfg, out, enc, chunk=2)  # noqa: E731
+    else:
+        monkeypatch.setattr(geometry, "observation_points", stop_on_second(geometry.observation_points))
+        out = data.point_cache_path(ds, cfg)
+        run = lambda argv: data.build_point_cache(ds, cfg, out, chunk=2)  # noqa: E731
+    before = sorted(p.name for p in ds.iterdir())
+    assert interrupt.run_main(run, "sgr.train", []) == 130
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert len(calls) == 2, "the cache was built before the interruption"
+    assert sorted(p.name for p in ds.iterdir()) == before, "a temporary cache file was left behind"

@@ -14,7 +14,10 @@ attempts. Successes only are recorded, state-only (``obs_mode="none"``), with Ma
 - ``summary.json``: ``env_id``, ``split``, ``attempted``, ``succeeded``, ``seeds``, ``failed_seeds``
   (with reasons), ``seconds``, ``demos_per_minute``.
 
-The directory is written under a temporary name and renamed when complete.
+The demos are recorded into ``OUT/.<env_id>.partial/`` and the directory is renamed to
+``OUT/<env_id>`` when complete. A run stopped early (Ctrl-C: exit status 130) keeps its
+finished demos there; the same command resumes it and records what one uninterrupted run
+records; other settings on the same ``--out`` are refused (``--overwrite`` discards them).
 """
 
 from __future__ import annotations
@@ -85,27 +88,44 @@ def make_env(env_id: str, split: str, record_dir: str | None = None, name: str =
 
 
 def _process_worker(threads: int, *args) -> None:
-    """``_worker`` in a process of its own, with ``threads`` threads per thread pool."""
+    """``_worker`` in a process of its own, with ``threads`` threads per thread pool.
+
+    Started with SIGINT ignored (:func:`sgr.interrupt.sigint_ignored`); answers it from the
+    first seed on: Ctrl-C (or the parent, which forwards it) stops the worker after it has
+    closed its files, the seed in progress dropped."""
+    import signal
+
     limit_threads(threads)
-    _worker(*args)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _worker(*args)
+    except KeyboardInterrupt:
+        pass
 
 
-def _worker(cfg: GenerateConfig, part_dir: str, name: str, counters, lock, events) -> None:
-    """Claim seeds from the shared counter, solve, keep successes until ``cfg.num`` are kept."""
+def _worker(cfg: GenerateConfig, part_dir: str, name: str, todo: list[int], counters, lock, events) -> None:
+    """Claim seeds of ``todo`` in order (``counters[0]`` indexes it), solve, keep successes while
+    fewer than ``cfg.num`` are kept (``counters[1]``); stop early when ``counters[2]`` is set.
+
+    Every finished seed is one line of ``<name>.attempts.jsonl`` (seed, kept, reason and, when
+    kept, the planner's keyframes), written with the episode's trajectory in one step that
+    Ctrl-C cannot split (:func:`sgr.interrupt.deferred_sigint`): what the log says was kept is in
+    ``<name>.h5``, so an interrupted generation resumes from it."""
     from demos.solutions import SOLUTIONS
     from maniskill_tasks.planner import PlanningFailed, Solver
+    from sgr.interrupt import deferred_sigint
 
     env = make_env(cfg.env_id, cfg.split, part_dir, name)
-    env.reset(seed=cfg.seed_start)
-    solver = Solver(env)
-    solve = SOLUTIONS[cfg.env_id]
-    keyframes: dict[str, list] = {}
+    log = open(os.path.join(part_dir, f"{name}{ATTEMPTS_SUFFIX}"), "a")
     try:
+        env.reset(seed=cfg.seed_start)
+        solver = Solver(env)
+        solve = SOLUTIONS[cfg.env_id]
         while True:
             with lock:
-                if counters[0] >= cfg.attempts or counters[1] >= cfg.num:
+                if counters[2] or counters[0] >= len(todo) or counters[1] >= cfg.num:
                     break
-                seed = cfg.seed_start + counters[0]
+                seed = todo[counters[0]]
                 counters[0] += 1
             env.reset(seed=seed)
             solver.begin()
@@ -116,20 +136,29 @@ def _worker(cfg: GenerateConfig, part_dir: str, name: str, counters, lock, event
                     reason = "not solved"
             except PlanningFailed as e:
                 reason = str(e)
-            keep = False
-            if reason is None:
-                with lock:
-                    if counters[1] < cfg.num:
-                        counters[1] += 1
-                        keep = True
-            env.flush_trajectory(save=keep)
-            if keep:
-                keyframes[str(seed)] = solver.keyframe_dicts()
+            with deferred_sigint():
+                keep = False
+                if reason is None:
+                    with lock:
+                        if counters[1] < cfg.num:
+                            counters[1] += 1
+                            keep = True
+                env.flush_trajectory(save=keep)
+                rec = {"seed": seed, "kept": keep, "reason": reason}
+                if keep:
+                    env._h5_file.flush()  # RecordEpisode writes the json on every flush; the h5 too now
+                    rec["keyframes"] = solver.keyframe_dicts()
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
             events.put((seed, keep, reason))
     finally:
-        env.close()
-        with open(os.path.join(part_dir, f"{name}.keyframes.json"), "w") as f:
-            json.dump(keyframes, f)
+        with deferred_sigint():
+            log.close()
+            env.close()
+
+
+ATTEMPTS_SUFFIX = ".attempts.jsonl"
+IDENTITY_FILE = "identity.json"
 
 
 class _NoLock:
@@ -149,98 +178,233 @@ class _Callback:
         self.put = fn
 
 
+def partial_dir(out: str | Path, env_id: str) -> Path:
+    """Where an unfinished generation of ``env_id`` lives (renamed to ``OUT/<env_id>`` when complete)."""
+    return Path(out) / f".{env_id}.partial"
+
+
+def generation_identity(cfg: GenerateConfig) -> dict:
+    """The settings that decide which demos a generation records (``--workers`` does not)."""
+    return dict(env_id=cfg.env_id, split=cfg.split, seed_start=cfg.seed_start, num=cfg.num, attempts=cfg.attempts)
+
+
+def _read_attempts(path: Path) -> list[dict]:
+    recs = []
+    for line in path.read_text().splitlines():
+        try:
+            recs.append(json.loads(line))
+        except ValueError:  # a line cut by a hard kill: the seed is tried again
+            break
+    return recs
+
+
+def _finished_parts(tmp: Path) -> dict[str, list[dict]]:
+    """The parts of earlier sessions whose records can be trusted: ``{name: attempt records}``.
+
+    A part whose trajectory file does not read, or does not hold exactly the episodes its log
+    kept (a worker killed hard), is deleted; its seeds are tried again."""
+    import h5py
+
+    parts = {}
+    for log in sorted(tmp.glob(f"*{ATTEMPTS_SUFFIX}")):
+        name = log.name[: -len(ATTEMPTS_SUFFIX)]
+        recs = _read_attempts(log)
+        kept = [r["seed"] for r in recs if r["kept"]]
+        ok = True
+        if kept:
+            try:
+                meta = json.loads((tmp / f"{name}.json").read_text())
+                seeds = [ep["episode_seed"] for ep in meta["episodes"]]
+                with h5py.File(tmp / f"{name}.h5", "r") as f:
+                    ok = seeds == kept and all(f"traj_{ep['episode_id']}" in f for ep in meta["episodes"])
+                    for ep in meta["episodes"]:
+                        f[f"traj_{ep['episode_id']}"]["actions"][-1]
+            except (OSError, ValueError, KeyError):
+                ok = False
+        if ok:
+            parts[name] = recs
+        else:
+            for suffix in (ATTEMPTS_SUFFIX, ".h5", ".json"):
+                (tmp / f"{name}{suffix}").unlink(missing_ok=True)
+    for stray in tmp.glob("*.h5"):  # a session's file without a log: nothing it holds was logged
+        if stray.name[: -len(".h5")] not in parts:
+            stray.unlink()
+            stray.with_suffix(".json").unlink(missing_ok=True)
+    return parts
+
+
 def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, progress: bool = True) -> dict:
-    """Run the generation; returns the summary (also written to ``summary.json``)."""
+    """Run the generation; returns the summary (also written to ``summary.json``).
+
+    Demos are recorded into ``OUT/.<env_id>.partial/`` and kept there when the run stops early
+    (Ctrl-C, an error): the same command then resumes, keeps the finished demos and tries the
+    seeds not tried yet, in order, so it records what one uninterrupted run records. A partial
+    generation with other settings is refused (``overwrite`` discards it)."""
     from demos.solutions import SOLUTIONS
+    from sgr.interrupt import sigint_ignored
 
     if cfg.env_id not in SOLUTIONS:
         raise ValueError(f"no motion-planning solution for {cfg.env_id}; solutions exist for {sorted(SOLUTIONS)}")
     final = Path(out) / cfg.env_id
+    tmp = partial_dir(out, cfg.env_id)
+    identity = generation_identity(cfg)
     if final.exists():
         if not overwrite:
             raise FileExistsError(f"{final} exists; pass --overwrite to replace it")
         shutil.rmtree(final)
-    tmp = Path(out) / f".{cfg.env_id}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    if tmp.exists() and overwrite:
+        shutil.rmtree(tmp)
+    if tmp.is_dir():
+        try:
+            old = json.loads((tmp / IDENTITY_FILE).read_text())
+        except (OSError, ValueError):
+            old = {}
+        diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in identity.items() if old.get(k) != v]
+        if diff:
+            raise FileExistsError(
+                f"{tmp} holds an interrupted generation with other settings ({'; '.join(diff[:2])}); "
+                "pass a new --out, or --overwrite to discard it"
+            )
+    tmp.mkdir(parents=True, exist_ok=True)
+    (tmp / IDENTITY_FILE).write_text(json.dumps(identity, indent=2))
+    done = _finished_parts(tmp)
+    earlier = [r for recs in done.values() for r in recs]
+    tried = {r["seed"] for r in earlier}
+    kept_before = sum(r["kept"] for r in earlier)
+    todo = [s for s in range(cfg.seed_start, cfg.seed_start + cfg.attempts) if s not in tried]
+    session = len({n.split("w")[0] for n in done})
+    names = [f"s{session:03d}w{w}" for w in range(cfg.workers)]
+    while any((tmp / f"{n}{ATTEMPTS_SUFFIX}").exists() for n in names):
+        session += 1
+        names = [f"s{session:03d}w{w}" for w in range(cfg.workers)]
     t0 = time.perf_counter()
-    names = [f"part{w}" for w in range(cfg.workers)]
-    bar = tqdm(total=cfg.num, desc=f"demos {cfg.env_id}", unit="demo", disable=not progress)
-    events_seen: list = []
+    bar = tqdm(total=cfg.num, initial=kept_before, desc=f"demos {cfg.env_id}", unit="demo", disable=not progress)
+    attempted = [len(earlier)]
 
     def on_event(ev):
-        events_seen.append(ev)
+        attempted[0] += 1
         if ev[1]:
             bar.update(1)
-        bar.set_postfix(attempted=len(events_seen))
+        bar.set_postfix(attempted=attempted[0])
 
     try:
-        if cfg.workers == 1:
-            with limit_blas(1):
-                _worker(cfg, str(tmp), names[0], [0, 0], _NoLock(), _Callback(on_event))
-        else:
-            ctx = mp.get_context("spawn")
-            counters = ctx.Array("i", [0, 0])
-            lock = ctx.Lock()
-            queue = ctx.Queue()
-            threads = threads_per_worker(cfg.workers)
-            procs = [
-                ctx.Process(target=_process_worker, args=(threads, cfg, str(tmp), n, counters, lock, queue))
-                for n in names
-            ]
-            for p in procs:
-                p.start()
-            while any(p.is_alive() for p in procs) or not queue.empty():
-                try:
-                    on_event(queue.get(timeout=0.2))
-                except Exception:  # queue.Empty
-                    pass
-            for p in procs:
-                p.join()
-                if p.exitcode != 0:
-                    raise RuntimeError(f"a demo worker exited with code {p.exitcode}")
+        if kept_before < cfg.num and todo:
+            if cfg.workers == 1:
+                with limit_blas(1):
+                    _worker(cfg, str(tmp), names[0], todo, [0, kept_before, 0], _NoLock(), _Callback(on_event))
+            else:
+                _run_workers(cfg, tmp, names, todo, kept_before, on_event, sigint_ignored)
+    finally:
         bar.close()
-        _merge(tmp, names)
-        seconds = time.perf_counter() - t0
-        kept = sorted(s for s, keep, _ in events_seen if keep)
-        summary = dict(
-            env_id=cfg.env_id,
-            split=cfg.split,
-            seed_start=cfg.seed_start,
-            requested=cfg.num,
-            attempted=len(events_seen),
-            succeeded=len(kept),
-            seeds=kept,
-            failed_seeds={str(s): r for s, keep, r in sorted(events_seen) if not keep and r is not None},
-            seconds=round(seconds, 2),
-            demos_per_minute=round(60 * len(kept) / max(seconds, 1e-9), 1),
-            workers=cfg.workers,
-        )
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
-        os.replace(tmp, final)
-        return summary
-    except BaseException:
-        bar.close()
-        shutil.rmtree(tmp, ignore_errors=True)
+    parts = _finished_parts(tmp)
+    recs = sorted((r for rs in parts.values() for r in rs), key=lambda r: r["seed"])
+    _merge(tmp, [n for n, rs in parts.items() if any(r["kept"] for r in rs)], parts)
+    seconds = time.perf_counter() - t0
+    kept = [r["seed"] for r in recs if r["kept"]]
+    summary = dict(
+        env_id=cfg.env_id,
+        split=cfg.split,
+        seed_start=cfg.seed_start,
+        requested=cfg.num,
+        attempted=len(recs),
+        succeeded=len(kept),
+        seeds=kept,
+        failed_seeds={str(r["seed"]): r["reason"] for r in recs if not r["kept"] and r["reason"] is not None},
+        seconds=round(seconds, 2),
+        demos_per_minute=round(60 * (len(kept) - kept_before) / max(seconds, 1e-9), 1),
+        resumed_attempts=len(earlier),
+        workers=cfg.workers,
+    )
+    (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, final)
+    return summary
+
+
+def _run_workers(cfg, tmp: Path, names, todo, kept_before, on_event, sigint_ignored) -> None:
+    """``cfg.workers`` processes share ``todo``. On Ctrl-C they stop after closing their files
+    (the signal is forwarded to them; one that does not stop within 60 s is terminated, and
+    :func:`_finished_parts` drops what it left half-written)."""
+    import queue as queue_mod
+    import signal
+
+    ctx = mp.get_context("spawn")
+    counters = ctx.Array("i", [0, kept_before, 0])
+    lock = ctx.Lock()
+    events = ctx.Queue()
+    threads = threads_per_worker(cfg.workers)
+    procs = [
+        ctx.Process(target=_process_worker, args=(threads, cfg, str(tmp), n, todo, counters, lock, events))
+        for n in names
+    ]
+    with sigint_ignored():
+        for p in procs:
+            p.start()
+
+    def drain(timeout: float) -> None:
+        try:
+            on_event(events.get(timeout=timeout))
+        except queue_mod.Empty:
+            pass
+
+    try:
+        while any(p.is_alive() for p in procs):
+            drain(0.2)
+    except KeyboardInterrupt:
+        counters[2] = 1
+        for p in procs:
+            if p.is_alive():
+                os.kill(p.pid, signal.SIGINT)
+        with sigint_ignored():
+            for p in procs:
+                p.join(60)
+                if p.is_alive():
+                    p.terminate()
+                    p.join()
         raise
+    for p in procs:
+        p.join()
+    while True:  # the events of the last seeds (progress only: the summary reads the logs)
+        try:
+            on_event(events.get_nowait())
+        except queue_mod.Empty:
+            break
+    bad = [p.exitcode for p in procs if p.exitcode != 0]
+    if bad:
+        raise RuntimeError(f"a demo worker exited with code {bad[0]}")
 
 
-def _merge(tmp: Path, names: list[str]) -> None:
-    """Merge the workers' trajectory files and keyframe logs into ``trajectories.*`` / ``keyframes.json``."""
+def _merge(tmp: Path, names: list[str], parts: dict[str, list[dict]]) -> None:
+    """Merge the parts' trajectory files and keyframe logs into ``trajectories.*`` / ``keyframes.json``
+    (episodes in seed order: the same files whatever the sessions and workers were)."""
     from mani_skill.trajectory.merge_trajectory import merge_trajectories
 
-    parts = [tmp / f"{n}.h5" for n in names if (tmp / f"{n}.h5").exists()]
-    merge_trajectories(str(tmp / f"{TRAJ_NAME}.h5"), [str(p) for p in parts])
-    keyframes = {}
-    for n in names:
-        kf = tmp / f"{n}.keyframes.json"
-        if kf.exists():
-            keyframes.update(json.loads(kf.read_text()))
-            kf.unlink()
-    for p in parts:
-        p.unlink()
-        p.with_suffix(".json").unlink()
+    order = sorted(names, key=lambda n: min(r["seed"] for r in parts[n] if r["kept"]))
+    merge_trajectories(str(tmp / f"{TRAJ_NAME}.h5"), [str(tmp / f"{n}.h5") for n in order])
+    _sort_episodes(tmp / f"{TRAJ_NAME}.h5")
+    keyframes = {str(r["seed"]): r["keyframes"] for rs in parts.values() for r in rs if r["kept"]}
+    for n in parts:
+        for suffix in (".h5", ".json", ATTEMPTS_SUFFIX):
+            (tmp / f"{n}{suffix}").unlink(missing_ok=True)
     (tmp / "keyframes.json").write_text(json.dumps(dict(sorted(keyframes.items(), key=lambda kv: int(kv[0])))))
+
+
+def _sort_episodes(h5_path: Path) -> None:
+    """Renumber the merged episodes in seed order (``traj_0`` = the lowest seed)."""
+    import h5py
+
+    json_path = h5_path.with_suffix(".json")
+    meta = json.loads(json_path.read_text())
+    eps = meta["episodes"]
+    order = sorted(range(len(eps)), key=lambda i: eps[i]["episode_seed"])
+    if order == list(range(len(eps))):
+        return
+    with h5py.File(h5_path, "r+") as f:
+        for i in range(len(eps)):
+            f.move(f"traj_{i}", f"tmp_{i}")
+        for new, old in enumerate(order):
+            f.move(f"tmp_{old}", f"traj_{new}")
+    meta["episodes"] = [dict(eps[old], episode_id=new) for new, old in enumerate(order)]
+    json_path.write_text(json.dumps(meta, indent=2))
 
 
 def main(argv=None) -> int:

@@ -5,6 +5,7 @@ import sys
 import h5py
 import pytest
 
+from demos import generate as gen
 from demos.generate import GenerateConfig, generate
 
 pytestmark = pytest.mark.render
@@ -68,6 +69,60 @@ def test_generate_cli_bad_input(tmp_path):
         timeout=120,
     )
     assert res.returncode == 2 and "is a file" in res.stderr and "Traceback" not in res.stderr
+
+
+def _attempts_logged(part):
+    return sum(len(p.read_text().splitlines()) for p in part.glob("*.attempts.jsonl")) if part.is_dir() else 0
+
+
+def _recorded(out):
+    """What a generation recorded: episodes (seed, steps, success) in file order, keyframes, states."""
+    meta = json.loads((out / "trajectories.json").read_text())
+    eps = [(ep["episode_id"], ep["episode_seed"], ep["elapsed_steps"], ep["success"]) for ep in meta["episodes"]]
+    with h5py.File(out / "trajectories.h5") as f:
+        actions = {n: f[n]["actions"][:].tolist() for n in f}
+    return eps, json.loads((out / "keyframes.json").read_text()), actions
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_keeps_finished_demos_and_the_rerun_completes_them(tmp_path, interrupter, workers):
+    """Ctrl-C: status 130, one line; finished demos stay and the same command continues from them
+    (one worker: exactly what an uninterrupted run records)."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "demos.generate", "--task", "ReachTarget", "--num", "5", "--seed-start", "10"]
+    cmd += ["--workers", str(workers), "--out", str(out)]
+    part = out / ".ReachTarget-v1.partial"
+    rc, _, err = interrupter.run(cmd, lambda: _attempts_logged(part) >= 2)
+    interrupter.assert_interrupted(rc, err, "demos.generate")
+    assert [p.name for p in out.iterdir()] == [part.name]  # the resumable demos, nothing else
+    assert not [p for p in part.iterdir() if "tmp" in p.name]
+    logged = _attempts_logged(part)
+    assert 2 <= logged < 5
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((out / "ReachTarget-v1" / "summary.json").read_text())
+    assert summary["succeeded"] == 5 and summary["resumed_attempts"] == logged
+    assert [p.name for p in out.iterdir()] == ["ReachTarget-v1"]
+    eps, keyframes, actions = _recorded(out / "ReachTarget-v1")
+    assert [e[1] for e in eps] == summary["seeds"] == sorted(map(int, keyframes))
+    if workers == 1:
+        generate(GenerateConfig("ReachTarget-v1", num=5, seed_start=10), tmp_path / "once", progress=False)
+        assert _recorded(out / "ReachTarget-v1") == _recorded(tmp_path / "once" / "ReachTarget-v1")
+
+
+def test_resume_refuses_other_settings_and_drops_a_torn_part(tmp_path):
+    cfg = GenerateConfig("ReachTarget-v1", num=3, seed_start=10)
+    part = tmp_path / ".ReachTarget-v1.partial"
+    part.mkdir()
+    (part / "identity.json").write_text(json.dumps(dict(gen.generation_identity(cfg), num=4)))
+    with pytest.raises(FileExistsError, match="num: 4 -> 3.*--overwrite"):
+        generate(cfg, tmp_path, progress=False)
+    (part / "identity.json").write_text(json.dumps(gen.generation_identity(cfg)))
+    # a worker killed hard: its log says seed 10 was kept, its trajectory file is torn
+    (part / "s000w0.attempts.jsonl").write_text(json.dumps({"seed": 10, "kept": True, "reason": None}) + "\n{")
+    (part / "s000w0.h5").write_bytes(b"torn")
+    summary = generate(cfg, tmp_path, progress=False)
+    assert summary["seeds"] == [10, 11, 12] and summary["resumed_attempts"] == 0
 
 
 @pytest.mark.slow

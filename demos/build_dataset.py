@@ -324,10 +324,10 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
 
     An interrupted build resumes from its parts when the input and settings are the same
     (``DS/.parts/identity.json``); other input is refused (``overwrite`` discards the parts)."""
-    demo = load_demos(cfg.demos, cfg.max_episodes)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} is a file; pass a directory")
+    demo = load_demos(cfg.demos, cfg.max_episodes)
     if (out / keys.SAMPLES_FILE).exists():
         raise FileExistsError(f"{out / keys.SAMPLES_FILE} exists; choose another --out or delete it")
     parts = out / PARTS_DIR

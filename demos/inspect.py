@@ -126,6 +126,13 @@ def main(argv=None) -> int:
     if not out.parent.is_dir():
         print(f"demos.inspect: --out {out}: directory {out.parent} does not exist", file=sys.stderr)
         return 2
+    from sgr.paths import check_out_file
+
+    try:
+        check_out_file(out, suffix=".png")
+    except ValueError as e:
+        print(f"demos.inspect: {e}", file=sys.stderr)
+        return 2
     try:
         lines = summary(ds)
         sheet = contact_sheet(ds, out, args.samples)

@@ -48,12 +48,17 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="videos")
     args = parser.parse_args(argv)
+    from sgr.paths import check_out_dir
+
     try:
         env_ids = (
             list(maniskill_tasks.TASKS)
             if args.task == ["all"]
             else [maniskill_tasks.resolve_task(t) for t in args.task]
         )
+        check_out_dir(args.out)
+        for env_id in env_ids:
+            check_out_dir(Path(args.out) / env_id, "--out")
         for env_id in env_ids:
             print(f"wrote {record(env_id, args.seed, args.out)}")
     except (ValueError, PlanningFailed) as e:

@@ -138,6 +138,10 @@ def main(argv=None) -> int:
     try:
         if not (run / "protocol.json").is_file():
             raise ValueError(f"{run}: no protocol.json; pass a directory written by eval.protocol")
+        if a.out:
+            from sgr.paths import check_out_file
+
+            check_out_file(a.out)
         if (
             a.episodes < 1
             or a.repeats < 1

@@ -126,6 +126,15 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="write the markdown here too")
     parser.add_argument("--plot", default=None, help="write the success bar chart here")
     args = parser.parse_args(argv)
+    from sgr.paths import check_out_file
+
+    try:
+        for opt, path, suffix in (("--out", args.out, None), ("--plot", args.plot, None)):
+            if path:
+                check_out_file(path, opt, suffix)
+    except ValueError as e:
+        print(f"eval.leaderboard: {e}", file=sys.stderr)
+        return 2
     results = []
     for run in args.runs:
         path = Path(run) / "results.json"

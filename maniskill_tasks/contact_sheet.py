@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -47,6 +48,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         env_ids = [maniskill_tasks.resolve_task(t) for t in args.tasks]
+        out = Path(args.out)
+        if out.is_dir() or out.suffix.lower() != ".png":
+            raise ValueError(f"--out {out}: the contact sheet is a PNG file; pass a path ending in .png")
+        if not out.parent.is_dir():
+            raise ValueError(f"--out {out}: directory {out.parent} does not exist; create it or pass another path")
     except ValueError as e:
         print(f"contact_sheet: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,54 @@
+"""Every command's output option, given a path it cannot write: exit status 2, one line, nothing written.
+
+Directory outputs (generate, build_dataset, train, protocol, video) refuse an existing file and a
+path under a file; file outputs (inspect, bench, leaderboard, contact sheet) refuse a directory and a
+missing parent directory."""
+
+import importlib
+import json
+
+import pytest
+
+
+@pytest.fixture
+def paths(tmp_path):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "dir.png").mkdir()
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "protocol.json").write_text("{}")
+    (tmp_path / "run" / "results.json").write_text(json.dumps({"task": "ReachShape-v1", "methods": {}}))
+    (tmp_path / "ds").mkdir()
+    (tmp_path / "ds" / "samples.h5").write_text("")
+    from sgr.data import write_synthetic_dataset
+
+    write_synthetic_dataset(tmp_path / "synth", 2, image_size=(32, 32), seed=0)
+    return tmp_path
+
+
+CASES = [
+    ("demos.generate", ["--task", "ReachShape", "--out", "{file}"], "is a file"),
+    ("demos.build_dataset", ["--demos", "{tmp}", "--out", "{file}"], "is a file"),
+    ("sgr.train", ["--dataset", "{tmp}/synth", "--out", "{file}"], "is a file"),
+    ("eval.protocol", ["--task", "ReachShape", "--out", "{file}"], "is a file"),
+    ("demos.video", ["--task", "ReachShape", "--out", "{file}"], "is a file"),
+    ("demos.video", ["--task", "ReachShape", "--out", "{file}/videos"], "cannot create"),
+    ("demos.inspect", ["{tmp}/ds", "--out", "{tmp}/dir.png"], "is a directory"),
+    ("eval.bench", ["--run", "{tmp}/run", "--method", "sgr", "--out", "{tmp}/dir.png"], "is a directory"),
+    ("eval.bench", ["--run", "{tmp}/run", "--method", "sgr", "--out", "{tmp}/no/b.json"], "does not exist"),
+    ("eval.leaderboard", ["{tmp}/run", "--out", "{tmp}/dir.png"], "is a directory"),
+    ("eval.leaderboard", ["{tmp}/run", "--plot", "{file}/s.png"], "is not a directory"),
+    ("maniskill_tasks.contact_sheet", ["--out", "{tmp}/dir.png"], "PNG file"),
+]
+
+
+@pytest.mark.parametrize("module,args,needle", CASES, ids=[f"{m}:{a[-1]}" for m, a, _ in CASES])
+def test_unwritable_out_is_one_line_and_status_2(paths, capsys, module, args, needle):
+    argv = [a.format(tmp=paths, file=paths / "file") for a in args]
+    before = sorted(p.relative_to(paths) for p in paths.rglob("*"))
+    rc = importlib.import_module(module).main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert "--out" in err[0] or "--plot" in err[0], err
+    if needle:
+        assert needle in err[0], err
+    assert sorted(p.relative_to(paths) for p in paths.rglob("*")) == before  # nothing written

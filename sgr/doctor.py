@@ -5,7 +5,9 @@
 Prints one line per check. A check that fails prints what is wrong and the fix
 on one line; the exit status is the number of failed required checks (0 = ready).
 CLIP RN50 weights are optional (the offline default encoder is EfficientNet-Lite0),
-so their absence is reported but does not fail the run.
+so their absence is reported but does not fail the run; a checkpoint named with
+``--clip-weights`` (or ``SGR_CLIP_WEIGHTS``) is loaded exactly as training loads it, and
+one that is missing or does not load fails the check.
 """
 
 from __future__ import annotations
@@ -162,19 +164,18 @@ def check_effnet() -> Check:
 
 
 def check_clip(weights: str | None) -> Check:
-    """CLIP RN50: a local checkpoint, the Hugging Face cache, or a reachable hub."""
+    """CLIP RN50: a local checkpoint (required to load when named), the Hugging Face cache, or a reachable hub."""
     name = "encoder clip-rn50"
     weights = weights or os.environ.get(CLIP_WEIGHTS_ENV)
     if weights:
-        if os.path.isfile(weights):
-            return Check(name, True, f"local checkpoint {weights}", required=False)
-        return Check(
-            name,
-            False,
-            f"checkpoint {weights} does not exist; fix: pass the path of "
-            "open_clip's RN50 openai weights (open_clip_pytorch_model.bin)",
-            required=False,
-        )
+        if not os.path.isfile(weights):
+            return Check(
+                name,
+                False,
+                f"checkpoint {weights} does not exist; fix: pass the path of "
+                "open_clip's RN50 openai weights (open_clip_pytorch_model.bin)",
+            )
+        return check_clip_weights(weights)
     try:
         from huggingface_hub import try_to_load_from_cache
 
@@ -196,6 +197,41 @@ def check_clip(weights: str | None) -> Check:
         "no local weights and no hub (optional; effnet-lite0 is the offline default); "
         f"fix: on a machine with internet download {CLIP_HUB_REPO}/{CLIP_HUB_FILE}, copy it here and "
         f"pass --clip-weights PATH or set {CLIP_WEIGHTS_ENV}",
+        required=False,
+    )
+
+
+def check_clip_weights(weights: str) -> Check:
+    """Load ``weights`` exactly as training does (``build_encoder("clip-rn50", ...)``, the encoder
+    ``sgr.train --encoder clip-rn50 --clip-weights`` builds) and run it once on a blank image."""
+    import logging
+    import warnings
+
+    import torch
+
+    from sgr.config import EncoderConfig
+    from sgr.encoders import EncoderUnavailable, build_encoder
+
+    name = "encoder clip-rn50"
+    size = EncoderConfig(name="clip-rn50").image_size
+    t0 = time.perf_counter()
+    logging.disable(logging.WARNING)  # open_clip's "initialized randomly" before the weights load
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            enc = build_encoder("clip-rn50", size, weights)
+        with torch.no_grad():
+            dense = enc.dense(torch.zeros(1, 32, 32, 3, dtype=torch.uint8), grounded=True)
+            text = enc.encode_text(["open the drawer"])
+    except EncoderUnavailable as e:  # the trainer's own one-line message, fix included
+        return Check(name, False, str(e).removeprefix("clip-rn50: "))
+    finally:
+        logging.disable(logging.NOTSET)
+    return Check(
+        name,
+        True,
+        f"local checkpoint {weights} loads as training loads it (grounded map {tuple(dense.shape[1:])}, "
+        f"text {tuple(text.shape[1:])}) in {time.perf_counter() - t0:.1f} s; fingerprint {enc.fingerprint()}",
         required=False,
     )
 

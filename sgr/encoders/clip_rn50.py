@@ -32,8 +32,14 @@ _FIX = "pass --clip-weights PATH to a local CLIP RN50 checkpoint (OpenAI RN50.pt
 def _load_state_dict(path: str) -> dict[str, torch.Tensor]:
     try:
         obj: Any = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001 - maybe a TorchScript archive (OpenAI's RN50.pt)
-        obj = torch.jit.load(path, map_location="cpu").state_dict()
+    except Exception as first:  # noqa: BLE001 - maybe a TorchScript archive (OpenAI's RN50.pt)
+        try:
+            obj = torch.jit.load(path, map_location="cpu").state_dict()
+        except Exception:  # noqa: BLE001 - reported as one line
+            raise ValueError(
+                f"neither a state dict torch.load reads with weights_only=True nor a TorchScript archive "
+                f"({type(first).__name__})"
+            ) from None
     if isinstance(obj, dict) and "state_dict" in obj:
         obj = obj["state_dict"]
     if not isinstance(obj, dict):

@@ -392,10 +392,19 @@ class DataConfig:
     """DataLoader worker processes."""
     seed: int = 0
     """Seed of the cached resamplings."""
+    camera_size: tuple[int, int] | None = None
+    """(H, W) of the training images, set by the trainer from the datasets; ``predict_action``
+    crops and resizes other sizes to it (None: not recorded, images are used as they come)."""
 
     def __post_init__(self) -> None:
         self.datasets = tuple(str(d) for d in self.datasets)
         self.cameras = tuple(self.cameras)
+        if self.camera_size is not None:
+            _check(
+                len(self.camera_size) == 2 and all(isinstance(v, int) and v > 0 for v in self.camera_size),
+                f"data.camera_size must be (H, W) positive ints, got {self.camera_size!r}",
+            )
+            self.camera_size = (int(self.camera_size[0]), int(self.camera_size[1]))
         _check(
             len(self.cameras) > 0 and len(set(self.cameras)) == len(self.cameras),
             f"data.cameras must be distinct names, got {self.cameras!r}",

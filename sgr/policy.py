@@ -161,21 +161,32 @@ class KeyframePolicy(nn.Module, abc.ABC):
         return self.compute_loss(self.head_outputs(self.encode(batch)), batch)
 
     @torch.no_grad()
-    def predict_action(self, obs: Mapping[str, Any]) -> act.KeyframeAction:
+    def predict_action(self, obs: Mapping[str, Any], depth_scale: float | None = None) -> act.KeyframeAction:
         """Decoded keyframe action for an observation.
 
         Args:
-            obs: one observation (``obs/<cam>/rgb (H, W, 3)`` ..., ``proprio (4,)``,
-                ``instruction`` str) or a batch of them (leading dim B everywhere,
-                ``instruction`` a list).
+            obs: one observation (``obs/<cam>/rgb (H, W, 3)`` uint8, ``obs/<cam>/depth (H, W)``
+                metres, ``obs/<cam>/intrinsic_cv (3, 3)``, ``obs/<cam>/extrinsic_cv (3, 4)`` or
+                ``(4, 4)`` for every trained camera, ``proprio (4,)``, ``instruction`` str) or a
+                batch of them (leading dim B everywhere, ``instruction`` a list): the contract of
+                :mod:`sgr.observation`, checked here; any image size is cropped and resized.
+            depth_scale: metres per depth unit when depth is not in metres (0.001 for uint16 mm).
         Returns:
             :class:`~sgr.action.KeyframeAction` of numpy arrays: pos (3,), quat (4,) wxyz,
             open (), ignore_collisions () - or with a leading B for a batch.
+        Raises:
+            sgr.observation.ObservationError (a ValueError): the observation breaks the contract.
         """
+        from sgr.observation import conform_observation
+
+        d = self.cfg.data
+        obs, batched = conform_observation(
+            obs, d.cameras, d.camera_size, language=self.cfg.model.language, depth_scale=depth_scale
+        )
         was_training = self.training
         self.eval()
         try:
-            batch, batched = self.prepare_observation(obs)
+            batch, _ = self.prepare_observation(obs)
             out = self.head_outputs(self.encode(batch))
             trans = torch.maximum(torch.minimum(out["trans"], self.bounds[3:]), self.bounds[:3])
             a = act.decode_logits(trans, out["rot"], out["open"], out["collide"]).numpy()

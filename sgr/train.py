@@ -298,6 +298,8 @@ def train(
     np.random.seed(cfg.train.seed % (2**32))
     random.seed(cfg.train.seed)
     dataset = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=True)
+    if cfg.data.camera_size is None:  # recorded for predict_action (other image sizes are resized to it)
+        cfg.data.camera_size = tuple(int(v) for v in dataset.image_hw)
     policy = build_policy(cfg)
     if resume_state is None:
         mean, std = dataset.proprio_stats()
@@ -398,6 +400,7 @@ RESUMABLE_CHANGES = frozenset(
         "train.device",
         "data.num_workers",
         "model.encoder_fingerprint",
+        "data.camera_size",
     }
 )
 

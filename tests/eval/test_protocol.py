@@ -75,7 +75,9 @@ def test_smoke_protocol_outputs(smoke_run):
     assert 0.0 <= on_disk["methods"]["sgr"]["splits"]["seen"]["mean"] <= 100.0
 
 
-def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path):
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGINT"])
+def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path, interrupter, sig):
+    """Killed, or Ctrl-C (status 130, one line, no traceback): the rerun skips the recorded episodes."""
     run, _ = smoke_run
     dst = _fresh_copy(run, tmp_path / "run")
     cmd = [
@@ -91,12 +93,17 @@ def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path)
         "--out",
         str(dst),
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline and len(load_episodes(dst / "episodes.jsonl")) < 1:
-        time.sleep(0.5)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    if sig == "SIGINT":
+        rc, _, err = interrupter.run(cmd, lambda: len(load_episodes(dst / "episodes.jsonl")) >= 1)
+        interrupter.assert_interrupted(rc, err, "eval.protocol")
+        assert not [p for p in dst.rglob("*") if "tmp" in p.name or p.name.endswith(".partial")]
+    else:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + 300
+        while time.time() < deadline and len(load_episodes(dst / "episodes.jsonl")) < 1:
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
     before = load_episodes(dst / "episodes.jsonl")
     assert 1 <= len(before) < len(load_episodes(run / "episodes.jsonl")), "kill came too late to test resume"
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

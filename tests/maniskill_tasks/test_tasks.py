@@ -113,10 +113,13 @@ def test_solution_succeeds(env_id):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", maniskill_tasks.TASKS)
-def test_solution_rate_100_seeds(env_id, tmp_path):
+@pytest.mark.parametrize("seed_start", [0, 5000], ids=["seeds0-99", "seeds5000-5099"])
+def test_solution_rate_100_seeds(env_id, seed_start, tmp_path):
+    """At least 95 of 100 seeds, on the range the solutions were developed on and on one they were not."""
     from demos.generate import GenerateConfig, generate
 
-    summary = generate(GenerateConfig(env_id, num=100, max_attempts=100), tmp_path, progress=False)
+    cfg = GenerateConfig(env_id, num=100, seed_start=seed_start, max_attempts=100)
+    summary = generate(cfg, tmp_path, progress=False)
     assert summary["succeeded"] >= 95, summary["failed_seeds"]
 
 

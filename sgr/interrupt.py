@@ -1,6 +1,8 @@
 """Ctrl-C in every command: one line, exit status 130, no temporary file left behind.
 
-Every ``python -m`` entry point runs its ``main`` through :func:`run_main`. A
+Every ``python -m`` entry point of ``sgr``, ``demos`` and ``eval`` runs its ``main`` through
+:func:`run_main` (``maniskill_tasks.contact_sheet``, which may not import ``sgr``, does the
+same by hand). A
 ``KeyboardInterrupt`` (Ctrl-C, or SIGINT sent to the process) then
 
 - removes the temporary files this process registered with :func:`scratch` and had
@@ -12,7 +14,8 @@ Every ``python -m`` entry point runs its ``main`` through :func:`run_main`. A
 Worker processes do not answer Ctrl-C themselves (a terminal sends SIGINT to the
 whole process group, and a worker's traceback would be a second message): they are
 started inside :func:`sigint_ignored` (a spawned interpreter keeps an ignored SIGINT
-ignored) or call :func:`ignore_sigint` first; the parent stops them. A section that
+ignored) or call :func:`ignore_sigint` first; the parent stops them (``demos.generate``'s
+workers turn SIGINT back on once started, to close their files themselves). A section that
 must finish once started (writing one record and its index) runs inside
 :func:`deferred_sigint`: a SIGINT that arrives in it takes effect when it ends.
 """

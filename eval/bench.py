@@ -68,8 +68,10 @@ def measure(
             seconds.append(rec["seconds"])
             cpu.append(rec["cpu_seconds"])
             successes += rec["success"]
-    finally:
-        runner.close()
+    except BaseException:
+        runner.terminate()
+        raise
+    runner.close()
     wall = done[-1]
     first = done[min(workers, episodes) - 1]
     steady_n = episodes - min(workers, episodes)
@@ -136,6 +138,10 @@ def main(argv=None) -> int:
     try:
         if not (run / "protocol.json").is_file():
             raise ValueError(f"{run}: no protocol.json; pass a directory written by eval.protocol")
+        if a.out:
+            from sgr.paths import check_out_file
+
+            check_out_file(a.out)
         if (
             a.episodes < 1
             or a.repeats < 1
@@ -173,4 +179,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from sgr.interrupt import run_main
+
+    sys.exit(run_main(main, "eval.bench"))

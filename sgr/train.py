@@ -28,6 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from sgr import interrupt
 from sgr.checkpoint import (
     CKPT_DIR,
     CheckpointError,
@@ -247,9 +248,9 @@ def _truncate_metrics(path: Path, step: int) -> None:
                 keep.append(line)
         except (ValueError, KeyError, TypeError):
             continue
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = interrupt.scratch(path.with_name(f".{path.name}.tmp-{os.getpid()}"))
     tmp.write_text("".join(ln + "\n" for ln in keep))
-    os.replace(tmp, path)
+    interrupt.commit(tmp, path)
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -303,6 +304,8 @@ def train(
     np.random.seed(cfg.train.seed % (2**32))
     random.seed(cfg.train.seed)
     dataset = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=True)
+    if cfg.data.camera_size is None:  # recorded for predict_action (other image sizes are resized to it)
+        cfg.data.camera_size = tuple(int(v) for v in dataset.image_hw)
     policy = build_policy(cfg)
     if resume_state is None:
         mean, std = dataset.proprio_stats()
@@ -403,6 +406,7 @@ RESUMABLE_CHANGES = frozenset(
         "train.device",
         "data.num_workers",
         "model.encoder_fingerprint",
+        "data.camera_size",
     }
 )
 
@@ -482,4 +486,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(interrupt.run_main(main, "sgr.train"))

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import torch
 
-from sgr import geometry, keys
+from sgr import geometry, interrupt, keys
 from sgr.config import RunConfig
 from sgr.data.files import DatasetError, check_dataset_dir, read_strings
 from sgr.geometric import build_plan
@@ -88,7 +88,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
     centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
     sizes = pn.stage_sizes(n)
     downs = pn.down_stages()
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp = interrupt.scratch(out.with_name(f".{out.name}.tmp-{os.getpid()}"))
     with h5py.File(ds / keys.SAMPLES_FILE, "r") as src, h5py.File(tmp, "w") as dst:
         s_total = int(src[keys.ACTION_POS].shape[0])
         missing = [c for c in cfg.data.cameras if keys.obs_key(c, keys.DEPTH) not in src]
@@ -138,7 +138,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
                     v = plan[key].numpy()
                     dst[key][a:e] = v.reshape(e - a, r, *v.shape[1:]).astype(dst[key].dtype)
         dst.attrs["complete"] = True
-    os.replace(tmp, out)
+    interrupt.commit(tmp, out)
     return out
 
 
@@ -157,7 +157,7 @@ def build_feature_cache(
 
     lang = cfg.model.language or not dense
     cams = cfg.data.cameras
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    tmp = interrupt.scratch(out.with_name(f".{out.name}.tmp-{os.getpid()}"))
     dev = encoder.mean.device
     with h5py.File(ds / keys.SAMPLES_FILE, "r") as src, h5py.File(tmp, "w") as dst:
         s_total = int(src[keys.ACTION_POS].shape[0])
@@ -192,7 +192,7 @@ def build_feature_cache(
         dst.attrs["fingerprint"] = encoder.fingerprint()
         dst.attrs["encoder"] = encoder.name
         dst.attrs["complete"] = True
-    os.replace(tmp, out)
+    interrupt.commit(tmp, out)
     return out
 
 

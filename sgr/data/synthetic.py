@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from sgr import action as act
-from sgr import geometry, keys
+from sgr import geometry, interrupt, keys
 from sgr.config import RunConfig
 from sgr.geometric import build_plan
 from sgr.methods import MethodSpec
@@ -207,7 +207,7 @@ def write_synthetic_dataset(
             cam_arrays[cam][keys.INTRINSIC].append(intr.astype(np.float32))
             cam_arrays[cam][keys.EXTRINSIC].append(ext.astype(np.float32))
     rot_bins = act.quat_to_bins(np.stack(arrays[keys.ACTION_QUAT]).astype(np.float64))
-    tmp = out / f".{keys.SAMPLES_FILE}.tmp-{os.getpid()}"
+    tmp = interrupt.scratch(out / f".{keys.SAMPLES_FILE}.tmp-{os.getpid()}")
     str_dt = h5py.string_dtype("utf-8")
     with h5py.File(tmp, "w") as f:
         for cam in cameras:
@@ -224,7 +224,7 @@ def write_synthetic_dataset(
         f.attrs[keys.ATTR_ENV_ID] = env_id
         f.attrs[keys.ATTR_CAMERAS] = list(cameras)
         f.attrs[keys.ATTR_CAMERA_SIZE] = [h, w]
-    os.replace(tmp, out / keys.SAMPLES_FILE)
+    interrupt.commit(tmp, out / keys.SAMPLES_FILE)
     meta = {
         "env_id": env_id,
         "num_samples": num_samples,

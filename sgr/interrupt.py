@@ -119,6 +119,7 @@ def _close_progress_bars() -> None:
 def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Sequence[str] | None = None) -> int:
     """``main(argv)``; Ctrl-C becomes one line and :data:`EXIT_INTERRUPTED`. Temporary files
     registered with :func:`scratch` are deleted however the command ends."""
+    previous = signal.getsignal(signal.SIGINT)
     try:
         return main(argv)
     except KeyboardInterrupt:
@@ -129,3 +130,5 @@ def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Seque
         return EXIT_INTERRUPTED
     finally:
         remove_scratch()
+        if previous is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, previous)  # an in-process caller gets its Ctrl-C back

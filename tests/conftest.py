@@ -35,8 +35,17 @@ class Interrupter:
         import subprocess
         import time
 
+        def default_sigint():  # as a shell starts a foreground job, whatever this process ignores
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+
         proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kw
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            preexec_fn=default_sigint,
+            **kw,
         )
         deadline = time.time() + timeout
         while proc.poll() is None and time.time() < deadline and not ready():

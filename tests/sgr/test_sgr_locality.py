@@ -2,6 +2,7 @@
 
 import json
 
+import h5py
 import pytest
 import torch
 from sgr_testutils import small_cfg
@@ -139,6 +140,8 @@ def test_overfits_eight_real_samples_under_one_centimetre(real_reach_ds, tmp_pat
 
     cfg = _cfg(True)
     cfg.data.datasets = (str(real_reach_ds),)
+    with h5py.File(real_reach_ds / keys.SAMPLES_FILE, "r") as f:  # the cameras the real dataset records
+        cfg.data.cameras = tuple(str(c) for c in f.attrs[keys.ATTR_CAMERAS])
     cfg.data.num_points = 512
     cfg.model.bounds = tuple(json.loads((real_reach_ds / keys.META_FILE).read_text())["workspace_bounds"])
     cfg.augment.se3 = False

@@ -15,6 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def test_run_main_turns_ctrl_c_into_one_line_and_130(tmp_path, capsys):
+    before = signal.getsignal(signal.SIGINT)
     kept = tmp_path / "done.h5"
 
     def main(argv):
@@ -30,8 +31,8 @@ def test_run_main_turns_ctrl_c_into_one_line_and_130(tmp_path, capsys):
     assert interrupt.run_main(main, "prog", []) == interrupt.EXIT_INTERRUPTED == 130
     assert capsys.readouterr().err == "prog: interrupted; rerun the same command to resume\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["done.h5"]
-    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # the caller gets its own Ctrl-C handler back (run_main ignores SIGINT only while cleaning up)
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_run_main_removes_temporaries_on_errors_and_passes_the_status(tmp_path):

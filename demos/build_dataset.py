@@ -206,6 +206,9 @@ def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[
             np.int64(target["ignore_collisions"]),
         )
         row = {keys.obs_key(c, fld): v for c, d in cams.items() for fld, v in d.items()}
+        named = base.instructed_position()
+        if named is not None:
+            row[keys.GROUND_POS] = named[0].detach().cpu().numpy().astype(np.float32)
         row[keys.PROPRIO] = proprio_vector(arr.qpos[t], bool(arr.gripper_open[t]), k, demo.max_decisions)
         row.update(act)
         row.update(
@@ -318,6 +321,7 @@ def build_identity(cfg: BuildConfig) -> dict:
         every_n=cfg.every_n,
         cameras=list(cfg.cameras),
         camera_size=cfg.camera_size,
+        grounding=True,  # parts carry grounding/pos where the task defines it (not in older parts)
     )
 
 

@@ -688,6 +688,12 @@ def main(argv=None) -> int:
         default=None,
         help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)",
     )
+    parser.add_argument(
+        "--grounding",
+        choices=("on", "off"),
+        default=None,
+        help="sgrv2's grounding attention (sgr.train --grounding; default off)",
+    )
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
         "--overwrite",
@@ -746,7 +752,9 @@ def main(argv=None) -> int:
         cameras=args.cameras,
         videos=args.videos,
         oracle=args.oracle,
-        train_options=dict(encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights),
+        train_options=dict(
+            encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights, grounding=args.grounding
+        ),
     )
     try:
         results = proto.execute()  # checks the run's identity before anything else

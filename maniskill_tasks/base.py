@@ -220,5 +220,12 @@ class SGRTaskEnv(BaseEnv):
         vals = np.stack([r.uniform(low, high, size) for r in rngs])
         return torch.as_tensor(vals, dtype=torch.float32, device=self.device)
 
+    def instructed_position(self) -> torch.Tensor | None:
+        """``(B, 3)`` world position of the object the instruction names, or None where the task
+        has no single such object. A training-only label: ``demos.build_dataset`` records it as
+        ``grounding/pos`` and SGRv2's grounding attention is supervised with it; policies never
+        see it at evaluation."""
+        return None
+
     def _get_obs_extra(self, info: dict):
         return dict(tcp_pose=self.agent.tcp.pose.raw_pose)

@@ -126,6 +126,9 @@ class ReachShapeEnv(SGRTaskEnv):
         raw = torch.stack([s.pose.raw_pose for s in self.shapes], 1)  # (B, 5, 7)
         return Pose.create(raw[torch.arange(self.num_envs), self.target_index])
 
+    def instructed_position(self) -> torch.Tensor:
+        return self._target_pose().p
+
     def target_surface_points(self) -> torch.Tensor:
         """``(B, S, 3)`` world points on the target shape's surface."""
         pose = self._target_pose()

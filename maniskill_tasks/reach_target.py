@@ -83,6 +83,9 @@ class ReachTargetEnv(SGRTaskEnv):
         """The target ball (ball 0 in every env; the colours say which it is)."""
         return self.balls[0]
 
+    def instructed_position(self) -> torch.Tensor:
+        return self.target.pose.p
+
     def evaluate(self):
         dist = torch.linalg.norm(self.agent.tcp.pose.p - self.target.pose.p, dim=1)
         return dict(success=dist <= self.cfg.radius, tcp_to_target=dist)

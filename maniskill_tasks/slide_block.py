@@ -129,6 +129,9 @@ class SlideBlockToColorTargetEnv(SGRTaskEnv):
         raw = torch.stack([t.pose.raw_pose for t in self.targets], 1)
         return Pose.create(raw[torch.arange(self.num_envs), self.target_index])
 
+    def instructed_position(self) -> torch.Tensor:
+        return self.target_pose().p
+
     def evaluate(self):
         tp = self.target_pose()
         rel = self.block.pose.p - tp.p

@@ -195,6 +195,15 @@ class LocalityConfig:
     """T (metres) of the per-point rotation / gripper / collision loss weights."""
     dense_loss: float = 1.0
     """Weight of the per-point (dense) losses relative to the pooled ones (0 = no dense supervision)."""
+    grounding: bool = False
+    """With language: a sentence-queried attention over the points pools the feature and the position
+    of what the instruction names, and every point's offset sees them (relative to itself)
+    (``sgr.train --grounding on``). Off by default until closed-loop runs show what it does."""
+    grounding_loss: float = 1.0
+    """Weight of the grounding attention's cross-entropy against ``softmax(-d / temperature_ground)``,
+    d the point's distance to the instructed object (datasets that record ``grounding/pos``)."""
+    temperature_ground: float = 0.02
+    """T (metres) of the grounding attention's target distribution."""
 
     def __post_init__(self) -> None:
         if isinstance(self.pointnet, dict):
@@ -204,13 +213,13 @@ class LocalityConfig:
             f"sgrv2.pointnet.strides must not end in a global stage (1), got {self.pointnet.strides!r}",
         )
         _positive_int("sgrv2.head_dim", self.head_dim)
-        for name in ("temperature_trans", "temperature_rot"):
+        for name in ("temperature_trans", "temperature_rot", "temperature_ground"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and v > 0, f"sgrv2.{name} must be > 0, got {v!r}")
-        _check(
-            isinstance(self.dense_loss, (int, float)) and self.dense_loss >= 0,
-            f"sgrv2.dense_loss must be >= 0, got {self.dense_loss!r}",
-        )
+        for name in ("dense_loss", "grounding_loss"):
+            v = getattr(self, name)
+            _check(isinstance(v, (int, float)) and v >= 0, f"sgrv2.{name} must be >= 0, got {v!r}")
+        _check(isinstance(self.grounding, bool), f"sgrv2.grounding must be true or false, got {self.grounding!r}")
 
 
 #: SGRv2 sizes of the presets: CPU-sized PointNeXt-S encoder-decoder (smoke, cpu) and the official

@@ -119,6 +119,9 @@ NUM_COLLISION_CLASSES = 2
 # --------------------------------------------------------------------------- per-sample metadata
 INSTRUCTION = "instruction"
 TARGET_ATTRIBUTE = "target_attribute"
+#: (S, 3) world position of the object the instruction names (a training-only label: the
+#: grounding attention's target). Written where the task knows it (``instructed_position``).
+GROUND_POS = "grounding/pos"
 EPISODE_ID = "episode_id"
 SEED = "seed"
 STEP = "step"
@@ -144,6 +147,7 @@ B_FPS_PREFIX = "fps_"  # fps_<s>: (B, M_s) int64 indices into the stage s-1 poin
 B_NBR_PREFIX = "nbr_"  # nbr_<s>: (B, M_s, k) int64 ball-query neighbours in stage s-1
 B_ORDER_PREFIX = "nbrt_"  # nbrt_<s>: (B, M_s*k) int64 stable argsort of the flattened nbr_<s>
 B_TASK_ID = "task_id"  # (B,) int64 index of the dataset a sample came from
+B_GROUND_POS = "ground_pos"  # (B, 3) float32 position of the instructed object (augmented; NaN: unknown)
 B_ACT_POS = "act_pos"  # (B, 3) float32 target TCP position (augmented)
 B_ACT_ROT_BINS = "act_rot_bins"  # (B, 3) int64 target rotation bins (augmented)
 B_ACT_OPEN = "act_open"  # (B,) int64

@@ -53,10 +53,12 @@ class LocalityHead(nn.Module):
         text_dim: D of the sentence embedding (0: no language term in the weights). hidden: H.
     """
 
-    def __init__(self, point_dim: int, global_dim: int, text_dim: int, hidden: int) -> None:
+    def __init__(self, point_dim: int, global_dim: int, text_dim: int, hidden: int, grounding: bool = False) -> None:
         super().__init__()
+        self.grounding = bool(grounding and text_dim)
+        extra = point_dim + 3 if self.grounding else 0
         self.trunk = nn.Sequential(
-            nn.Linear(point_dim + 3 + global_dim, hidden),
+            nn.Linear(point_dim + 3 + global_dim + extra, hidden),
             nn.ReLU(inplace=True),
             nn.Linear(hidden, hidden),
             nn.ReLU(inplace=True),
@@ -68,22 +70,50 @@ class LocalityHead(nn.Module):
         if text_dim:
             self.key = nn.Linear(point_dim, hidden)
             self.query = nn.Linear(text_dim, NUM_WEIGHTS * hidden)
+        if self.grounding:
+            self.ground_key = nn.Linear(point_dim, hidden)
+            # the point's own colour gets a key of its own: a colour word meets the colour directly
+            self.ground_colour = nn.Sequential(nn.Linear(3, 64), nn.ReLU(inplace=True), nn.Linear(64, hidden))
+            self.ground_query = nn.Linear(text_dim, hidden)
         self.hidden = hidden
 
     def forward(
-        self, h: torch.Tensor, p: torch.Tensor, g: torch.Tensor, text: torch.Tensor | None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """h (B, N, C), p (B, N, 3) normalised, g (B, G), text (B, D) or None ->
-        offsets (B, N, 3), distribution logits (B, N, RGC_DIM), weight logits (B, N, 2)."""
+        self,
+        h: torch.Tensor,
+        p: torch.Tensor,
+        g: torch.Tensor,
+        text: torch.Tensor | None,
+        colors: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """h (B, N, C), p (B, N, 3) normalised, g (B, G), text (B, D) or None, colors (B, N, 3) ->
+        offsets (B, N, 3), distribution logits (B, N, RGC_DIM), weight logits (B, N, 2) and the
+        grounding attention (B, N) (softmax over the points; None without grounding)."""
         n = h.shape[1]
-        z = self.trunk(torch.cat([h, p, g.unsqueeze(1).expand(-1, n, -1)], -1))
+        if self.text_dim and text is None:
+            raise ValueError("this SGRv2 head is language-conditioned: the batch needs the sentence embedding")
+        parts = [h, p, g.unsqueeze(1).expand(-1, n, -1)]
+        attn = None
+        if self.grounding:
+            k = self.ground_key(h)
+            if colors is not None:
+                k = k + self.ground_colour(colors)
+            # no 1/sqrt(H): the attention has to single out a few dozen of ~1000 points, and at
+            # the usual scale it learns an order of magnitude slower (tests/sgr/test_sgr_locality.py)
+            logit = torch.einsum("bnh,bh->bn", k, self.ground_query(text))
+            attn = torch.softmax(logit, dim=1)
+            # the offsets read the attention but do not train it: with the action losses (L1 x 300)
+            # flowing back into it, it drifted off the named object (SlideBlock: 5.5 cm from it at
+            # step 500, 10 cm at step 1500); only the grounding loss moves it
+            a = attn.detach()
+            feat = torch.einsum("bn,bnc->bc", a, h)  # what the instruction names ...
+            where = torch.einsum("bn,bnc->bc", a, p)  # ... and where it is
+            parts += [feat.unsqueeze(1).expand(-1, n, -1), where.unsqueeze(1) - p]
+        z = self.trunk(torch.cat(parts, -1))
         w = self.weight(h)
         if self.text_dim:
-            if text is None:
-                raise ValueError("this SGRv2 head is language-conditioned: the batch needs the sentence embedding")
             q = self.query(text).view(-1, NUM_WEIGHTS, self.hidden)  # (B, 2, H)
             w = w + torch.einsum("bnh,bkh->bnk", self.key(h), q) / math.sqrt(self.hidden)
-        return self.offset(z), self.rgc(z), w
+        return self.offset(z), self.rgc(z), w, attn
 
 
 def _split_rgc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -108,7 +138,7 @@ class SGRv2Policy(SGRPolicy):
         text_dim = encoder_class(m.encoder.name).text_dim if m.language else 0
         chans = self.fusion.encoder.stage_channels
         self.decoder = PointNeXtDecoder(chans, film_dim=text_dim)
-        self.locality = LocalityHead(self.decoder.out_dim, chans[-1], text_dim, lc.head_dim)
+        self.locality = LocalityHead(self.decoder.out_dim, chans[-1], text_dim, lc.head_dim, lc.grounding)
         lo = (self.bounds[:3] - self.centre) / self.scale
         hi = (self.bounds[3:] - self.centre) / self.scale
         self.register_buffer("box_lo", lo.clone())
@@ -122,9 +152,12 @@ class SGRv2Policy(SGRPolicy):
         stages = self.fusion.stages(x["p"], x["f"], x["plan"], x["pixels"], x["image_feats"], x["text"], x["image_hw"])
         g = stages[-1][1].max(dim=1).values
         h = self.decoder(stages, x["text"])
-        off, rgc, wlog = self.locality(h, x["p"], g, x["text"])
+        off, rgc, wlog, attn = self.locality(h, x["p"], g, x["text"], x["colors"])
         t = torch.maximum(torch.minimum(x["p"] + off, self.box_hi), self.box_lo)
-        return {"p": x["p"], "point_trans": t, "rgc": rgc, "weights": torch.softmax(wlog, dim=1)}
+        out = {"p": x["p"], "point_trans": t, "rgc": rgc, "weights": torch.softmax(wlog, dim=1)}
+        if attn is not None:
+            out["grounding"] = attn
+        return out
 
     def head_outputs(self, enc: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Pool the per-point predictions: trans (B, 3) world, rot (B, 3, 72), open (B, 2), collide (B, 2)
@@ -174,6 +207,20 @@ class SGRv2Policy(SGRPolicy):
             logs["loss"] = float(loss.detach())
             logs["loss_dense"] = float(dense.detach())
             logs["loss_point_trans"] = float(l_trans.detach())
+        if "grounding" in enc and lc.grounding_loss > 0 and keys.B_GROUND_POS in batch:
+            gpos = batch[keys.B_GROUND_POS].to(enc["p"])  # (B, 3) world; NaN where the dataset has none
+            known = torch.isfinite(gpos).all(-1)
+            if bool(known.any()):
+                p_world = enc["p"][known] * self.scale + self.centre
+                d = (p_world - gpos[known].unsqueeze(1)).norm(dim=-1)  # (b, N)
+                target = torch.softmax(-d / lc.temperature_ground, dim=1)
+                l_ground = -(target * torch.log(enc["grounding"][known].clamp_min(1e-12))).sum(1).mean()
+                loss = loss + lc.grounding_loss * l_ground
+                logs["loss"] = float(loss.detach())
+                logs["loss_ground"] = float(l_ground.detach())
+                # how far the attention's pooled position is from the named object (metres)
+                where = (enc["grounding"][known].unsqueeze(-1) * p_world).sum(1)
+                logs["ground_err_m"] = float((where - gpos[known]).norm(dim=-1).mean().detach())
         return loss, logs
 
 

@@ -345,12 +345,14 @@ class SGRPolicy(KeyframePolicy):
     # ------------------------------------------------------------------ encode
     def network_inputs(self, batch: Mapping[str, Any]) -> dict[str, Any]:
         """What the point network consumes: ``p`` (B, N, 3) normalised, ``f`` (B, C_in, N), ``plan``,
-        ``pixels`` (B, N, 3), ``image_feats`` (B, K, C, h, w) or None, ``text`` (B, D) or None, ``image_hw``."""
+        ``pixels`` (B, N, 3), ``image_feats`` (B, K, C, h, w) or None, ``text`` (B, D) or None, ``image_hw``,
+        ``colors`` (B, N, 3) in [-1, 1]."""
         dev = self.centre.device
         text = self._text_embedding(batch)
         p = self.normalize_points(batch[keys.B_POINTS].to(dev, torch.float32))
+        colors = batch[keys.B_COLORS].to(dev, torch.float32)
         f = self.point_features(
-            batch[keys.B_COLORS].to(dev, torch.float32),
+            colors,
             self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)),
             text,
         )
@@ -371,6 +373,7 @@ class SGRPolicy(KeyframePolicy):
             "image_feats": feats,
             "text": text,
             "image_hw": hw,
+            "colors": colors,
         }
 
     def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:

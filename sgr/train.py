@@ -138,6 +138,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="instruction grounding; auto = on for multi-task or varying instructions",
     )
+    ap.add_argument(
+        "--grounding",
+        choices=("on", "off"),
+        default=None,
+        help="sgrv2: the grounding attention (model.sgrv2.grounding; default off; other methods have none)",
+    )
     ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
     ap.add_argument(
         "--yaw",
@@ -205,6 +211,8 @@ def config_from_args(a: argparse.Namespace) -> RunConfig:
         m.language = multi or any(i.distinct_instructions > 1 for i in infos)
     else:
         m.language = a.language == "on"
+    if a.grounding is not None:
+        m.sgrv2.grounding = a.grounding == "on"
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
     aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
     # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:

@@ -59,6 +59,8 @@ class SGRDataset(Dataset):
                         keys.ACTION_IGNORE_COLLISIONS,
                     )
                 }
+                if keys.GROUND_POS in f:
+                    m[keys.GROUND_POS] = f[keys.GROUND_POS][()].astype(np.float32)
                 self.instructions.append(
                     read_strings(f[keys.INSTRUCTION]) if keys.INSTRUCTION in f else [""] * len(m[keys.ACTION_POS])
                 )
@@ -106,6 +108,7 @@ class SGRDataset(Dataset):
         meta = self.meta[d]
         pos = meta[keys.ACTION_POS][i].astype(np.float32)
         quat = meta[keys.ACTION_QUAT][i].astype(np.float32)
+        ground = meta[keys.GROUND_POS][i] if keys.GROUND_POS in meta else np.full(3, np.nan, np.float32)
         out: dict[str, Any] = {
             keys.B_PROPRIO: torch.from_numpy(meta[keys.PROPRIO][i].astype(np.float32)),
             keys.B_ACT_OPEN: int(meta[keys.ACTION_OPEN][i]),
@@ -129,9 +132,10 @@ class SGRDataset(Dataset):
                 pivot = pos.astype(np.float64)  # official SGR: rotate about the keyframe position
                 for _ in range(10):  # PerAct: keep the perturbed action inside the workspace
                     shift, yaw = se3_perturbation(rng, aug.translation, aug.yaw_deg, aug.yaw_step_deg)
-                    xyz2, pos2, quat2 = apply_se3(xyz, pos, quat, shift, yaw, pivot)
+                    both = np.concatenate([xyz, ground[None]])  # the grounding position moves with the scene
+                    both2, pos2, quat2 = apply_se3(both, pos, quat, shift, yaw, pivot)
                     if np.all(pos2 >= bounds[:3]) and np.all(pos2 <= bounds[3:]):
-                        xyz, pos, quat = xyz2, pos2, quat2
+                        xyz, ground, pos, quat = both2[:-1], both2[-1], pos2, quat2
                         break
             if self.training and aug.color_drop > 0 and rng.random() < aug.color_drop:
                 colors = np.zeros_like(colors)
@@ -150,6 +154,7 @@ class SGRDataset(Dataset):
             for field in (keys.RGB, keys.DEPTH, keys.INTRINSIC, keys.EXTRINSIC):  # B_RGB is keys.RGB
                 out[field] = torch.from_numpy(views[field])
         out[keys.B_ACT_POS] = torch.from_numpy(np.asarray(pos, np.float32))
+        out[keys.B_GROUND_POS] = torch.from_numpy(np.asarray(ground, np.float32))
         out[keys.B_ACT_ROT_BINS] = torch.from_numpy(
             np.asarray(act.quat_to_bins(np.asarray(quat, np.float64)), np.int64)
         )

@@ -148,6 +148,7 @@ def write_synthetic_dataset(
             keys.ACTION_IGNORE_COLLISIONS,
             keys.INSTRUCTION,
             keys.TARGET_ATTRIBUTE,
+            keys.GROUND_POS,
             keys.EPISODE_ID,
             keys.SEED,
             keys.STEP,
@@ -190,6 +191,7 @@ def write_synthetic_dataset(
         )
         arrays[keys.INSTRUCTION].append(f"reach the {target[3]} ball")
         arrays[keys.TARGET_ATTRIBUTE].append(target[3])
+        arrays[keys.GROUND_POS].append(target[0].astype(np.float32))
         arrays[keys.EPISODE_ID].append(episode)
         arrays[keys.SEED].append(seed * 100003 + episode)
         arrays[keys.STEP].append(step)
@@ -216,6 +218,7 @@ def write_synthetic_dataset(
         f.create_dataset(keys.PROPRIO, data=np.stack(arrays[keys.PROPRIO]))
         f.create_dataset(keys.ACTION_POS, data=np.stack(arrays[keys.ACTION_POS]))
         f.create_dataset(keys.ACTION_QUAT, data=np.stack(arrays[keys.ACTION_QUAT]))
+        f.create_dataset(keys.GROUND_POS, data=np.stack(arrays[keys.GROUND_POS]))
         f.create_dataset(keys.ACTION_ROT_BINS, data=rot_bins.astype(np.int64))
         for k in (keys.ACTION_OPEN, keys.ACTION_IGNORE_COLLISIONS, keys.EPISODE_ID, keys.SEED, keys.STEP):
             f.create_dataset(k, data=np.asarray(arrays[k], np.int64))
@@ -281,6 +284,7 @@ def synthetic_batch(
         ),
         keys.B_PROPRIO: torch.rand(batch_size, keys.PROPRIO_DIM, generator=g),
         keys.B_ACT_POS: lo + torch.rand(batch_size, 3, generator=g) * (hi - lo),
+        keys.B_GROUND_POS: centres[:, 0].clone(),
         keys.B_ACT_ROT_BINS: torch.randint(0, keys.ROT_BINS, (batch_size, 3), generator=g),
         keys.B_ACT_OPEN: torch.randint(0, 2, (batch_size,), generator=g),
         keys.B_ACT_COLLIDE: torch.randint(0, 2, (batch_size,), generator=g),

@@ -59,6 +59,13 @@ def test_schema(dataset, demo_root):
         ):
             assert f[k].shape == shape
         assert f[keys.ACTION_ROT_BINS][:].max() < 72
+        # the instructed target's position, for the grounding loss: one square, fixed in an episode,
+        # 0.15 m from the block's start
+        ground = f[keys.GROUND_POS][:]
+        assert ground.shape == (s, 3) and np.allclose(ground[:, 2], 0.001, atol=1e-4)
+        for e in np.unique(f[keys.EPISODE_ID][:]):
+            g = ground[f[keys.EPISODE_ID][:] == e]
+            assert np.allclose(g, g[0], atol=1e-6)
         instr = f[keys.INSTRUCTION][0].decode()
         attr = f[keys.TARGET_ATTRIBUTE][0].decode()
         assert attr and attr in instr

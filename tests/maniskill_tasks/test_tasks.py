@@ -74,6 +74,30 @@ def test_splits_draw_disjoint_targets(env_id):
         env.close()
 
 
+@pytest.mark.parametrize("env_id", maniskill_tasks.GENERALIZATION_TASKS)
+def test_instructed_position_is_the_named_object(env_id):
+    env = _make(env_id)
+    u = env.unwrapped
+    for seed in range(4):
+        env.reset(seed=seed)
+        named = u.instructed_position()
+        assert named.shape == (1, 3)
+        # one of the scene's objects sits there and the success test is about that one
+        if env_id == "ReachTarget-v1":
+            objects = [b.pose.p for b in u.balls]
+        elif env_id == "ReachShape-v1":
+            objects = [s.pose.p for s in u.shapes]
+        else:
+            objects = [t.pose.p for t in u.targets]
+        dists = torch.stack([(o - named).norm(dim=-1)[0] for o in objects])
+        assert float(dists.min()) < 1e-6 and int((dists < 1e-3).sum()) == 1
+        if env_id == "ReachTarget-v1":  # the ball the success test measures against
+            assert torch.allclose(named, u.target.pose.p)
+        if env_id == "SlideBlockToColorTarget-v1":
+            assert torch.allclose(named, u.target_pose().p)
+    env.close()
+
+
 def test_camera_kwargs_single_view_and_size():
     env = _make("ReachShape-v1", obs_mode="rgb+depth", cameras=("front",), camera_size=64)
     obs, _ = env.reset(seed=0)

@@ -79,6 +79,11 @@ def test_caches_items_and_augmentation(synth_ds):
     da = torch.cdist(a[keys.B_ACT_POS][None], a[keys.B_POINTS])[0]
     db = torch.cdist(b[keys.B_ACT_POS][None], b[keys.B_POINTS])[0]
     assert (da - db).abs().max() < 1e-4
+    # ... and the named object's position (the grounding label) with them
+    assert torch.allclose(a[keys.B_GROUND_POS], torch.from_numpy(ds.meta[0][keys.GROUND_POS][3]))
+    ga = torch.cdist(a[keys.B_GROUND_POS][None], a[keys.B_POINTS])[0]
+    gb = torch.cdist(b[keys.B_GROUND_POS][None], b[keys.B_POINTS])[0]
+    assert (ga - gb).abs().max() < 1e-4
     for k in (keys.nbr_key(1), keys.fps_key(2)):
         assert torch.equal(a[k], b[k])  # the plan stays valid
     # resampling and colour drop draw other subsets / zero colours

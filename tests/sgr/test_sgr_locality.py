@@ -1,6 +1,7 @@
 """SGRv2: the locality head's shapes and losses, point weights, save/load, and overfitting real samples."""
 
 import json
+import math
 
 import h5py
 import pytest
@@ -93,6 +94,57 @@ def test_dense_losses_weight_points_near_the_target():
         want = (a * (tw - pos[:, None]).abs().mean(-1)).sum(1).mean()
         _, lg2 = pol(batch)
     assert abs(lg2["loss_point_trans"] - float(want)) < 1e-4
+
+
+def test_grounding_attention_is_supervised_with_the_named_object():
+    cfg = _cfg(True, grounding=True)
+    pol = build_policy(cfg)
+    batch = _batch(cfg, b=2)
+    enc = pol.encode(batch)
+    assert enc["grounding"].shape == (2, cfg.data.num_points)
+    assert torch.allclose(enc["grounding"].sum(1), torch.ones(2), atol=1e-5)
+    loss, logs = pol(batch)
+    # the cross-entropy against softmax(-d / T), d the distance to the named object: by hand
+    with torch.no_grad():
+        g = batch[keys.B_GROUND_POS]
+        pw = enc["p"] * pol.scale + pol.centre
+        q = torch.softmax(-(pw - g[:, None]).norm(dim=-1) / cfg.model.sgrv2.temperature_ground, dim=1)
+        want = -(q * enc["grounding"].log()).sum(1).mean()
+    assert abs(logs["loss_ground"] - float(want)) < 1e-3
+    loss.backward()
+    assert pol.locality.ground_key.weight.grad.abs().sum() > 0
+    # an unknown position (NaN: the dataset has none) or a zero weight: no grounding loss
+    unknown = dict(batch)
+    unknown[keys.B_GROUND_POS] = torch.full_like(g, float("nan"))
+    _, lg = pol(unknown)
+    assert "loss_ground" not in lg and math.isfinite(lg["loss"])
+    _, lg0 = build_policy(_cfg(True, grounding=True, grounding_loss=0.0))(batch)
+    assert "loss_ground" not in lg0
+    # without language, or switched off (the default), there is no grounding attention
+    assert "grounding" not in build_policy(_cfg(False, grounding=True)).encode(_batch(_cfg(False), b=2))
+    assert "grounding" not in build_policy(_cfg(True, grounding=False)).encode(batch)
+    assert "grounding" not in build_policy(_cfg(True)).encode(batch)
+
+
+def test_grounding_loss_moves_the_attention_onto_the_named_object():
+    cfg = _cfg(True, grounding=True, dense_loss=0.0)
+    torch.manual_seed(0)
+    pol = build_policy(cfg).train()
+    batch = _batch(cfg, b=4, seed=1)
+    # the named object's points look alike (one image-feature cell, the others random) and
+    # lie at different places in every scene: the attention must find them by what they look like
+    near = (batch[keys.B_POINTS] - batch[keys.B_GROUND_POS][:, None]).norm(dim=-1) < 0.1
+    batch[keys.B_PIXELS][near] = torch.tensor([0, 0, 0])
+    batch[keys.B_IMAGE_FEATS][:, 0, :, 0, 0] = 3.0
+    opt = torch.optim.Adam(pol.parameters(), lr=1e-3)  # the cpu preset's rate
+    errs = []
+    for _ in range(40):
+        loss, logs = pol(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        errs.append(logs["ground_err_m"])
+    assert errs[-1] < 0.5 * errs[0], errs[::8]
 
 
 def test_save_load_round_trip_is_exact(tmp_path):

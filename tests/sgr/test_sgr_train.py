@@ -185,6 +185,16 @@ def test_warmup_follows_short_runs(synth_ds, tmp_path):
     assert warmup("--iters", "200", "--warmup", "50") == 50
 
 
+def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
+    from sgr.train import build_parser, config_from_args
+
+    def grounding(*extra):
+        argv = ["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", "sgrv2", *extra]
+        return config_from_args(build_parser().parse_args(argv)).model.sgrv2.grounding
+
+    assert grounding() is False and grounding("--grounding", "on") is True and grounding("--grounding", "off") is False
+
+
 def test_ddp_two_gloo_processes(synth_ds, tmp_path):
     run = tmp_path / "ddp"
     cmd = [

@@ -178,9 +178,9 @@ class SGRv2Policy(SGRPolicy):
         out = self.head_outputs(enc)
         loss, logs = self.compute_loss(out, batch)
         lc, m = self.cfg.model.sgrv2, self.cfg.model
+        p_world = enc["p"] * self.scale + self.centre  # (B, N, 3)
         if lc.dense_loss > 0:
             pos = batch[keys.B_ACT_POS].to(out["trans"])
-            p_world = enc["p"] * self.scale + self.centre
             d = (p_world - pos.unsqueeze(1)).norm(dim=-1)  # (B, N)
             a_t = torch.softmax(-d / lc.temperature_trans, dim=1)
             a_r = torch.softmax(-d / lc.temperature_rot, dim=1)
@@ -211,15 +211,15 @@ class SGRv2Policy(SGRPolicy):
             gpos = batch[keys.B_GROUND_POS].to(enc["p"])  # (B, 3) world; NaN where the dataset has none
             known = torch.isfinite(gpos).all(-1)
             if bool(known.any()):
-                p_world = enc["p"][known] * self.scale + self.centre
-                d = (p_world - gpos[known].unsqueeze(1)).norm(dim=-1)  # (b, N)
+                pk, attn = p_world[known], enc["grounding"][known]
+                d = (pk - gpos[known].unsqueeze(1)).norm(dim=-1)  # (b, N)
                 target = torch.softmax(-d / lc.temperature_ground, dim=1)
-                l_ground = -(target * torch.log(enc["grounding"][known].clamp_min(1e-12))).sum(1).mean()
+                l_ground = -(target * torch.log(attn.clamp_min(1e-12))).sum(1).mean()
                 loss = loss + lc.grounding_loss * l_ground
                 logs["loss"] = float(loss.detach())
                 logs["loss_ground"] = float(l_ground.detach())
                 # how far the attention's pooled position is from the named object (metres)
-                where = (enc["grounding"][known].unsqueeze(-1) * p_world).sum(1)
+                where = (attn.unsqueeze(-1) * pk).sum(1)
                 logs["ground_err_m"] = float((where - gpos[known]).norm(dim=-1).mean().detach())
         return loss, logs
 

@@ -63,7 +63,8 @@ class LocalityHead(nn.Module):
             nn.Linear(hidden, hidden),
             nn.ReLU(inplace=True),
         )
-        self.offset = nn.Linear(hidden, 3)
+        # with grounding, two more channels per point: alpha, beta of the relational offset below
+        self.offset = nn.Linear(hidden, 3 + (2 if self.grounding else 0))
         self.rgc = nn.Linear(hidden, RGC_DIM)
         self.weight = nn.Sequential(nn.Linear(point_dim, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, NUM_WEIGHTS))
         self.text_dim = text_dim
@@ -109,11 +110,32 @@ class LocalityHead(nn.Module):
             where = torch.einsum("bn,bnc->bc", a, p)  # ... and where it is
             parts += [feat.unsqueeze(1).expand(-1, n, -1), where.unsqueeze(1) - p]
         z = self.trunk(torch.cat(parts, -1))
+        off = self.offset(z)
+        if self.grounding:
+            off = _relational(off, p, where)
         w = self.weight(h)
         if self.text_dim:
             q = self.query(text).view(-1, NUM_WEIGHTS, self.hidden)  # (B, 2, H)
             w = w + torch.einsum("bnh,bkh->bnk", self.key(h), q) / math.sqrt(self.hidden)
-        return self.offset(z), self.rgc(z), w, attn
+        return off, self.rgc(z), w, attn
+
+
+def _relational(raw: torch.Tensor, p: torch.Tensor, where: torch.Tensor) -> torch.Tensor:
+    """raw (B, N, 5) = offset o | alpha | beta, p (B, N, 3), where (B, 3) the grounded position ->
+    offsets (B, N, 3) of ``q + alpha * u + beta * r`` from p, with ``q = p + o`` and ``r`` the
+    horizontal vector from q to the grounded position, ``u`` its direction.
+
+    A point on the object to move says where that object is (o, a local question) and how far
+    to go towards or away from the named one (alpha: "5.7 cm behind the block, away from the
+    target", beta: "all the way to the target"). Written as an MLP of ``where - p`` the
+    direction is a normalisation the trunk has to learn; here it is a product of two numbers
+    the points predict and a direction computed exactly."""
+    o, alpha, beta = raw[..., :3], raw[..., 3:4], raw[..., 4:5]
+    q = p + o
+    r = where.unsqueeze(1) - q
+    r = torch.cat([r[..., :2], torch.zeros_like(r[..., 2:])], -1)
+    u = r / r.norm(dim=-1, keepdim=True).clamp_min(1e-3)
+    return o + alpha * u + beta * r
 
 
 def _split_rgc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

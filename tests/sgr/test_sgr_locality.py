@@ -126,6 +126,51 @@ def test_grounding_attention_is_supervised_with_the_named_object():
     assert "grounding" not in build_policy(_cfg(True)).encode(batch)
 
 
+def test_relational_offset_goes_towards_or_away_from_the_grounded_position():
+    from sgr.locality import _relational
+
+    p = torch.tensor([[[0.0, 0.0, 0.1], [0.3, 0.4, 0.2]]])  # (1, 2, 3)
+    where = torch.tensor([[0.6, 0.8, -0.5]])  # its height is never used
+    o = torch.tensor([[[0.1, 0.0, 0.05], [0.0, 0.0, 0.0]]])
+    q = p + o
+
+    def raw(alpha, beta):
+        return torch.cat([o, torch.full((1, 2, 1), alpha), torch.full((1, 2, 1), beta)], -1)
+
+    # alpha, beta = 0: the plain offset
+    assert torch.allclose(_relational(raw(0.0, 0.0), p, where), o)
+    # beta = 1: all the way to the grounded position in x, y; the height stays q's
+    t = p + _relational(raw(0.0, 1.0), p, where)
+    assert torch.allclose(t[..., :2], where[:, None, :2].expand(1, 2, 2), atol=1e-6)
+    assert torch.allclose(t[..., 2], q[..., 2])
+    # alpha = -0.2: 0.2 further from it, horizontally, on the line through q
+    t = p + _relational(raw(-0.2, 0.0), p, where)
+    d_q = (where[:, None, :2] - q[..., :2]).norm(dim=-1)
+    d_t = (where[:, None, :2] - t[..., :2]).norm(dim=-1)
+    assert torch.allclose(d_t - d_q, torch.full_like(d_q, 0.2), atol=1e-6)
+    assert torch.allclose(t[..., 2], q[..., 2])
+    cross = (t[..., 0] - q[..., 0]) * (where[:, None, 1] - q[..., 1]) - (t[..., 1] - q[..., 1]) * (
+        where[:, None, 0] - q[..., 0]
+    )
+    assert cross.abs().max() < 1e-6
+
+
+def test_grounded_head_offsets_read_the_grounded_position():
+    cfg = _cfg(True, grounding=True)
+    torch.manual_seed(0)
+    pol = build_policy(cfg)
+    head = pol.locality
+    with torch.no_grad():  # only beta: every point goes to the grounded position's x, y
+        head.offset.weight.zero_()
+        head.offset.bias.zero_()
+        head.offset.bias[4] = 1.0
+    enc = pol.encode(_batch(cfg, b=2))
+    where = torch.einsum("bn,bnc->bc", enc["grounding"], enc["p"])
+    t = enc["point_trans"]
+    assert torch.allclose(t[..., :2], where[:, None, :2].expand_as(t[..., :2]), atol=1e-5)
+    assert torch.allclose(t[..., 2], enc["p"][..., 2].clamp(pol.box_lo[2], pol.box_hi[2]), atol=1e-6)
+
+
 def test_grounding_loss_moves_the_attention_onto_the_named_object():
     cfg = _cfg(True, grounding=True, dense_loss=0.0)
     torch.manual_seed(0)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import multiprocessing as mp
 import shutil
 import sys
 import time
@@ -34,8 +33,9 @@ from tqdm import tqdm
 from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
 from maniskill_tasks.base import CAMERAS
 from sgr import interrupt, keys
+from sgr import workers as worker_procs
 from sgr.identity import differences
-from sgr.threads import limit_blas, limit_threads, threads_per_worker
+from sgr.threads import limit_blas
 
 TRAJ_H5 = "trajectories.h5"
 TRAJ_JSON = "trajectories.json"
@@ -376,11 +376,8 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
             with limit_blas(1):
                 _, rendered, render_s = _render_worker((demo, cfg, todo), on_episode)
         else:
-            ctx = mp.get_context("spawn")
-            with interrupt.sigint_ignored():  # Ctrl-C stops the pool from here (terminate), not in a worker
-                pool = ctx.Pool(workers, initializer=limit_threads, initargs=(threads_per_worker(workers),))
             try:
-                with pool:
+                with worker_procs.pool(workers) as pool:  # Ctrl-C terminates it from here
                     results = pool.map_async(_render_worker, [(demo, cfg, c) for c in chunks])
                     while not results.ready():
                         done = sum(1 for ep in todo if _part_path(parts, ep).exists())

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import shutil
 import sys
@@ -34,7 +33,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from sgr.threads import limit_blas, limit_threads, threads_per_worker
+from sgr import workers as worker_procs
+from sgr.threads import limit_blas
 
 TRAJ_NAME = "trajectories"
 
@@ -87,15 +87,12 @@ def make_env(env_id: str, split: str, record_dir: str | None = None, name: str =
     return env
 
 
-def _process_worker(threads: int, *args) -> None:
-    """``_worker`` in a process of its own, with ``threads`` threads per thread pool.
-
-    Started with SIGINT ignored (:func:`sgr.interrupt.sigint_ignored`); answers it from the
-    first seed on: Ctrl-C (or the parent, which forwards it) stops the worker after it has
-    closed its files, the seed in progress dropped."""
+def _process_worker(*args) -> None:
+    """``_worker`` in a process of its own (:func:`sgr.workers.start_processes`: its thread share set,
+    SIGINT ignored at start); answers SIGINT from the first seed on: Ctrl-C (or the parent, which
+    forwards it) stops the worker after it has closed its files, the seed in progress dropped."""
     import signal
 
-    limit_threads(threads)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         _worker(*args)
@@ -241,7 +238,6 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
     seeds not tried yet, in order, so it records what one uninterrupted run records. A partial
     generation with other settings is refused (``overwrite`` discards it)."""
     from demos.solutions import SOLUTIONS
-    from sgr.interrupt import sigint_ignored
 
     if cfg.env_id not in SOLUTIONS:
         raise ValueError(f"no motion-planning solution for {cfg.env_id}; solutions exist for {sorted(SOLUTIONS)}")
@@ -293,7 +289,7 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
                 with limit_blas(1):
                     _worker(cfg, str(tmp), names[0], todo, [0, kept_before, 0], _NoLock(), _Callback(on_event))
             else:
-                _run_workers(cfg, tmp, names, todo, kept_before, on_event, sigint_ignored)
+                _run_workers(cfg, tmp, names, todo, kept_before, on_event)
     finally:
         bar.close()
     parts = _finished_parts(tmp)
@@ -320,25 +316,19 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
     return summary
 
 
-def _run_workers(cfg, tmp: Path, names, todo, kept_before, on_event, sigint_ignored) -> None:
+def _run_workers(cfg, tmp: Path, names, todo, kept_before, on_event) -> None:
     """``cfg.workers`` processes share ``todo``. On Ctrl-C they stop after closing their files
     (the signal is forwarded to them; one that does not stop within 60 s is terminated, and
     :func:`_finished_parts` drops what it left half-written)."""
     import queue as queue_mod
-    import signal
 
-    ctx = mp.get_context("spawn")
+    ctx = worker_procs.context()
     counters = ctx.Array("i", [0, kept_before, 0])
     lock = ctx.Lock()
     events = ctx.Queue()
-    threads = threads_per_worker(cfg.workers)
-    procs = [
-        ctx.Process(target=_process_worker, args=(threads, cfg, str(tmp), n, todo, counters, lock, events))
-        for n in names
-    ]
-    with sigint_ignored():
-        for p in procs:
-            p.start()
+    procs = worker_procs.start_processes(
+        _process_worker, [(cfg, str(tmp), n, todo, counters, lock, events) for n in names]
+    )
 
     def drain(timeout: float) -> None:
         try:
@@ -351,15 +341,7 @@ def _run_workers(cfg, tmp: Path, names, todo, kept_before, on_event, sigint_igno
             drain(0.2)
     except KeyboardInterrupt:
         counters[2] = 1
-        for p in procs:
-            if p.is_alive():
-                os.kill(p.pid, signal.SIGINT)
-        with sigint_ignored():
-            for p in procs:
-                p.join(60)
-                if p.is_alive():
-                    p.terminate()
-                    p.join()
+        worker_procs.stop_processes(procs, grace_s=60)
         raise
     for p in procs:
         p.join()

@@ -30,6 +30,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any, Mapping
 
 from tqdm import tqdm
 
@@ -203,42 +204,33 @@ def ensure_trained(
     preset: ProtocolPreset,
     device: str,
     cameras,
-    extra: tuple[str, ...] = (),
+    options: Mapping[str, Any] | None = None,
 ) -> list[tuple[int, Path]]:
     """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step.
-    ``extra``: more ``sgr.train`` flags (encoder and weight options)."""
+    ``options``: more :class:`sgr.train.TrainArgs` fields (encoder, weights, grounding)."""
     from sgr import train as trainer
     from sgr.checkpoint import checkpoint_paths
 
     out = train_dir(run, method, seed)
     ckpts = checkpoint_paths(out)
     if not ckpts or ckpts[-1][0] < preset.iters:
-        argv = [
-            "--dataset",
-            str(ds),
-            "--method",
-            method,
-            "--preset",
-            preset.train_preset,
-            "--iters",
-            str(preset.iters),
-            "--save-every",
-            str(preset.save_every),
-            "--out",
-            str(out),
-            "--device",
-            device,
-            "--seed",
-            str(seed),
-            "--cameras",
-            *cameras,
-        ]
-        if preset.yaw_deg is not None:
-            argv += ["--yaw", str(preset.yaw_deg)]
-        argv += list(extra)
-        code = trainer.main(argv)
-        if code:
-            raise RuntimeError(f"training {method} seed {seed} failed (exit {code}); see {out}")
+        args = trainer.TrainArgs(
+            dataset=(str(ds),),
+            out=str(out),
+            method=method,
+            preset=preset.train_preset,
+            iters=preset.iters,
+            save_every=preset.save_every,
+            device=device,
+            seed=seed,
+            cameras=tuple(cameras),
+            yaw=preset.yaw_deg,
+            **dict(options or {}),
+        )
+        try:
+            trainer.run(args)
+        except trainer.USER_ERRORS as e:
+            raise RuntimeError(f"training {method} seed {seed} failed: {e} (run directory {out})") from e
         ckpts = checkpoint_paths(out)
     return ckpts
 
@@ -309,17 +301,10 @@ class Runner:
                     rec = _evaluate_unit(a)
                 yield rec
         else:
-            if self._pool is None:
-                import multiprocessing as mp
+            if self._pool is None:  # kept from the selection phase to the final one
+                from sgr.workers import start_pool
 
-                from sgr.interrupt import sigint_ignored
-                from sgr.threads import limit_threads, threads_per_worker
-
-                threads = self.threads or threads_per_worker(self.workers)
-                with sigint_ignored():  # Ctrl-C reaches this process only; it terminates the pool
-                    self._pool = mp.get_context("spawn").Pool(
-                        max(1, self.workers), initializer=limit_threads, initargs=(threads,)
-                    )
+                self._pool = start_pool(max(1, self.workers), self.threads)
             try:
                 yield from self._pool.imap_unordered(_evaluate_unit, args)
             except BaseException:  # Ctrl-C, an error, or the caller stopped early: no one waits for the rest
@@ -516,9 +501,8 @@ class Protocol:
             self.progress,
             every_n=p.every_n,
         )
-        extra = tuple(a for k, v in self.train_options.items() for a in (f"--{k.replace('_', '-')}", v))
         ckpts = {
-            (m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, extra)
+            (m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, self.train_options)
             for m in self.methods
             for s in p.seeds
         }

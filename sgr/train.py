@@ -166,7 +166,69 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def config_from_args(a: argparse.Namespace) -> RunConfig:
+@dataclasses.dataclass
+class TrainArgs:
+    """What ``python -m sgr.train`` takes, typed: one field per flag (``--save-every`` is
+    ``save_every``), ``None`` for "the preset's, or the data's, value". :func:`run` trains from
+    it; ``eval.protocol`` calls it so. Checked on construction (:class:`UserError`)."""
+
+    dataset: tuple[str, ...]
+    out: str
+    method: str = "sgr"
+    preset: str = "cpu"
+    iters: int | None = None
+    save_every: int | None = None
+    warmup: int | None = None
+    overwrite: bool = False
+    device: str = "auto"
+    seed: int = 0
+    batch_size: int | None = None
+    lr: float | None = None
+    points: int | None = None
+    encoder: str | None = None
+    encoder_size: int | None = None
+    clip_weights: str | None = None
+    weights: str | None = None
+    voxels: int | None = None
+    language: str = "auto"
+    grounding: str | None = None
+    color_drop: float | None = None
+    yaw: float | None = None
+    cameras: tuple[str, ...] | None = None
+    bounds: tuple[float, ...] | None = None
+    workers: int | None = None
+    log_every: int | None = None
+    threads: int = 0
+    no_progress: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.dataset, (str, os.PathLike)):
+            self.dataset = (self.dataset,)
+        self.dataset = tuple(str(d) for d in self.dataset)
+        self.out = str(self.out)
+        if self.cameras is not None:
+            self.cameras = tuple(self.cameras)
+        if self.bounds is not None:
+            self.bounds = tuple(float(b) for b in self.bounds)
+        if not self.dataset:
+            raise UserError("give at least one --dataset")
+        if self.preset not in PRESETS:
+            raise UserError(f"--preset {self.preset!r}: choose from {', '.join(PRESETS)}")
+        if self.language not in ("auto", "on", "off"):
+            raise UserError(f"--language {self.language!r}: choose from auto, on, off")
+        if self.grounding not in (None, "on", "off"):
+            raise UserError(f"--grounding {self.grounding!r}: choose on or off")
+        if self.bounds is not None and len(self.bounds) != 6:
+            raise UserError(f"--bounds takes 6 numbers (X0 Y0 Z0 X1 Y1 Z1), got {len(self.bounds)}")
+        # numbers are checked where they land, in the RunConfig (their messages name the field)
+
+    @classmethod
+    def parse(cls, argv: Sequence[str] | None = None) -> TrainArgs:
+        """The command line's arguments (``argparse`` exits with its usage on a malformed one)."""
+        return cls(**vars(build_parser().parse_args(argv)))
+
+
+def config_from_args(a: TrainArgs) -> RunConfig:
     """The resolved run configuration (preset + overrides + data-dependent defaults)."""
     cfg = preset(a.preset)
     infos = [dataset_info(d) for d in a.dataset]
@@ -425,7 +487,7 @@ def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
     return differences(a, b, sorted(set(a) | set(b)), ignore=RESUMABLE_CHANGES)
 
 
-def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfig, run: Path) -> RunConfig:
+def _resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Path) -> RunConfig:
     """The saved config with the overrides that may change on resume (length, bookkeeping, device);
     :class:`UserError` when the command describes another run."""
     cfg = RunConfig.from_dict(saved)
@@ -448,8 +510,11 @@ def _resume_config(saved: dict[str, Any], a: argparse.Namespace, fresh: RunConfi
     return RunConfig.from_dict(cfg.to_dict())
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
+def run(a: TrainArgs) -> dict[str, Any]:
+    """Train (or resume, or find finished) the run ``a`` describes; returns ``{'step', 'loss',
+    'checkpoint'}`` (``loss`` None when the run had already reached ``iters``). Bad input raises
+    :class:`UserError`, :class:`DatasetError`, :class:`EncoderUnavailable`,
+    :class:`WeightsUnavailable` or :class:`CheckpointError`, each with a one-line message."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
     if a.threads:
@@ -460,37 +525,49 @@ def main(argv: Sequence[str] | None = None) -> int:
             fresh = config_from_args(a)
         except ValueError as e:
             raise UserError(str(e)) from e
-        run = Path(a.out)
-        if run.exists() and not run.is_dir():
-            raise UserError(f"--out {run} is a file; pass a directory")
-        if a.overwrite and run.is_dir():
-            shutil.rmtree(run)
-        newest = newest_readable(run) if checkpoint_paths(run) else None
-        if checkpoint_paths(run) and newest is None:
-            raise UserError(f"no readable checkpoint in {run / CKPT_DIR}; pass a new --out (or delete the directory)")
+        out_dir = Path(a.out)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise UserError(f"--out {out_dir} is a file; pass a directory")
+        if a.overwrite and out_dir.is_dir():
+            shutil.rmtree(out_dir)
+        newest = newest_readable(out_dir) if checkpoint_paths(out_dir) else None
+        if checkpoint_paths(out_dir) and newest is None:
+            raise UserError(
+                f"no readable checkpoint in {out_dir / CKPT_DIR}; pass a new --out (or delete the directory)"
+            )
         resume_state = newest[2] if newest else None
-        cfg = _resume_config(resume_state["config"], a, fresh, run) if resume_state else fresh
+        cfg = _resume_config(resume_state["config"], a, fresh, out_dir) if resume_state else fresh
         dd = init_distributed("cuda" if resolve_device(cfg.train.device, Dist()).type == "cuda" else "cpu")
         if newest and dd.main:
             print(f"resuming from {newest[1]} (step {newest[0]})", file=sys.stderr)
         if resume_state is not None and int(resume_state["step"]) >= cfg.train.iters:
             if dd.main:
                 print(f"done: step {resume_state['step']} already reached --iters {cfg.train.iters}")
-            return 0
-        out = train(cfg, run, resume_state=resume_state, progress=not a.no_progress, dist_info=dd)
+            return {"step": int(resume_state["step"]), "loss": None, "checkpoint": str(newest[1])}
+        result = train(cfg, out_dir, resume_state=resume_state, progress=not a.no_progress, dist_info=dd)
         if dd.main:
-            print(f"done: step {out['step']} loss {out['loss']:.4f} checkpoint {out['checkpoint']}")
-        return 0
-    except (UserError, DatasetError, EncoderUnavailable, WeightsUnavailable, CheckpointError) as e:
-        if dd.main:
-            print(f"error: {e}", file=sys.stderr)
-        return 2
+            print(f"done: step {result['step']} loss {result['loss']:.4f} checkpoint {result['checkpoint']}")
+        return result
     finally:
         if dd.world > 1:
             import torch.distributed as dist
 
             if dist.is_initialized():
                 dist.destroy_process_group()
+
+
+#: the errors :func:`run` reports as one line (exit status 2 on the command line)
+USER_ERRORS = (UserError, DatasetError, EncoderUnavailable, WeightsUnavailable, CheckpointError)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        run(TrainArgs.parse(argv))
+        return 0
+    except USER_ERRORS as e:
+        if int(os.environ.get("RANK", "0")) == 0:
+            print(f"error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

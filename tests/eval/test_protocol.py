@@ -183,12 +183,27 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
     from sgr import train as trainer
 
     seen = []
-    monkeypatch.setattr(trainer, "main", lambda argv: seen.append(list(argv)) or 0)
-    monkeypatch.setattr(trainer, "checkpoint_paths", lambda out: [])
-    for yaw, expect in ((None, None), (30.0, "30.0")):
+    monkeypatch.setattr(trainer, "run", lambda args: seen.append(args) or {})
+    for yaw in (None, 30.0):
         ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
-        argv = seen.pop()
-        assert (argv[argv.index("--yaw") + 1] if "--yaw" in argv else None) == expect
+        args = seen.pop()
+        assert isinstance(args, trainer.TrainArgs) and args.yaw == yaw
+        assert (args.method, args.preset, args.iters, args.cameras) == (
+            "sgr",
+            "smoke",
+            PRESETS["smoke"].iters,
+            ("front",),
+        )
+    # options beyond the preset reach the trainer as fields; a trainer error names the run
+    ensure_trained(tmp_path, tmp_path / "ds", "sgrv2", 0, PRESETS["smoke"], "cpu", ["front"], {"grounding": "on"})
+    assert seen.pop().grounding == "on"
+
+    def refuse(args):
+        raise trainer.UserError("the dataset has no samples")
+
+    monkeypatch.setattr(trainer, "run", refuse)
+    with pytest.raises(RuntimeError, match="training sgr seed 0 failed: the dataset has no samples"):
+        ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, PRESETS["smoke"], "cpu", ["front"])
     assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "yaw_deg=200.0" in err[0] and not (tmp_path / "x").exists()

@@ -173,6 +173,39 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("error:") and msg in err[0], err
 
 
+def test_train_args_are_the_command_line_typed(synth_ds, tmp_path):
+    from sgr.train import TrainArgs, UserError, run
+
+    out = tmp_path / "typed"
+    argv = ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64"]
+    argv += ["--points", "128", "--iters", "2", "--save-every", "2", "--out", str(out), "--no-progress"]
+    args = TrainArgs(
+        dataset=str(synth_ds),
+        preset="smoke",
+        encoder="random",
+        encoder_size=64,
+        points=128,
+        iters=2,
+        save_every=2,
+        out=out,
+        no_progress=True,
+    )
+    assert TrainArgs.parse(argv) == args
+    res = run(args)
+    assert res["step"] == 2 and Path(res["checkpoint"]).is_file()
+    again = run(args)  # finished: nothing trained, the same checkpoint named
+    assert again["step"] == 2 and again["loss"] is None and again["checkpoint"] == res["checkpoint"]
+    for bad, msg in [
+        (dict(preset="huge"), "--preset 'huge'"),
+        (dict(language="yes"), "--language 'yes'"),
+        (dict(grounding="maybe"), "--grounding 'maybe'"),
+        (dict(bounds=(0, 0, 0, 1, 1)), "--bounds takes 6 numbers"),
+        (dict(dataset=()), "at least one --dataset"),
+    ]:
+        with pytest.raises(UserError, match=msg):
+            TrainArgs(**{"dataset": str(synth_ds), "out": str(out), **bad})
+
+
 def test_warmup_follows_short_runs(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 

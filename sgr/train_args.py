@@ -1,0 +1,261 @@
+"""What ``python -m sgr.train`` takes: its parser, :class:`TrainArgs` (the same, typed) and the
+resolved :class:`~sgr.config.RunConfig` they give, fresh or for a resumed run."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+from sgr.config import PRESETS, RunConfig, preset
+from sgr.data import dataset_info
+from sgr.encoders import encoder_names
+from sgr.identity import differences, flatten
+from sgr.methods import get_method, method_names
+
+
+class UserError(RuntimeError):
+    """Bad input; reported as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m sgr.train", description="Train any registered method on keyframe datasets."
+    )
+    ap.add_argument(
+        "--dataset", nargs="+", required=True, metavar="DS", help="dataset directories (several = multi-task)"
+    )
+    ap.add_argument("--method", default="sgr", help=f"one of {', '.join(method_names())}")
+    ap.add_argument("--preset", default="cpu", choices=PRESETS)
+    ap.add_argument("--iters", type=int, help="total optimizer steps (default: the preset's)")
+    ap.add_argument("--save-every", type=int, help="checkpoint every K steps (default: the preset's)")
+    ap.add_argument(
+        "--warmup",
+        type=int,
+        help="linear warm-up steps before the cosine decay (default: the preset's, at most a tenth of the iterations)",
+    )
+    ap.add_argument("--out", required=True, help="run directory")
+    ap.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard what --out holds and start again (default: resume the same run, refuse another)",
+    )
+    ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch-size", type=int)
+    ap.add_argument("--lr", type=float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
+    ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
+    ap.add_argument(
+        "--encoder",
+        default=None,
+        help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)",
+    )
+    ap.add_argument("--encoder-size", type=int, help="encoder input side (default 256)")
+    ap.add_argument("--clip-weights", help="local CLIP RN50 checkpoint for --encoder clip-rn50")
+    ap.add_argument("--weights", help="local pretrained checkpoint of the method's backbone (r3m, pointnext-ulip)")
+    ap.add_argument("--voxels", type=int, help="peract: voxels per side of the grid (default: the preset's)")
+    ap.add_argument(
+        "--language",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="instruction grounding; auto = on for multi-task or varying instructions",
+    )
+    ap.add_argument(
+        "--grounding",
+        choices=("on", "off"),
+        default=None,
+        help="sgrv2: the grounding attention (model.sgrv2.grounding; default off; other methods have none)",
+    )
+    ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
+    ap.add_argument(
+        "--yaw",
+        type=float,
+        help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
+        "steps (default 45, 0 for generalization tasks)",
+    )
+    ap.add_argument("--cameras", nargs="+", help="camera names (default: every camera the datasets record)")
+    ap.add_argument(
+        "--bounds",
+        nargs=6,
+        type=float,
+        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+        help="workspace box in metres (default: meta.json 'workspace_bounds', else the built-in box)",
+    )
+    ap.add_argument("--workers", type=int, help="DataLoader workers")
+    ap.add_argument("--log-every", type=int)
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+@dataclasses.dataclass
+class TrainArgs:
+    """What ``python -m sgr.train`` takes, typed: one field per flag (``--save-every`` is
+    ``save_every``), ``None`` for "the preset's, or the data's, value". :func:`run` trains from
+    it; ``eval.protocol`` calls it so. Checked on construction (:class:`UserError`)."""
+
+    dataset: tuple[str, ...]
+    out: str
+    method: str = "sgr"
+    preset: str = "cpu"
+    iters: int | None = None
+    save_every: int | None = None
+    warmup: int | None = None
+    overwrite: bool = False
+    device: str = "auto"
+    seed: int = 0
+    batch_size: int | None = None
+    lr: float | None = None
+    points: int | None = None
+    encoder: str | None = None
+    encoder_size: int | None = None
+    clip_weights: str | None = None
+    weights: str | None = None
+    voxels: int | None = None
+    language: str = "auto"
+    grounding: str | None = None
+    color_drop: float | None = None
+    yaw: float | None = None
+    cameras: tuple[str, ...] | None = None
+    bounds: tuple[float, ...] | None = None
+    workers: int | None = None
+    log_every: int | None = None
+    threads: int = 0
+    no_progress: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.dataset, (str, os.PathLike)):
+            self.dataset = (self.dataset,)
+        self.dataset = tuple(str(d) for d in self.dataset)
+        self.out = str(self.out)
+        if self.cameras is not None:
+            self.cameras = tuple(self.cameras)
+        if self.bounds is not None:
+            self.bounds = tuple(float(b) for b in self.bounds)
+        if not self.dataset:
+            raise UserError("give at least one --dataset")
+        if self.preset not in PRESETS:
+            raise UserError(f"--preset {self.preset!r}: choose from {', '.join(PRESETS)}")
+        if self.language not in ("auto", "on", "off"):
+            raise UserError(f"--language {self.language!r}: choose from auto, on, off")
+        if self.grounding not in (None, "on", "off"):
+            raise UserError(f"--grounding {self.grounding!r}: choose on or off")
+        if self.bounds is not None and len(self.bounds) != 6:
+            raise UserError(f"--bounds takes 6 numbers (X0 Y0 Z0 X1 Y1 Z1), got {len(self.bounds)}")
+        # numbers are checked where they land, in the RunConfig (their messages name the field)
+
+    @classmethod
+    def parse(cls, argv: Sequence[str] | None = None) -> TrainArgs:
+        """The command line's arguments (``argparse`` exits with its usage on a malformed one)."""
+        return cls(**vars(build_parser().parse_args(argv)))
+
+
+def config_from_args(a: TrainArgs) -> RunConfig:
+    """The resolved run configuration (preset + overrides + data-dependent defaults)."""
+    cfg = preset(a.preset)
+    infos = [dataset_info(d) for d in a.dataset]
+    multi = len(infos) > 1
+    generalization = any(i.has_target_attributes for i in infos) and not multi and infos[0].distinct_instructions > 1
+    m, d, aug, t = cfg.model, cfg.data, cfg.augment, cfg.train
+    d.datasets = tuple(str(i.path) for i in infos)
+    if a.cameras:
+        d.cameras = tuple(a.cameras)
+    else:
+        recorded = {tuple(i.cameras) for i in infos}
+        if len(recorded) > 1 or not next(iter(recorded)):
+            raise UserError(f"the datasets record different or no cameras {sorted(recorded)}; pass --cameras")
+        d.cameras = recorded.pop()
+    if a.bounds:
+        m.bounds = tuple(a.bounds)
+    else:
+        metas = {tuple(i.workspace_bounds) for i in infos if i.workspace_bounds}
+        if len(metas) > 1:
+            raise UserError(f"the datasets' meta.json give different workspace_bounds {sorted(metas)}; pass --bounds")
+        if metas:
+            m.bounds = metas.pop()
+    if a.points is not None:
+        if a.points < 1:
+            raise UserError(f"--points {a.points}: must be at least 1")
+        d.num_points = a.points
+    if a.workers is not None:
+        d.num_workers = a.workers
+    d.seed = a.seed
+    m.method = get_method(a.method).name  # an unknown name: ValueError naming the choices
+    if a.encoder:
+        m.encoder.name = a.encoder
+    if a.encoder_size:
+        m.encoder.image_size = a.encoder_size
+    if a.clip_weights:
+        m.encoder.clip_weights = a.clip_weights
+    if a.weights:
+        m.pretrained_weights = a.weights
+    if a.voxels:
+        m.peract.voxel_size = a.voxels
+    if a.language == "auto":
+        m.language = multi or any(i.distinct_instructions > 1 for i in infos)
+    else:
+        m.language = a.language == "on"
+    if a.grounding is not None:
+        m.sgrv2.grounding = a.grounding == "on"
+    aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
+    aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
+    # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:
+    # held-out median error 2.5 cm at 1e-3; 3e-4 was still at 6.8 cm on its training batches at step 280)
+    t.lr = a.lr if a.lr is not None else (1e-3 if (multi or a.preset == "cpu") else 3e-4)
+    if a.iters is not None:
+        t.iters = a.iters
+    t.warmup = a.warmup if a.warmup is not None else min(t.warmup, t.iters // 10)
+    if a.save_every is not None:
+        t.save_every = a.save_every
+    if a.batch_size is not None:
+        t.batch_size = a.batch_size
+    if a.log_every is not None:
+        t.log_every = a.log_every
+    t.seed, t.device = a.seed, a.device
+    # re-validate everything after the edits
+    return RunConfig.from_dict(cfg.to_dict())
+
+
+RESUMABLE_CHANGES = frozenset(
+    {
+        "train.iters",
+        "train.warmup",
+        "train.save_every",
+        "train.log_every",
+        "train.device",
+        "data.num_workers",
+        "model.encoder_fingerprint",
+        "data.camera_size",
+    }
+)
+
+
+def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
+    """``'key: run value -> this command's value'`` for every setting that makes ``fresh`` another run."""
+    a, b = flatten(saved.to_dict()), flatten(fresh.to_dict())
+    return differences(a, b, sorted(set(a) | set(b)), ignore=RESUMABLE_CHANGES)
+
+
+def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Path) -> RunConfig:
+    """The saved config with the overrides that may change on resume (length, bookkeeping, device);
+    :class:`UserError` when the command describes another run."""
+    cfg = RunConfig.from_dict(saved)
+    diff = identity_difference(cfg, fresh)
+    if diff:
+        more = f"; and {len(diff) - 3} more" if len(diff) > 3 else ""
+        raise UserError(
+            f"--out {run} holds another run ({'; '.join(diff[:3])}{more}); pass a new --out, or "
+            "--overwrite to discard it"
+        )
+    if a.iters is not None:
+        cfg.train.iters = a.iters
+    if a.save_every is not None:
+        cfg.train.save_every = a.save_every
+    if a.log_every is not None:
+        cfg.train.log_every = a.log_every
+    if a.workers is not None:
+        cfg.data.num_workers = a.workers
+    cfg.train.device = a.device
+    return RunConfig.from_dict(cfg.to_dict())

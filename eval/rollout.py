@@ -19,9 +19,16 @@ import numpy as np
 from sgr import keys
 from sgr.action import KeyframeAction
 
-STAY_POS = 0.005
-"""m: a predicted pose this close to the TCP (and within STAY_DEG) is not planned to"""
-STAY_DEG = 3.0
+
+def action_vector(act: KeyframeAction) -> np.ndarray:
+    """The wrapper's 9-vector ``xyz | wxyz | open | ignore-collisions`` of a keyframe action."""
+    return np.concatenate(
+        [
+            np.asarray(act.pos, np.float64).reshape(3),
+            np.asarray(act.quat, np.float64).reshape(4),
+            [float(np.asarray(act.open)), float(np.asarray(act.ignore_collisions))],
+        ]
+    )
 
 
 class Policy(Protocol):
@@ -81,8 +88,7 @@ class Evaluator:
 
         import maniskill_tasks  # noqa: F401
         from maniskill_tasks.base import CAMERAS
-        from maniskill_tasks.planner import Solver
-        from maniskill_tasks.wrappers import RenderOnDemand
+        from maniskill_tasks.keyframe import KeyframeActionWrapper
 
         self.env_id, self.split, self.cameras = env_id, split, tuple(CAMERAS if cameras is None else cameras)
         env = gym.make(
@@ -106,36 +112,36 @@ class Evaluator:
                 video_fps=20,
             )
         self.recording = bool(video_dir)
-        self.env = RenderOnDemand(env)
+        self.env = KeyframeActionWrapper(env)  # the planner's moves, blind; one render per decision
         self.max_decisions = max_decisions or self.env.unwrapped.MAX_DECISIONS
-        self.env.reset(seed=0)
-        self.solver = Solver(self.env)
 
     def run(self, policy: Policy, seed: int, video_name: str | None = None) -> EpisodeResult:
         """One episode from ``seed``."""
-        from maniskill_tasks.planner import PlanningFailed
-
         t0, c0 = time.perf_counter(), time.process_time()
         base = self.env.unwrapped
-        self.env.reset(seed=seed)
-        self.solver.begin()
+        obs, _ = self.env.reset(seed=seed)
         if hasattr(policy, "reset"):
             policy.reset(seed)
         reason, decisions, success = None, 0, False
         try:
             for d in range(self.max_decisions):
-                obs = observation_dict(base, self.env.observe(), self.cameras, self.solver.gripper_open, d)
-                act = policy.predict_action(obs)
+                act = policy.predict_action(observation_dict(base, obs, self.cameras, self.env.gripper_open, d))
                 decisions = d + 1
-                self.execute(act)
-                if self.solver.success():
+                obs, _, _, _, info = self.env.step(action_vector(act))
+                if info["plan_failed"] is not None:
+                    kind = info["plan_error"]
+                    reason = (
+                        f"plan failed at decision {decisions}: {info['plan_failed']}"
+                        if kind == "PlanningFailed"
+                        else f"{kind} at decision {decisions}: {info['plan_failed']}"
+                    )
+                    break
+                if info["success"]:
                     success = True
                     break
             else:
                 reason = f"no success within {self.max_decisions} decisions"
-        except PlanningFailed as e:
-            reason = f"plan failed at decision {decisions}: {e}"
-        except (ValueError, RuntimeError, FloatingPointError) as e:  # unreachable pose, NaN action
+        except (ValueError, RuntimeError, FloatingPointError) as e:  # the policy's own failure (NaN, no plan)
             reason = f"{type(e).__name__} at decision {decisions}: {e}"
         if self.recording:
             self.env.env.flush_video(name=video_name or f"seed{seed}")
@@ -148,29 +154,9 @@ class Evaluator:
             round(time.process_time() - c0, 3),
         )
 
-    def execute(self, act: KeyframeAction) -> None:
-        """Move to the action's pose (screw or RRTConnect), then set the gripper."""
-        import sapien
-
-        pos = np.asarray(act.pos, dtype=np.float64).reshape(3)
-        quat = np.asarray(act.quat, dtype=np.float64).reshape(4)
-        if not (np.isfinite(pos).all() and np.isfinite(quat).all()):
-            raise FloatingPointError(f"non-finite action pos={pos} quat={quat}")
-        pose = sapien.Pose(p=pos, q=quat / np.linalg.norm(quat))
-        tcp = self.env.unwrapped.agent.tcp.pose.sp
-        turn = 2 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(tcp.q, pose.q))))))
-        if np.linalg.norm(tcp.p - pose.p) < STAY_POS and turn < STAY_DEG:
-            pass  # already there: a gripper-only keyframe (a plan of zero length fails in mplib)
-        elif int(np.asarray(act.ignore_collisions)):
-            self.solver.screw(pose)
-        else:
-            self.solver.rrt(pose)
-        want_open = int(np.asarray(act.open))
-        if want_open != self.solver.gripper_open:
-            if want_open:
-                self.solver.open_gripper()
-            else:
-                self.solver.close_gripper()
+    def execute(self, act: KeyframeAction) -> dict:
+        """Move to the action's pose (screw or RRTConnect), then set the gripper; the step's info."""
+        return self.env.step(action_vector(act))[4]
 
     def close(self) -> None:
         self.env.close()

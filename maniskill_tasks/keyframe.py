@@ -1,0 +1,172 @@
+"""``KeyframeActionWrapper``: any ManiSkill Panda env with a keyframe as its action.
+
+A keyframe policy (PerAct, RVT, SGR) predicts the next gripper pose and lets a motion
+planner reach it. This wrapper is that loop's environment side, for our tasks and for
+ManiSkill's own (``PickCube-v1``, ``StackCube-v1``, ...) alike::
+
+    env = KeyframeActionWrapper(gym.make("PickCube-v1", obs_mode="rgb+depth", control_mode="pd_joint_pos"))
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(keyframe)   # one planned move
+
+The action is a 9-vector ``xyz (3) | quat wxyz (4) | gripper open 1/0 (1) |
+ignore-collisions 1/0 (1)`` (the flags read as >= 0.5): the TCP's target pose in the world frame (default) or the
+robot base's (``frame="base"``). ``step`` plans with mplib through ManiSkill's Panda motion
+planner: a straight screw move when the action ignores collisions, RRTConnect (avoiding the
+robot's own links) otherwise; then it opens or closes the gripper. The plan runs blind (no
+sensor is rendered while the arm moves, :class:`~maniskill_tasks.wrappers.RenderOnDemand`)
+and only the observation ``step`` returns is rendered. A pose the planner cannot reach, or
+a non-finite action, does not raise: ``info["plan_failed"]`` says why (``None`` when the
+move ran) and the episode ends (``terminated``). ``reward`` is 1.0 on success, else 0.0;
+``terminated`` is success or a failed plan; ``truncated`` comes after ``max_keyframes``
+steps when one is given. ``info`` also carries the env's own ``evaluate()`` values as
+Python scalars.
+
+Obstacles: RRTConnect avoids the robot itself, not the scene (the scene's point cloud is
+not passed to mplib); the ignore-collisions flag only picks the kind of move.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from maniskill_tasks.planner import PlanningFailed, Solver
+from maniskill_tasks.wrappers import RenderOnDemand
+
+ACTION_DIM = 9
+"""xyz (3) | quat wxyz (4) | gripper open (1) | ignore collisions (1)"""
+FRAMES = ("world", "base")
+STAY_POS = 0.005
+"""m: a target this close to the TCP (and within STAY_DEG) is not planned to (a plan of
+zero length fails in mplib): a gripper-only keyframe"""
+STAY_DEG = 3.0
+VISUAL_MODES_NONE = ("none", "state", "state_dict", "sensor_data_none")
+
+
+class KeyframeActionWrapper(gym.Wrapper):
+    """See the module docstring. ``env``: a ManiSkill env (one sub-env) made with
+    ``control_mode="pd_joint_pos"`` and a Panda robot; ``frame``: ``"world"`` or ``"base"``;
+    ``max_keyframes``: steps before ``truncated`` (None: the env's own limit only)."""
+
+    def __init__(self, env: gym.Env, frame: str = "world", max_keyframes: int | None = None):
+        super().__init__(env)
+        base = env.unwrapped
+        if frame not in FRAMES:
+            raise ValueError(f"frame={frame!r}: choose 'world' or 'base'")
+        mode = getattr(base, "control_mode", None)
+        if mode != "pd_joint_pos":
+            raise ValueError(
+                f"the env runs control_mode={mode!r}; the motion planner drives joint positions: "
+                "make it with gym.make(..., control_mode='pd_joint_pos')"
+            )
+        from mani_skill.agents.robots import Panda
+
+        if not isinstance(base.agent, Panda):
+            uid = getattr(base.agent, "uid", type(base.agent).__name__)
+            raise ValueError(f"the robot is {uid!r}; the planner is the Panda's (make the env with a Panda robot)")
+        if getattr(base, "num_envs", 1) != 1:
+            raise ValueError(f"num_envs={base.num_envs}: the planner drives one env; make it with num_envs=1")
+        if max_keyframes is not None and max_keyframes < 1:
+            raise ValueError(f"max_keyframes={max_keyframes!r}: must be >= 1 (or None)")
+        self.frame, self.max_keyframes = frame, max_keyframes
+        self.visual = base._obs_mode not in VISUAL_MODES_NONE
+        self.stepper = RenderOnDemand(env) if self.visual else env
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
+        self.solver: Solver | None = None
+        self.keyframes_taken = 0
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        self.stepper.reset(seed=seed, options=options)
+        if self.solver is None:  # built once, after the first reset (mplib needs the robot placed)
+            self.solver = Solver(self.stepper)
+        self.solver.begin()
+        self.keyframes_taken = 0
+        return self.observe(), self._info(None, None)
+
+    def step(self, action) -> tuple[Any, float, bool, bool, dict]:
+        if self.solver is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (ACTION_DIM,):
+            raise ValueError(f"a keyframe action has {ACTION_DIM} numbers (xyz, wxyz, open, ignore), got {a.shape}")
+        failed = kind = None
+        try:
+            self.move(a[:3], a[3:7], bool(a[7] >= 0.5), bool(a[8] >= 0.5))
+        except PlanningFailed as e:
+            failed, kind = str(e), "PlanningFailed"
+        except (ValueError, FloatingPointError, RuntimeError) as e:  # unreachable or non-finite pose
+            failed, kind = str(e), type(e).__name__
+        self.keyframes_taken += 1
+        info = self._info(failed, kind)
+        success = bool(info.get("success", False))
+        truncated = self.max_keyframes is not None and self.keyframes_taken >= self.max_keyframes
+        return self.observe(), float(success), success or failed is not None, bool(truncated and not success), info
+
+    # ------------------------------------------------------------------ pieces
+    def observe(self) -> Any:
+        """The observation of the current state (rendered once for visual observation modes)."""
+        return self.stepper.observe() if self.visual else self.env.unwrapped.get_obs()
+
+    def world_pose(self, pos, quat):
+        """The target TCP pose in the world frame (``sapien.Pose``) from the action's frame."""
+        import sapien
+
+        pos = np.asarray(pos, dtype=np.float64).reshape(3)
+        quat = np.asarray(quat, dtype=np.float64).reshape(4)
+        norm = float(np.linalg.norm(quat))
+        if not (np.isfinite(pos).all() and np.isfinite(quat).all()) or norm < 1e-8:
+            raise FloatingPointError(f"non-finite action pos={pos} quat={quat}")
+        pose = sapien.Pose(p=pos, q=quat / norm)
+        if self.frame == "base":
+            pose = self.env.unwrapped.agent.robot.pose.sp * pose
+        return pose
+
+    def move(self, pos, quat, gripper_open: bool, ignore_collisions: bool) -> None:
+        """Plan to the pose (screw or RRTConnect), then set the gripper; raises
+        :class:`~maniskill_tasks.planner.PlanningFailed` when there is no path."""
+        pose = self.world_pose(pos, quat)
+        tcp = self.env.unwrapped.agent.tcp.pose.sp
+        turn = 2 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(tcp.q, pose.q))))))
+        if np.linalg.norm(tcp.p - pose.p) < STAY_POS and turn < STAY_DEG:
+            pass
+        elif ignore_collisions:
+            self.solver.screw(pose)
+        else:
+            self.solver.rrt(pose)
+        if int(gripper_open) != self.solver.gripper_open:
+            if gripper_open:
+                self.solver.open_gripper()
+            else:
+                self.solver.close_gripper()
+
+    @property
+    def gripper_open(self) -> int:
+        """1 while the gripper is open (the planner's state)."""
+        return self.solver.gripper_open if self.solver is not None else 1
+
+    def _info(self, failed: str | None, kind: str | None) -> dict:
+        info = {k: _scalar(v) for k, v in self.env.unwrapped.evaluate().items()}
+        info.update(plan_failed=failed, plan_error=kind, keyframes=self.keyframes_taken)
+        return info
+
+    def close(self) -> None:
+        if self.solver is not None:
+            self.solver.close()
+        self.env.close()
+
+
+def _scalar(v: Any) -> Any:
+    """A batched tensor of one sub-env -> a Python scalar (other values unchanged)."""
+    try:
+        import torch
+
+        if isinstance(v, torch.Tensor):
+            v = v.detach().cpu().numpy()
+    except ImportError:  # pragma: no cover
+        pass
+    if isinstance(v, np.ndarray) and v.size == 1:
+        return v.reshape(()).item()
+    return v

@@ -1,0 +1,102 @@
+"""KeyframeActionWrapper: ManiSkill's own PickCube solved with four keyframes, frames, bad input."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import sapien
+
+from maniskill_tasks.keyframe import KeyframeActionWrapper
+from maniskill_tasks.planner import down_pose
+
+
+@pytest.fixture(scope="module")
+def pick_cube():
+    import mani_skill.envs  # noqa: F401  (registers PickCube-v1)
+
+    env = KeyframeActionWrapper(gym.make("PickCube-v1", obs_mode="state", control_mode="pd_joint_pos"))
+    yield env
+    env.close()
+
+
+def _keyframes(base) -> list[np.ndarray]:
+    """Pre-grasp above the cube (RRTConnect), down to it (screw), close, carry to the goal (screw)."""
+    cube = base.cube.pose.sp
+    w, x, y, z = cube.q
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw = (yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4  # the cube is square: the turn nearest the gripper's
+    q = down_pose(cube.p, yaw).q
+    goal = base.goal_site.pose.sp.p
+    return [
+        np.r_[cube.p + [0, 0, 0.05], q, 1, 0],
+        np.r_[cube.p, q, 1, 1],
+        np.r_[cube.p, q, 0, 1],
+        np.r_[goal, q, 0, 1],
+    ]
+
+
+def test_pick_cube_is_solved_with_four_keyframes(pick_cube):
+    env = pick_cube
+    wins = []
+    for seed in range(5):
+        obs, info = env.reset(seed=seed)
+        assert info["plan_failed"] is None and env.gripper_open == 1
+        for k in _keyframes(env.unwrapped):
+            obs, reward, terminated, truncated, info = env.step(k)
+            assert info["plan_failed"] is None, info["plan_failed"]
+        wins.append(bool(info["success"]))
+        assert reward == float(info["success"]) and terminated == info["success"] and not truncated
+        assert env.gripper_open == 0 and info["keyframes"] == 4
+    assert sum(wins) >= 4, wins
+
+
+def test_base_frame_is_the_robot_base(pick_cube):
+    env = pick_cube
+    base_env = KeyframeActionWrapper(env.env, frame="base")
+    base_env.solver = env.solver  # one planner for the env
+    base_env.reset(seed=0)
+    robot = base_env.unwrapped.agent.robot.pose.sp
+    for k in _keyframes(base_env.unwrapped):
+        local = robot.inv() * sapien.Pose(p=k[:3], q=k[3:7])
+        _, _, _, _, info = base_env.step(np.r_[local.p, local.q, k[7:]])
+        assert info["plan_failed"] is None
+    assert info["success"]
+    tcp = base_env.unwrapped.agent.tcp.pose.sp.p
+    assert np.linalg.norm(tcp - base_env.unwrapped.goal_site.pose.sp.p) < 0.03
+
+
+def test_a_failed_plan_is_reported_not_raised(pick_cube):
+    env = pick_cube
+    env.reset(seed=0)
+    q = down_pose([0, 0, 0]).q
+    obs, reward, terminated, truncated, info = env.step(np.r_[2.0, 0.0, 0.3, q, 1, 0])  # 2.6 m from the base
+    assert info["plan_error"] == "PlanningFailed" and "no RRTConnect path" in info["plan_failed"]
+    assert terminated and reward == 0.0
+    _, _, terminated, _, info = env.step(np.r_[np.nan, 0.0, 0.3, q, 1, 0])
+    assert info["plan_error"] == "FloatingPointError" and terminated
+    with pytest.raises(ValueError, match="9 numbers"):
+        env.step(np.zeros(7))
+
+
+def test_bad_envs_are_refused():
+    import mani_skill.envs  # noqa: F401
+
+    env = gym.make("PickCube-v1", obs_mode="state", control_mode="pd_ee_delta_pose")
+    with pytest.raises(ValueError, match="control_mode='pd_joint_pos'"):
+        KeyframeActionWrapper(env)
+    env.close()
+    env = gym.make("PickCube-v1", obs_mode="state", control_mode="pd_joint_pos")
+    with pytest.raises(ValueError, match="frame='tool'"):
+        KeyframeActionWrapper(env, frame="tool")
+    env.close()
+
+
+def test_imports_without_sgr():
+    code = (
+        "import sys, maniskill_tasks.keyframe\n"
+        "bad = sorted(m for m in sys.modules if m == 'sgr' or m.startswith('sgr.'))\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

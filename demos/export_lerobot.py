@@ -163,14 +163,14 @@ def export(
         raise ExportError(f"--camera-size {camera_size}: must be at least 16")
     if fps < 1:
         raise ExportError(f"--fps {fps}: must be at least 1")
-    meta = _check_demos(demos)
-    if out.exists():
-        if not overwrite:
-            raise ExportError(f"--out {out} exists; pass --overwrite to replace it, or another --out")
-        if not out.is_dir():
-            raise ExportError(f"--out {out} is a file; pass a directory")
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"--out {out} is a file; pass a directory")
+    if out.exists() and not overwrite:
+        raise ExportError(f"--out {out} exists; pass --overwrite to replace it, or another --out")
     if not out.parent.is_dir():
-        raise ExportError(f"--out {out}: {out.parent} does not exist; create it or pass another path")
+        what = "is not a directory" if out.parent.exists() else "does not exist"
+        raise ExportError(f"--out {out}: {out.parent} {what}; create it or pass another path")
+    meta = _check_demos(demos)
     env_id = meta["env_info"]["env_id"]
     tmp = interrupt.scratch(out.with_name(f".{out.name}.partial"))
     shutil.rmtree(tmp, ignore_errors=True)

@@ -1,6 +1,6 @@
 """Every command's output option, given a path it cannot write: exit status 2, one line, nothing written.
 
-Directory outputs (generate, build_dataset, train, protocol, video) refuse an existing file and a
+Directory outputs (generate, build_dataset, export_lerobot, train, protocol, video) refuse an existing file and a
 path under a file; file outputs (inspect, bench, leaderboard, contact sheet) refuse a directory and a
 missing parent directory."""
 
@@ -28,6 +28,8 @@ def paths(tmp_path):
 CASES = [
     ("demos.generate", ["--task", "ReachShape", "--out", "{file}"], "is a file"),
     ("demos.build_dataset", ["--demos", "{tmp}", "--out", "{file}"], "is a file"),
+    ("demos.export_lerobot", ["--demos", "{tmp}", "--out", "{file}"], "is a file"),
+    ("demos.export_lerobot", ["--demos", "{tmp}", "--out", "{file}/lerobot"], "is not a directory"),
     ("sgr.train", ["--dataset", "{tmp}/synth", "--out", "{file}"], "is a file"),
     ("eval.protocol", ["--task", "ReachShape", "--out", "{file}"], "is a file"),
     ("demos.video", ["--task", "ReachShape", "--out", "{file}"], "is a file"),

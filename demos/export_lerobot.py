@@ -102,13 +102,14 @@ def _add_tasks_and_keyframes(root: Path, instructions: list[str], keyframes: lis
     tdf.index.name = None
     tdf.to_parquet(root / "meta" / "tasks.parquet", index=True)
 
+    key_steps = [set(k) for k in keyframes]
     all_task_index = []
     for path in sorted((root / "data").rglob("*.parquet")):
         table = pq.read_table(path)
         ep = table.column("episode_index").to_numpy()
         frame = table.column("frame_index").to_numpy()
         ti = np.array([task_of[e] for e in ep], np.int64)
-        is_key = np.array([int(f) in set(keyframes[e]) for e, f in zip(ep, frame)], bool)
+        is_key = np.array([int(f) in key_steps[e] for e, f in zip(ep, frame)], bool)
         table = table.set_column(table.schema.get_field_index("task_index"), "task_index", pa.array(ti, pa.int64()))
         table = table.set_column(
             table.schema.get_field_index("task"), "task", pa.array([instructions[e] for e in ep], pa.string())

@@ -112,7 +112,7 @@ class Evaluator:
                 video_fps=20,
             )
         self.recording = bool(video_dir)
-        self.env = KeyframeActionWrapper(env)  # the planner's moves, blind; one render per decision
+        self.env = KeyframeActionWrapper(env)  # the planner's moves, blind; rendered once per decision
         self.max_decisions = max_decisions or self.env.unwrapped.MAX_DECISIONS
 
     def run(self, policy: Policy, seed: int, video_name: str | None = None) -> EpisodeResult:
@@ -125,9 +125,11 @@ class Evaluator:
         reason, decisions, success = None, 0, False
         try:
             for d in range(self.max_decisions):
+                if d:  # rendered here, at a decision, so the state an episode ends in is not
+                    obs = self.env.observe()
                 act = policy.predict_action(observation_dict(base, obs, self.cameras, self.env.gripper_open, d))
                 decisions = d + 1
-                obs, _, _, _, info = self.env.step(action_vector(act))
+                info = self.env.execute(action_vector(act))
                 if info["plan_failed"] is not None:
                     kind = info["plan_error"]
                     reason = (
@@ -155,8 +157,8 @@ class Evaluator:
         )
 
     def execute(self, act: KeyframeAction) -> dict:
-        """Move to the action's pose (screw or RRTConnect), then set the gripper; the step's info."""
-        return self.env.step(action_vector(act))[4]
+        """Move to the action's pose (screw or RRTConnect), then set the gripper; the move's info."""
+        return self.env.execute(action_vector(act))
 
     def close(self) -> None:
         self.env.close()

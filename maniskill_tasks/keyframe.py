@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from maniskill_tasks.planner import PlanningFailed, Solver
-from maniskill_tasks.wrappers import RenderOnDemand
+from maniskill_tasks.wrappers import NON_VISUAL_MODES, RenderOnDemand
 
 ACTION_DIM = 9
 """xyz (3) | quat wxyz (4) | gripper open (1) | ignore collisions (1)"""
@@ -42,7 +42,6 @@ STAY_POS = 0.005
 """m: a target this close to the TCP (and within STAY_DEG) is not planned to (a plan of
 zero length fails in mplib): a gripper-only keyframe"""
 STAY_DEG = 3.0
-VISUAL_MODES_NONE = ("none", "state", "state_dict", "sensor_data_none")
 
 
 class KeyframeActionWrapper(gym.Wrapper):
@@ -71,7 +70,7 @@ class KeyframeActionWrapper(gym.Wrapper):
         if max_keyframes is not None and max_keyframes < 1:
             raise ValueError(f"max_keyframes={max_keyframes!r}: must be >= 1 (or None)")
         self.frame, self.max_keyframes = frame, max_keyframes
-        self.visual = base._obs_mode not in VISUAL_MODES_NONE
+        self.visual = base._obs_mode not in NON_VISUAL_MODES
         self.stepper = RenderOnDemand(env) if self.visual else env
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
         self.solver: Solver | None = None
@@ -87,6 +86,16 @@ class KeyframeActionWrapper(gym.Wrapper):
         return self.observe(), self._info(None, None)
 
     def step(self, action) -> tuple[Any, float, bool, bool, dict]:
+        info = self.execute(action)
+        success = bool(info.get("success", False))
+        truncated = self.max_keyframes is not None and self.keyframes_taken >= self.max_keyframes
+        failed = info["plan_failed"] is not None
+        return self.observe(), float(success), success or failed, bool(truncated and not success), info
+
+    def execute(self, action) -> dict:
+        """``step`` without the observation: plan and run the keyframe, return ``info``. For a
+        loop that renders only where it decides (``eval.rollout`` observes at its next decision,
+        so the state an episode ends in is never rendered)."""
         if self.solver is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -100,10 +109,7 @@ class KeyframeActionWrapper(gym.Wrapper):
         except (ValueError, FloatingPointError, RuntimeError) as e:  # unreachable or non-finite pose
             failed, kind = str(e), type(e).__name__
         self.keyframes_taken += 1
-        info = self._info(failed, kind)
-        success = bool(info.get("success", False))
-        truncated = self.max_keyframes is not None and self.keyframes_taken >= self.max_keyframes
-        return self.observe(), float(success), success or failed is not None, bool(truncated and not success), info
+        return self._info(failed, kind)
 
     # ------------------------------------------------------------------ pieces
     def observe(self) -> Any:
@@ -160,13 +166,10 @@ class KeyframeActionWrapper(gym.Wrapper):
 
 def _scalar(v: Any) -> Any:
     """A batched tensor of one sub-env -> a Python scalar (other values unchanged)."""
-    try:
-        import torch
+    import torch
 
-        if isinstance(v, torch.Tensor):
-            v = v.detach().cpu().numpy()
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(v, torch.Tensor):
+        v = v.detach().cpu().numpy()
     if isinstance(v, np.ndarray) and v.size == 1:
         return v.reshape(()).item()
     return v

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+NON_VISUAL_MODES = ("none", "state", "state_dict")
+"""observation modes that render no sensor"""
+
 
 class RenderOnDemand:
     """Wrap a visual-``obs_mode`` env so that ``reset``/``step`` never render and
@@ -18,7 +21,7 @@ class RenderOnDemand:
         self.env = env
         self.base = env.unwrapped
         self.visual_mode = self.base._obs_mode
-        if self.visual_mode in ("none", "state", "state_dict"):
+        if self.visual_mode in NON_VISUAL_MODES:
             raise ValueError(f"obs_mode={self.visual_mode!r} renders nothing; make the env with e.g. 'rgb+depth'")
 
     def _blind(self, fn, *args, **kwargs):

@@ -82,20 +82,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     from sgr.checkpoint import CheckpointError, load_policy
+    from sgr.distributed import Dist, resolve_device
     from sgr.encoders import EncoderUnavailable
     from sgr.observation import ObservationError
+    from sgr.train_args import UserError
 
-    device = ("cuda" if torch.cuda.is_available() else "cpu") if a.device == "auto" else a.device
     try:
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise FramesError(f"--device {device}: CUDA is not available on this machine")
+        device = resolve_device(a.device, Dist())
         obs = load_frames(a.frames, a.instruction)
         if not Path(a.checkpoint).is_file():
             raise FramesError(f"--checkpoint {a.checkpoint}: no such file")
         policy = load_policy(a.checkpoint, device=device)
         with torch.no_grad():
             action = policy.predict_action(obs, depth_scale=a.depth_scale)
-    except (FramesError, ObservationError, CheckpointError, EncoderUnavailable) as e:
+    except (FramesError, UserError, ObservationError, CheckpointError, EncoderUnavailable) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(json.dumps(action_json(action)))

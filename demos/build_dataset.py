@@ -90,6 +90,8 @@ class DemoSet:
     max_decisions: int = field(default=0)
     workspace_bounds: tuple[float, ...] = ()
     """the task's ``WORKSPACE_BOUNDS`` (written to ``meta.json``; training crops to it)"""
+    relational: bool = False
+    """the task's ``RELATIONAL`` (written to ``meta.json``; ``sgr.train --grounding auto`` reads it)"""
 
 
 def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
@@ -149,6 +151,7 @@ def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
         h5_path,
         cls.MAX_DECISIONS,
         tuple(float(v) for v in cls.WORKSPACE_BOUNDS),
+        bool(getattr(cls, "RELATIONAL", False)),
     )
 
 
@@ -411,6 +414,7 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
         camera_size=cfg.camera_size,
         max_decisions=demo.max_decisions,
         workspace_bounds=list(demo.workspace_bounds),
+        relational=demo.relational,
         source=str(Path(cfg.demos).resolve()),
         resumed_episodes=resumed,
         rendered_samples=rendered,

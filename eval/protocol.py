@@ -362,6 +362,20 @@ def _rate(records: list[dict]) -> float:
     return 100.0 * sum(r["success"] for r in records) / len(records) if records else float("nan")
 
 
+def _recorded_options(options: Mapping[str, Any], env_id: str) -> dict:
+    """A run's recorded training options in today's terms. Runs recorded before ``--grounding
+    auto`` became the default wrote no grounding unless it was on, and then none meant off:
+    what ``auto`` is too, but for a relational task (``RELATIONAL``), where auto is on."""
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    out = dict(options or {})
+    if "grounding" not in out:
+        spec = REGISTERED_ENVS.get(env_id)
+        relational = bool(getattr(spec.cls, "RELATIONAL", False)) if spec else False
+        out["grounding"] = "off" if relational else "auto"
+    return out
+
+
 class ProtocolMismatch(ValueError):
     """``--out`` holds a run of another task or preset; the message is one line."""
 
@@ -395,8 +409,10 @@ class Protocol:
         self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
         self.episodes_path = self.run / "episodes.jsonl"
         self.oracle = oracle
-        self.train_options = {k: v for k, v in (train_options or {}).items() if v is not None}
-        """``sgr.train`` options beyond the preset: ``encoder``, ``clip_weights``, ``weights``"""
+        given = {k: v for k, v in (train_options or {}).items() if v is not None}
+        self.train_options = {"grounding": "auto", **given}
+        """``sgr.train`` options beyond the preset: ``encoder``, ``clip_weights``, ``weights``,
+        ``grounding`` (recorded even at its default, ``auto``)"""
         from maniskill_tasks.keyframe import OBSTACLES
 
         if obstacles not in OBSTACLES:
@@ -462,7 +478,7 @@ class Protocol:
             preset={k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"},
             cameras=old.get("cameras"),
             splits=old.get("splits"),
-            train_options=old.get("train_options", {}),
+            train_options=_recorded_options(old.get("train_options", {}), old.get("env_id")),
             obstacles=old.get("obstacles", "robot"),  # runs before the option planned around the robot only
         )
         new_id = self.identity()
@@ -692,9 +708,10 @@ def main(argv=None) -> int:
     )
     parser.add_argument(
         "--grounding",
-        choices=("on", "off"),
-        default=None,
-        help="sgrv2's grounding attention (sgr.train --grounding; default off)",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="sgrv2's grounding attention (sgr.train --grounding; default auto: on for tasks whose "
+        "instruction names what the action is relative to, SlideBlockToColorTarget)",
     )
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(

@@ -106,6 +106,11 @@ class SGRViews:
     nothing below the table is kept; tasks whose objects stand on the table raise it above the top
     to drop the table too.
     The default is a 1 m box over the table in front of the Panda."""
+    RELATIONAL: bool = False
+    """The instruction names an object the action is relative to, not the one acted on
+    (SlideBlockToColorTarget: push the block onto the named target, 15 cm away).
+    ``demos.build_dataset`` writes it to ``meta.json``; ``sgr.train --grounding auto`` gives
+    SGRv2 its grounding attention and relational offset there."""
 
     def __init__(
         self,

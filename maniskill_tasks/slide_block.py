@@ -65,6 +65,7 @@ class SlideBlockToColorTargetEnv(SGRTaskEnv):
     # block, the four targets 0.15 m around it and the pushing poses; the flat targets lie on the
     # table, so the table top stays in the box
     WORKSPACE_BOUNDS = (-0.36, -0.30, TABLE_TOP_Z - 0.005, 0.20, 0.30, 0.25)
+    RELATIONAL = True  # the block goes where the named target is
     cfg = SlideBlockConfig()
 
     def _load_objects(self, options: dict):

@@ -201,6 +201,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--warmup", type=int, default=1, help="untimed steps first")
     ap.add_argument("--encoder", default="effnet-lite0", help=f"dense-map shapes of: {', '.join(encoder_names())}")
     ap.add_argument("--language", action="store_true", help="with instruction grounding")
+    ap.add_argument(
+        "--grounding",
+        action="store_true",
+        help="sgrv2: with the grounding attention (needs --language; sgr.train's default where the instruction varies)",
+    )
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
     ap.add_argument("--voxels", type=int, default=100, help="peract: voxels per side (PerAct: 100)")
@@ -239,6 +244,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if getattr(a, name) < 1:
             print(f"error: --{name} must be at least 1, got {getattr(a, name)}", file=sys.stderr)
             return 2
+    if a.grounding and not (a.language and a.method == "sgrv2"):
+        print(
+            "error: --grounding is sgrv2's attention over the instruction; pass --method sgrv2 --language",
+            file=sys.stderr,
+        )
+        return 2
     if a.check and not a.count:
         print("error: --check compares a count with a real step; pass --count with it", file=sys.stderr)
         return 2
@@ -253,6 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg.model.method = a.method
         cfg.model.encoder.name = a.encoder
         cfg.model.language = a.language
+        cfg.model.sgrv2.grounding = a.grounding
         cfg.data.num_points = a.points
         cfg.model.peract.voxel_size = a.voxels
         cfg.model.pretrained_weights = a.weights

@@ -198,7 +198,9 @@ class LocalityConfig:
     grounding: bool = False
     """With language: a sentence-queried attention over the points pools the feature and the position
     of what the instruction names, and every point's offset sees them (relative to itself)
-    (``sgr.train --grounding on``). Off by default until closed-loop runs show what it does."""
+    (``sgr.train --grounding``). ``sgr.train``'s default ``auto`` turns it on for relational
+    instructions (the task's ``RELATIONAL``, in ``meta.json``) whose object's position the dataset
+    records (``grounding/pos``)."""
     grounding_loss: float = 1.0
     """Weight of the grounding attention's cross-entropy against ``softmax(-d / temperature_ground)``,
     d the point's distance to the instructed object (datasets that record ``grounding/pos``)."""

@@ -64,9 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--grounding",
-        choices=("on", "off"),
-        default=None,
-        help="sgrv2: the grounding attention (model.sgrv2.grounding; default off; other methods have none)",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="sgrv2: the grounding attention and relational offset (model.sgrv2.grounding); auto = on "
+        "where the instruction names what the action is relative to (meta.json's relational, "
+        "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
     )
     ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
     ap.add_argument(
@@ -115,7 +117,7 @@ class TrainArgs:
     weights: str | None = None
     voxels: int | None = None
     language: str = "auto"
-    grounding: str | None = None
+    grounding: str = "auto"
     color_drop: float | None = None
     yaw: float | None = None
     cameras: tuple[str, ...] | None = None
@@ -140,8 +142,8 @@ class TrainArgs:
             raise UserError(f"--preset {self.preset!r}: choose from {', '.join(PRESETS)}")
         if self.language not in ("auto", "on", "off"):
             raise UserError(f"--language {self.language!r}: choose from auto, on, off")
-        if self.grounding not in (None, "on", "off"):
-            raise UserError(f"--grounding {self.grounding!r}: choose on or off")
+        if self.grounding not in ("auto", "on", "off"):
+            raise UserError(f"--grounding {self.grounding!r}: choose from auto, on, off")
         if self.bounds is not None and len(self.bounds) != 6:
             raise UserError(f"--bounds takes 6 numbers (X0 Y0 Z0 X1 Y1 Z1), got {len(self.bounds)}")
         # numbers are checked where they land, in the RunConfig (their messages name the field)
@@ -197,7 +199,13 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         m.language = multi or any(i.distinct_instructions > 1 for i in infos)
     else:
         m.language = a.language == "on"
-    if a.grounding is not None:
+    if a.grounding == "auto":
+        # on where the instruction names what the action is relative to (the task's RELATIONAL:
+        # SlideBlockToColorTarget, 62.5% seen with it, 0% without) and every sample records where
+        # that object is; off where the named object is the one reached (ReachTarget 83.3% with
+        # it, 95.8% without; ReachShape 83.3% / 87.5%: README, "The three generalization tasks")
+        m.sgrv2.grounding = m.method == "sgrv2" and m.language and all(i.has_ground_pos and i.relational for i in infos)
+    else:
         m.sgrv2.grounding = a.grounding == "on"
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
     aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
+import numpy as np
 
 from sgr import keys
 
@@ -52,6 +53,12 @@ class DatasetInfo:
     has_target_attributes: bool
     workspace_bounds: tuple[float, ...] | None = None
     """``meta.json``'s optional ``workspace_bounds`` (x0, y0, z0, x1, y1, z1)."""
+    has_ground_pos: bool = False
+    """Every sample records the instructed object's position (``grounding/pos``; tasks that define
+    ``instructed_position()``), which trains SGRv2's grounding attention."""
+    relational: bool = False
+    """``meta.json``'s ``relational``: the instruction names what the action is relative to
+    (the task's ``RELATIONAL``)."""
 
 
 def dataset_info(path: str | os.PathLike) -> DatasetInfo:
@@ -63,6 +70,7 @@ def dataset_info(path: str | os.PathLike) -> DatasetInfo:
         env_id = str(f.attrs.get(keys.ATTR_ENV_ID, ""))
         instr = read_strings(f[keys.INSTRUCTION]) if keys.INSTRUCTION in f else [""]
         attrs = read_strings(f[keys.TARGET_ATTRIBUTE]) if keys.TARGET_ATTRIBUTE in f else []
+        ground = keys.GROUND_POS in f and bool(np.isfinite(f[keys.GROUND_POS][()]).all())
     try:
         meta = json.loads((p / keys.META_FILE).read_text())
     except (OSError, ValueError) as e:
@@ -79,4 +87,6 @@ def dataset_info(path: str | os.PathLike) -> DatasetInfo:
         len(set(instr)),
         any(a.strip() for a in attrs),
         tuple(float(v) for v in wb) if wb else None,
+        ground,
+        bool(meta.get("relational", False)) if isinstance(meta, dict) else False,
     )

@@ -37,6 +37,7 @@ def test_schema(dataset, demo_root):
     from maniskill_tasks.slide_block import SlideBlockToColorTargetEnv
 
     assert meta["workspace_bounds"] == list(SlideBlockToColorTargetEnv.WORKSPACE_BOUNDS)
+    assert meta["relational"] is True  # the block goes to the named target: SGRv2's grounding is on
     with h5py.File(out / keys.SAMPLES_FILE) as f:
         s = len(f[keys.STEP])
         assert s == meta["samples"]
@@ -122,6 +123,7 @@ def test_parts_of_other_input_are_refused_not_mixed(demo_root, dataset, tmp_path
         assert not (out / keys.SAMPLES_FILE).exists()
     meta = build(reach, progress=False)
     assert meta["resumed_episodes"] == 1 and meta["env_id"] == "ReachShape-v1"
+    assert meta["relational"] is False  # the named shape is the one reached
     straight = build(BuildConfig(reach.demos, str(tmp_path / "straight")), progress=False)
     assert meta["samples"] == straight["samples"]
     with h5py.File(out / keys.SAMPLES_FILE) as a, h5py.File(tmp_path / "straight" / keys.SAMPLES_FILE) as b:

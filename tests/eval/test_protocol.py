@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from eval.protocol import PRESETS, Protocol, Runner, load_episodes
+from eval.protocol import PRESETS, Protocol, Runner, _recorded_options, load_episodes
 
 pytestmark = pytest.mark.render
 TASK = "ReachShape-v1"
@@ -219,6 +219,7 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
         (["--task", "ReachTarget"], "env_id: 'ReachShape-v1' -> 'ReachTarget-v1'"),
         (["--task", "ReachShape", "--final-episodes", "3"], "final_episodes: 1 -> 3"),
         (["--task", "ReachShape", "--obstacles", "scene"], "obstacles: 'robot' -> 'scene'"),
+        (["--task", "ReachShape", "--grounding", "on"], "'grounding': 'auto'} -> {'grounding': 'on'}"),
     ):
         assert main([*extra, "--preset", "smoke", "--methods", "sgr", "--out", str(run)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -231,6 +232,18 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
     proto = Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False)
     assert proto.check_identity() == []
     assert Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), obstacles="scene").check_identity()
+    # one recorded before --grounding auto became the default recorded no grounding unless it was
+    # on: it trained without the attention, which is what auto is on ReachShape, so it resumes;
+    # on a relational task auto is on, so there it reads as off
+    assert meta["train_options"].pop("grounding") == "auto"
+    (run / "protocol.json").write_text(json.dumps(meta))
+    assert (
+        Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), progress=False).check_identity() == []
+    )
+    on = dict(progress=False, train_options={"grounding": "on"})
+    assert Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), **on).check_identity()
+    assert _recorded_options({}, "SlideBlockToColorTarget-v1") == {"grounding": "off"}
+    assert _recorded_options({"grounding": "on"}, "SlideBlockToColorTarget-v1") == {"grounding": "on"}
     assert all(r["task"] == TASK for r in load_episodes(smoke_run[0] / "episodes.jsonl"))
     (tmp_path / "f").write_text("")
     assert main(["--task", "ReachShape", "--preset", "smoke", "--out", str(tmp_path / "f")]) == 2

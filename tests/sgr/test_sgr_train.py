@@ -1,5 +1,6 @@
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -221,11 +222,27 @@ def test_warmup_follows_short_runs(synth_ds, tmp_path):
 def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 
-    def grounding(*extra):
-        argv = ["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", "sgrv2", *extra]
+    def grounding(*extra, ds=synth_ds, method="sgrv2"):
+        argv = ["--dataset", str(ds), "--out", str(tmp_path / "out"), "--method", method, *extra]
         return config_from_args(build_parser().parse_args(argv)).model.sgrv2.grounding
 
-    assert grounding() is False and grounding("--grounding", "on") is True and grounding("--grounding", "off") is False
+    assert grounding("--grounding", "on") is True and grounding("--grounding", "off") is False
+    # auto: off where the named sphere is the one reached (meta.json has no "relational") ...
+    assert grounding() is False and grounding("--grounding", "auto") is False
+    # ... on where the task says the instruction names what the action is relative to, the
+    # instruction varies and every sample records where the named object is
+    rel = tmp_path / "relational"
+    shutil.copytree(synth_ds, rel)
+    meta = json.loads((rel / keys.META_FILE).read_text())
+    (rel / keys.META_FILE).write_text(json.dumps({**meta, "relational": True}))
+    assert grounding(ds=rel) is True and grounding("--grounding", "off", ds=rel) is False
+    assert grounding("--language", "off", ds=rel) is False
+    assert grounding(ds=rel, method="pointnext-lfs") is False  # only sgrv2 has the attention
+    with h5py.File(rel / keys.SAMPLES_FILE, "a") as f:
+        del f[keys.GROUND_POS]
+    assert grounding(ds=rel) is False
+    with pytest.raises(SystemExit):
+        grounding("--grounding", "maybe")
 
 
 def test_ddp_two_gloo_processes(synth_ds, tmp_path):

@@ -151,7 +151,7 @@ def load_demos(path: str | Path, max_episodes: int | None = None) -> DemoSet:
         h5_path,
         cls.MAX_DECISIONS,
         tuple(float(v) for v in cls.WORKSPACE_BOUNDS),
-        bool(getattr(cls, "RELATIONAL", False)),
+        bool(cls.RELATIONAL),
     )
 
 

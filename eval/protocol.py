@@ -370,9 +370,8 @@ def _recorded_options(options: Mapping[str, Any], env_id: str) -> dict:
 
     out = dict(options or {})
     if "grounding" not in out:
-        spec = REGISTERED_ENVS.get(env_id)
-        relational = bool(getattr(spec.cls, "RELATIONAL", False)) if spec else False
-        out["grounding"] = "off" if relational else "auto"
+        spec = REGISTERED_ENVS.get(env_id)  # every task of this package has RELATIONAL (SGRViews)
+        out["grounding"] = "off" if spec is not None and spec.cls.RELATIONAL else "auto"
     return out
 
 

@@ -204,7 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--grounding",
         action="store_true",
-        help="sgrv2: with the grounding attention (needs --language; sgr.train's default where the instruction varies)",
+        help="sgrv2: with the grounding attention (needs --language; sgr.train's default for relational tasks)",
     )
     ap.add_argument("--device", default="auto")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")

@@ -206,6 +206,13 @@ class LocalityConfig:
     d the point's distance to the instructed object (datasets that record ``grounding/pos``)."""
     temperature_ground: float = 0.02
     """T (metres) of the grounding attention's target distribution."""
+    vote_radius: float = 0.06
+    """Inference only: the translation is the weighted mean of the point votes (``p_i + o_i``) within
+    this distance (metres) of the heaviest mode of the votes (the vote with the most weight within
+    it), not of all of them; where the weights split between two objects the mean lands between
+    them. 0 pools every vote (the official code). Training's pooled loss always uses every vote.
+    A configuration written before this field reads as 0, the pooling its checkpoints were
+    evaluated with."""
 
     def __post_init__(self) -> None:
         if isinstance(self.pointnet, dict):
@@ -218,7 +225,7 @@ class LocalityConfig:
         for name in ("temperature_trans", "temperature_rot", "temperature_ground"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and v > 0, f"sgrv2.{name} must be > 0, got {v!r}")
-        for name in ("dense_loss", "grounding_loss"):
+        for name in ("dense_loss", "grounding_loss", "vote_radius"):
             v = getattr(self, name)
             _check(isinstance(v, (int, float)) and v >= 0, f"sgrv2.{name} must be >= 0, got {v!r}")
         _check(isinstance(self.grounding, bool), f"sgrv2.grounding must be true or false, got {self.grounding!r}")
@@ -359,8 +366,8 @@ class ModelConfig:
             self.pointnet = PointNetConfig(**self.pointnet)
         if isinstance(self.peract, dict):
             self.peract = PerActConfig(**self.peract)
-        if isinstance(self.sgrv2, dict):
-            self.sgrv2 = LocalityConfig(**self.sgrv2)
+        if isinstance(self.sgrv2, dict):  # a stored configuration: older ones pooled every vote
+            self.sgrv2 = LocalityConfig(**{"vote_radius": 0.0, **self.sgrv2})
         _check(
             self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
             f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}",

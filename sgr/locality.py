@@ -7,7 +7,8 @@ every input point (PointNeXt feature propagation), so each point has a feature
 
 * **translation**: every point predicts an offset from its own (normalised) position,
   ``t_i = p_i + o_i`` clamped to the workspace box; the action is ``sum_i w_i t_i`` with
-  ``w = softmax`` over the points of a weight logit;
+  ``w = softmax`` over the points of a weight logit (at inference, with ``vote_radius``, the
+  same mean over the votes of the heaviest mode only: :func:`vote_mode`);
 * **rotation (3 x 72 bins), gripper, ignore-collisions**: every point predicts
   distributions, pooled with a second softmax weight over the points;
 * **dense supervision**: besides the pooled losses (L1 x 300, cross-entropy), every point's
@@ -138,6 +139,27 @@ def _relational(raw: torch.Tensor, p: torch.Tensor, where: torch.Tensor) -> torc
     return o + alpha * u + beta * r
 
 
+def vote_mode(votes: torch.Tensor, w: torch.Tensor, radius: float, candidates: int = 256) -> torch.Tensor:
+    """The weighted mean of the votes around their heaviest mode.
+
+    Args:
+        votes: (B, N, 3) the points' translation votes. w: (B, N) their weights (summing to one).
+        radius: metres (in the votes' units). candidates: how many of the heaviest-weighted
+            votes are tried as the mode's centre.
+    Returns:
+        (B, 3): among the candidates, the vote ``c`` with the most weight within ``radius`` of it;
+        the weighted mean of the votes within ``radius`` of ``c``. Where the weights split between
+        two objects, the plain mean ``sum_i w_i t_i`` lies between them; this lies on the heavier.
+    """
+    k = min(candidates, votes.shape[1])
+    top = w.topk(k, dim=1).indices  # (B, k)
+    centres = torch.gather(votes, 1, top.unsqueeze(-1).expand(-1, -1, 3))  # (B, k, 3)
+    near = (torch.cdist(centres, votes) <= radius).to(w.dtype)  # (B, k, N)
+    best = (near @ w.unsqueeze(-1)).squeeze(-1).argmax(1)  # (B,)
+    sel = near[torch.arange(votes.shape[0], device=votes.device), best] * w  # (B, N), the centre's own weight > 0
+    return (sel.unsqueeze(-1) * votes).sum(1) / sel.sum(1, keepdim=True)
+
+
 def _split_rgc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(..., RGC_DIM) -> rot (..., 3, 72), open (..., 2), collide (..., 2)."""
     rot = x[..., : 3 * NB].reshape(*x.shape[:-1], 3, NB)
@@ -183,9 +205,14 @@ class SGRv2Policy(SGRPolicy):
 
     def head_outputs(self, enc: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Pool the per-point predictions: trans (B, 3) world, rot (B, 3, 72), open (B, 2), collide (B, 2)
-        as log-probabilities of the weighted mixtures."""
+        as log-probabilities of the weighted mixtures. In eval mode with ``sgrv2.vote_radius > 0`` the
+        translation is :func:`vote_mode`'s (training's pooled loss always takes the mean of every vote)."""
         w_t, w_r = enc["weights"][..., 0], enc["weights"][..., 1]
-        trans = (w_t.unsqueeze(-1) * enc["point_trans"]).sum(1) * self.scale + self.centre
+        radius = self.cfg.model.sgrv2.vote_radius
+        if not self.training and radius > 0:
+            trans = vote_mode(enc["point_trans"] * self.scale + self.centre, w_t, radius)
+        else:
+            trans = (w_t.unsqueeze(-1) * enc["point_trans"]).sum(1) * self.scale + self.centre
         rot, opn, col = _split_rgc(enc["rgc"])
 
         def pool(logits: torch.Tensor) -> torch.Tensor:  # (B, N, ..., C) -> (B, ..., C) log of the mixture

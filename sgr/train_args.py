@@ -70,6 +70,13 @@ def build_parser() -> argparse.ArgumentParser:
         "where the instruction names what the action is relative to (meta.json's relational, "
         "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
     )
+    ap.add_argument(
+        "--vote-radius",
+        type=float,
+        metavar="M",
+        help="sgrv2, at inference: pool the translation votes within M metres of their heaviest mode "
+        "(model.sgrv2.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
+    )
     ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
     ap.add_argument(
         "--yaw",
@@ -118,6 +125,7 @@ class TrainArgs:
     voxels: int | None = None
     language: str = "auto"
     grounding: str = "auto"
+    vote_radius: float | None = None
     color_drop: float | None = None
     yaw: float | None = None
     cameras: tuple[str, ...] | None = None
@@ -207,6 +215,8 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         m.sgrv2.grounding = m.method == "sgrv2" and m.language and all(i.has_ground_pos and i.relational for i in infos)
     else:
         m.sgrv2.grounding = a.grounding == "on"
+    if a.vote_radius is not None:
+        m.sgrv2.vote_radius = a.vote_radius
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
     aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
     # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:
@@ -236,6 +246,7 @@ RESUMABLE_CHANGES = frozenset(
         "data.num_workers",
         "model.encoder_fingerprint",
         "data.camera_size",
+        "model.sgrv2.vote_radius",  # inference only
     }
 )
 
@@ -265,5 +276,7 @@ def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Pa
         cfg.train.log_every = a.log_every
     if a.workers is not None:
         cfg.data.num_workers = a.workers
+    if a.vote_radius is not None:
+        cfg.model.sgrv2.vote_radius = a.vote_radius
     cfg.train.device = a.device
     return RunConfig.from_dict(cfg.to_dict())

@@ -9,7 +9,7 @@ import torch
 from sgr_testutils import small_cfg
 
 from sgr import data, keys
-from sgr.locality import NUM_WEIGHTS, RGC_DIM, SGRv2Policy
+from sgr.locality import NUM_WEIGHTS, RGC_DIM, SGRv2Policy, vote_mode
 from sgr.methods import build_policy, get_method
 
 
@@ -190,6 +190,53 @@ def test_grounding_loss_moves_the_attention_onto_the_named_object():
         opt.step()
         errs.append(logs["ground_err_m"])
     assert errs[-1] < 0.5 * errs[0], errs[::8]
+
+
+def test_vote_mode_lands_on_the_heavier_of_two_clusters():
+    g = torch.Generator().manual_seed(0)
+    a = torch.tensor([0.0, 0.0, 0.05]) + 0.01 * torch.randn(60, 3, generator=g)
+    b = torch.tensor([0.2, 0.0, 0.05]) + 0.01 * torch.randn(40, 3, generator=g)
+    votes, w = torch.cat([a, b])[None], torch.full((1, 100), 0.01)
+    mean = (w.unsqueeze(-1) * votes).sum(1)
+    mode = vote_mode(votes, w, 0.06)
+    assert 0.06 < float(mean[0, 0]) < 0.1  # the plain mean: between the two, on neither
+    assert torch.allclose(mode[0], a.mean(0), atol=1e-6)
+    # weight moved onto the smaller cluster moves the mode there
+    w2 = torch.cat([torch.full((60,), 0.3 / 60), torch.full((40,), 0.7 / 40)])[None]
+    assert torch.allclose(vote_mode(votes, w2, 0.06)[0], b.mean(0), atol=1e-6)
+    # one cluster (every vote within the radius of every other): the mode is the weighted mean
+    w3 = torch.softmax(torch.randn(1, 60, generator=g), 1)
+    assert torch.allclose(vote_mode(a[None], w3, 0.1), (w3.unsqueeze(-1) * a[None]).sum(1), atol=1e-6)
+
+
+def test_eval_pools_the_translation_at_the_vote_mode_training_at_the_mean():
+    cfg = _cfg(False)
+    assert cfg.model.sgrv2.vote_radius == 0.06
+    pol = build_policy(cfg)
+    batch = _batch(cfg)
+    with torch.no_grad():
+        pol.train()
+        enc = pol.encode(batch)
+        votes = enc["point_trans"] * pol.scale + pol.centre
+        w = enc["weights"][..., 0]
+        mean = (w.unsqueeze(-1) * votes).sum(1)
+        assert torch.allclose(pol.head_outputs(enc)["trans"], mean, atol=1e-6)
+        pol.eval()
+        assert torch.allclose(pol.head_outputs(enc)["trans"], vote_mode(votes, w, 0.06), atol=1e-6)
+        pol.cfg.model.sgrv2.vote_radius = 0.0
+        assert torch.allclose(pol.head_outputs(enc)["trans"], mean, atol=1e-6)
+
+
+def test_a_configuration_stored_before_vote_radius_pools_every_vote():
+    from sgr.config import RunConfig
+
+    d = _cfg(True).to_dict()
+    assert RunConfig.from_dict(d).model.sgrv2.vote_radius == 0.06
+    del d["model"]["sgrv2"]["vote_radius"]
+    assert RunConfig.from_dict(d).model.sgrv2.vote_radius == 0.0
+    d["model"]["sgrv2"]["vote_radius"] = -0.01
+    with pytest.raises(ValueError, match="vote_radius"):
+        RunConfig.from_dict(d)
 
 
 def test_save_load_round_trip_is_exact(tmp_path):

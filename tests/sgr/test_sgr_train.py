@@ -153,6 +153,7 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
         ([*base, "--iters", "0"], "train.iters"),
         ([*base, "--points", "0"], "--points 0"),
         ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
+        ([*base, "--vote-radius", "-1"], "sgrv2.vote_radius must be >= 0"),
         (
             [
                 "--dataset",
@@ -243,6 +244,27 @@ def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
     assert grounding(ds=rel) is False
     with pytest.raises(SystemExit):
         grounding("--grounding", "maybe")
+
+
+def test_vote_radius_flag_and_resume(synth_ds, tmp_path):
+    from sgr.config import RunConfig
+    from sgr.train_args import TrainArgs, build_parser, config_from_args, resume_config
+
+    def args(*extra):
+        argv = ["--dataset", str(synth_ds), "--out", str(tmp_path / "out"), "--method", "sgrv2", *extra]
+        return TrainArgs(**vars(build_parser().parse_args(argv)))
+
+    assert config_from_args(args()).model.sgrv2.vote_radius == 0.06
+    assert config_from_args(args("--vote-radius", "0")).model.sgrv2.vote_radius == 0.0
+    # inference only: a run resumes with another radius, and keeps its own without the flag
+    fresh = config_from_args(args())
+    old = fresh.to_dict()
+    del old["model"]["sgrv2"]["vote_radius"]  # a run trained before the field: it pooled every vote
+    assert resume_config(old, args(), fresh, tmp_path).model.sgrv2.vote_radius == 0.0
+    assert resume_config(old, args("--vote-radius", "0.04"), fresh, tmp_path).model.sgrv2.vote_radius == 0.04
+    assert RunConfig.from_dict(fresh.to_dict()).model.sgrv2.vote_radius == 0.06
+    with pytest.raises(ValueError, match="sgrv2.vote_radius must be >= 0"):
+        config_from_args(args("--vote-radius", "-1"))
 
 
 def test_ddp_two_gloo_processes(synth_ds, tmp_path):

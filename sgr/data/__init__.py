@@ -5,8 +5,9 @@ A dataset directory ``DS`` holds ``samples.h5`` and ``meta.json`` (schema in
 
 * ``DS/points-<hash>.h5``: for every sample, ``R`` resamplings of the cropped point
   cloud (``N`` points: world xyz, colour, source pixel) with the FPS and ball-query
-  indices of every stage of the point network. Depends on the cameras, workspace
-  bounds, N, R, the seed and the point network's strides/radii/neighbours.
+  indices of every subsampling stage of the point network. Depends on the cameras,
+  workspace bounds, N, R, the seed and those stages' sizes, radii and neighbours (so
+  ``sgrv2`` and ``pointnext-lfs``, which differ only in a global stage, share one).
 * ``DS/features-<encoder>-<hash>.h5``: the frozen encoder's dense maps of every
   camera image (float16) and the sentence embedding of every distinct instruction.
   Depends on the encoder, its weights, input size and grounding mode.

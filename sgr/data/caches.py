@@ -32,7 +32,11 @@ def _digest(obj: Any) -> str:
 
 
 def point_cache_path(ds: Path, cfg: RunConfig) -> Path:
+    """The cropped, resampled points and the neighbourhood plan of ``ds`` under ``cfg``. The key names
+    what the file holds: the plan of the subsampling stages only (their index, size and radius), so
+    networks that differ elsewhere (``pointnext-lfs``'s global stage, which ``sgrv2`` has not) share it."""
     pn = cfg.model.point_net()
+    sizes, radii = pn.stage_sizes(cfg.data.num_points), pn.radii()
     key = {
         "v": CACHE_VERSION,
         "samples": _file_identity(ds / keys.SAMPLES_FILE),
@@ -42,8 +46,7 @@ def point_cache_path(ds: Path, cfg: RunConfig) -> Path:
         "r": cfg.data.resamples,
         "seed": cfg.data.seed,
         "bounds": list(cfg.model.bounds),
-        "strides": list(pn.strides),
-        "radii": pn.radii(),
+        "plan": [[s, sizes[s], radii[s]] for s in pn.down_stages()],
         "k": pn.nsample,
     }
     return ds / f"{keys.POINT_CACHE_PREFIX}-{_digest(key)}.h5"

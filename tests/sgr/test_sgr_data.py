@@ -45,6 +45,25 @@ def test_missing_dataset_errors(tmp_path):
         data.check_dataset_dir(tmp_path / "empty")
 
 
+def test_point_cache_is_shared_by_networks_with_the_same_subsampling_plan(synth_ds):
+    from sgr.config import RunConfig
+
+    def path(method, **pointnet):
+        cfg = small_cfg()
+        cfg.model.method = method
+        for k, v in pointnet.items():
+            setattr(cfg.model.point_net(), k, v)
+        return data.point_cache_path(synth_ds, RunConfig.from_dict(cfg.to_dict()))
+
+    # pointnext-lfs ends in a global stage that sgrv2 has not; their subsampling stages are the same
+    assert small_cfg().model.pointnet.strides[:-1] == small_cfg().model.sgrv2.pointnet.strides
+    assert path("pointnext-lfs") == path("sgrv2")
+    assert path("sgrv2", width=64) == path("sgrv2")  # the plan does not depend on the channels
+    assert path("sgrv2", radius=0.2) != path("sgrv2")
+    assert path("sgrv2", nsample=16) != path("sgrv2")
+    assert path("sgrv2", strides=(1, 4, 2, 2, 2)) != path("sgrv2")
+
+
 def test_caches_items_and_augmentation(synth_ds):
     cfg = small_cfg()
     spec = get_method("sgr")

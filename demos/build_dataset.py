@@ -184,7 +184,7 @@ def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[
     """All samples of one episode as arrays with leading dim = samples (schema of ``sgr.keys``)."""
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
-    from demos.observations import camera_arrays, proprio_vector
+    from demos.observations import camera_arrays, camera_far, proprio_vector
     from sgr.action import encode_action
 
     base = env.unwrapped
@@ -197,10 +197,11 @@ def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[
     env.reset(**(episode.get("reset_kwargs") or {"seed": episode["episode_seed"]}))
     instruction, attribute = base.instructions[0], base.target_attributes[0]
     steps = sample_steps(kf_steps, cfg.every_n)
+    far = camera_far(base, cfg.cameras)
     rows: dict[str, list] = {}
     for t in steps:
         base.set_state_dict(states[t])
-        cams = camera_arrays(env.observe(), cfg.cameras)
+        cams = camera_arrays(env.observe(), cfg.cameras, far=far)
         k = next_keyframe(kf_steps, t)
         target = log[k]
         act = encode_action(

@@ -4,7 +4,8 @@
 
 One row per method, one column per task (seen and unseen for generalization tasks):
 our success rate, mean +- std over training seeds, with the paper's figure for the
-RLBench counterpart in brackets.
+RLBench counterpart in brackets; then the episodes lost to errors (the simulator, the
+observation path: counted in no rate).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ def render_markdown(results: list[dict]) -> str:
     head = ["method"] + [
         f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen" else "") for e, s in cols
     ]
+    head.append("errors")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in methods:
         row = [m]
@@ -47,12 +49,15 @@ def render_markdown(results: list[dict]) -> str:
             ref = paper_figure(e, m, s)
             ref_txt = f" [paper {ref:.1f}]" if ref is not None else ""
             row.append(f"{c['mean']:.1f} +- {c['std']:.1f}{ref_txt}" if c else "-")
+        errors = [r["methods"][m]["errors"] for r in results if "errors" in r["methods"].get(m, {})]
+        row.append(str(sum(errors)) if errors else "-")
         lines.append("| " + " | ".join(row) + " |")
     presets = sorted({r["preset"]["train_preset"] for r in results})
     lines.append("")
     lines.append(
         f"Success rate (%), mean +- std over training seeds; preset(s): {', '.join(presets)}. "
-        "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4)."
+        "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4). errors: episodes lost "
+        "to the simulator or the observation path, counted in no rate (rerun with the same command)."
     )
     return "\n".join(lines) + "\n"
 

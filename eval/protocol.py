@@ -15,8 +15,10 @@ select checkpoints on seen episodes, and report seen and unseen success separate
 Missing demos and datasets are generated first (demo seeds from 0, evaluation seeds from
 1,000,000 and 2,000,000: disjoint, and recorded in ``RUN/protocol.json``). Every evaluated
 episode is appended to ``RUN/episodes.jsonl``; a rerun with the same ``--out`` skips
-finished training and finished episodes. Results: ``RUN/results.json``,
-``RUN/leaderboard.md``, ``RUN/success.png``, ``RUN/checkpoints.png``.
+finished training and finished episodes. An episode recorded with an ``error`` (lost to the
+simulator or the observation path, not the policy: ``eval.rollout``) is not finished: it
+counts in no success rate, is counted apart (``errors``), and runs again on the next rerun.
+Results: ``RUN/results.json``, ``RUN/leaderboard.md``, ``RUN/success.png``, ``RUN/checkpoints.png``.
 """
 
 from __future__ import annotations
@@ -358,7 +360,23 @@ def load_episodes(path: Path) -> list[dict]:
     return out
 
 
+def _key(rec: dict) -> tuple:
+    return (rec["method"], rec["seed"], rec["checkpoint"], rec["split"], rec["episode_seed"])
+
+
+def latest_episodes(records: list[dict]) -> list[dict]:
+    """One record per episode, the last one written (an episode that ended in an ``error`` and
+    ran again is counted by its rerun)."""
+    return list({_key(r): r for r in records}.values())
+
+
+def _scored(records: list[dict]) -> list[dict]:
+    """The records that count in a success rate: finished episodes, not errors."""
+    return [r for r in records if not r.get("error")]
+
+
 def _rate(records: list[dict]) -> float:
+    records = _scored(records)
     return 100.0 * sum(r["success"] for r in records) / len(records) if records else float("nan")
 
 
@@ -420,7 +438,7 @@ class Protocol:
         """what the rollout's RRTConnect avoids: ``robot`` (its own links) or ``scene``"""
 
     def _record(self, recs: list[dict], units: list[Unit], desc: str) -> None:
-        done = {(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"]) for r in recs}
+        done = {_key(r) for r in latest_episodes(recs) if not r.get("error")}
         todo = [u for u in units if u.key not in done]
         if not todo:
             return
@@ -439,10 +457,10 @@ class Protocol:
                 f.flush()
                 os.fsync(f.fileno())
                 recs.append(rec)
-                n += 1
+                n += not rec.get("error")
                 wins += rec["success"]
                 bar.update(1)
-                bar.set_postfix(success=f"{100 * wins / n:.0f}%")
+                bar.set_postfix(success=f"{100 * wins / max(n, 1):.0f}%")
         bar.close()
 
     def identity(self) -> dict:
@@ -533,7 +551,7 @@ class Protocol:
             for m in self.methods
             for s in p.seeds
         }
-        recs = load_episodes(self.episodes_path)
+        recs = latest_episodes(load_episodes(self.episodes_path))
         select = [
             Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
             for (m, s), cs in ckpts.items()
@@ -570,6 +588,7 @@ class Protocol:
             ]
         self._record(recs, final, f"{self.env_id} final")
         self.runner.close()
+        recs = latest_episodes(recs)
         results = self.aggregate(recs, chosen)
         results["seconds"] = round(time.perf_counter() - t0, 1)
         (self.run / "results.json").write_text(json.dumps(results, indent=2))
@@ -623,6 +642,7 @@ class Protocol:
                 splits=per_split,
                 chosen_checkpoints={str(s): chosen[(m, s)] for s in seeds},
                 episodes=len(eps),
+                errors=sum(bool(r.get("error")) for r in eps),
                 episodes_per_minute=round(60 * len(eps) / max(sum(r["seconds"] for r in eps), 1e-9), 1),
                 failure_reasons=_top_reasons(eps),
             )
@@ -653,7 +673,7 @@ class Protocol:
 def _top_reasons(eps: list[dict], k: int = 3) -> dict:
     from collections import Counter
 
-    reasons = Counter((r["failure_reason"] or "").split(":")[0] for r in eps if not r["success"])
+    reasons = Counter((r["failure_reason"] or "").split(":")[0] for r in _scored(eps) if not r["success"])
     return dict(reasons.most_common(k))
 
 

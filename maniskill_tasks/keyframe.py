@@ -14,8 +14,9 @@ robot base's (``frame="base"``). ``step`` plans with mplib through ManiSkill's P
 planner: a straight screw move when the action ignores collisions, RRTConnect (avoiding the
 robot's own links) otherwise; then it opens or closes the gripper. The plan runs blind (no
 sensor is rendered while the arm moves, :class:`~maniskill_tasks.wrappers.RenderOnDemand`)
-and only the observation ``step`` returns is rendered. A pose the planner cannot reach, or
-a non-finite action, does not raise: ``info["plan_failed"]`` says why (``None`` when the
+and only the observation ``step`` returns is rendered. A pose the planner cannot reach (farther than
+``REACH`` from the shoulder, or no path within the planner's budgets, ``maniskill_tasks.planner``),
+a non-finite action or a flag outside [0, 1] does not raise: ``info["plan_failed"]`` says why (``None`` when the
 move ran) and the episode ends (``terminated``). ``reward`` is 1.0 on success, else 0.0;
 ``terminated`` is success or a failed plan; ``truncated`` comes after ``max_keyframes``
 steps when one is given. ``info`` also carries the env's own ``evaluate()`` values as
@@ -53,6 +54,11 @@ SCENE_REACH = 1.0
 """m: obstacle points farther than this from the robot base (the floor's far reaches) are dropped"""
 MAX_SCENE_POINTS = 200_000
 """points sampled at most on one body's surface (a floor or a wall)"""
+SHOULDER_HEIGHT = 0.333
+"""m: the Panda's first two joints' axes meet this far above its base"""
+REACH = 1.0
+"""m: no TCP target farther than this from the shoulder is planned to (the Panda's TCP reaches
+0.95 m at most: the farthest of 60,000 random joint configurations); it fails at once"""
 BASE_CLEARANCE = (0.2, 0.05)
 """m: obstacle points within this horizontal radius of the robot base and this height above
 its foot are dropped: the surface the robot stands on, which its base link touches"""
@@ -120,6 +126,9 @@ class KeyframeActionWrapper(gym.Wrapper):
             raise ValueError(f"a keyframe action has {ACTION_DIM} numbers (xyz, wxyz, open, ignore), got {a.shape}")
         failed = kind = None
         try:
+            for name, v in (("gripper open", a[7]), ("ignore collisions", a[8])):
+                if not (np.isfinite(v) and 0.0 <= v <= 1.0):
+                    raise ValueError(f"{name}={v}: expected a flag in [0, 1]")
             self.move(a[:3], a[3:7], bool(a[7] >= 0.5), bool(a[8] >= 0.5))
         except PlanningFailed as e:
             failed, kind = str(e), "PlanningFailed"
@@ -151,6 +160,13 @@ class KeyframeActionWrapper(gym.Wrapper):
         """Plan to the pose (screw or RRTConnect), then set the gripper; raises
         :class:`~maniskill_tasks.planner.PlanningFailed` when there is no path."""
         pose = self.world_pose(pos, quat)
+        base = self.env.unwrapped.agent.robot.pose.sp
+        shoulder = base.p + base.to_transformation_matrix()[:3, 2] * SHOULDER_HEIGHT
+        far = float(np.linalg.norm(pose.p - shoulder))
+        if far > REACH:
+            raise PlanningFailed(
+                f"p={np.round(pose.p, 3).tolist()} is out of reach: {far:.2f} m from the shoulder (REACH={REACH} m)"
+            )
         tcp = self.env.unwrapped.agent.tcp.pose.sp
         turn = 2 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(tcp.q, pose.q))))))
         if np.linalg.norm(tcp.p - pose.p) < STAY_POS and turn < STAY_DEG:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -37,6 +38,15 @@ class Keyframe:
 
 SCREW_NUDGE = 0.001
 """m: how much higher ``Solver.screw`` retries a target mplib's screw planner refused"""
+SCREW_MAX_ITERS = 300
+"""joint steps (0.1 rad each) mplib's screw planner may take before the move fails. Its loop ends
+only at the target, so a target out of reach never returns; the solutions' longest screw move
+took 28 (3 seeds of every task)"""
+SCREW_MAX_SECONDS = 10.0
+"""wall-clock seconds one screw plan may take (a guard beside the step count)"""
+MAX_MOVE_STEPS = 600
+"""env steps one planned move may run (30 s at the 20 Hz control rate); the solutions' longest
+took 75. A longer plan fails before the arm moves."""
 
 # TCP pointing straight down, fingers closing along world y
 DOWN = sapien.Pose(q=[0.0, 1.0, 0.0, 0.0])
@@ -96,10 +106,18 @@ class Solver:
             )
         )
 
-    def _run(self, res, pose, ignore_collisions: bool):
-        if isinstance(res, int) and res == -1:
-            kind = "screw" if ignore_collisions else "RRTConnect"
+    def _run(self, plan, pose, ignore_collisions: bool):
+        """Follow a dry-run ``plan`` (mplib's result dict, or -1 for no path) to ``pose``."""
+        kind = "screw" if ignore_collisions else "RRTConnect"
+        if isinstance(plan, int) and plan == -1:
             raise PlanningFailed(f"no {kind} path to p={np.round(pose.p, 3).tolist()}")
+        steps = int(plan["position"].shape[0])
+        if steps > MAX_MOVE_STEPS:
+            raise PlanningFailed(
+                f"the {kind} path to p={np.round(pose.p, 3).tolist()} takes {steps} steps, more than "
+                f"MAX_MOVE_STEPS={MAX_MOVE_STEPS}"
+            )
+        res = self.mp.follow_path(plan)
         self.last = res
         self._log(pose, ignore_collisions)
         return res
@@ -109,13 +127,14 @@ class Solver:
 
         Retried once with the target ``SCREW_NUDGE`` higher: mplib 0.1.1's screw planner
         reports failure when the last sliver of its path is below its 1e-4 stall
-        threshold, which the same target repeats and a target a hair away avoids."""
-        with contextlib.redirect_stdout(io.StringIO()):  # ManiSkill prints mplib's status on failure
-            res = self.mp.move_to_pose_with_screw(pose)
-            if isinstance(res, int) and res == -1:
+        threshold, which the same target repeats and a target a hair away avoids. Each plan
+        is bounded (``SCREW_MAX_ITERS``, ``SCREW_MAX_SECONDS``): past either it fails."""
+        with contextlib.redirect_stdout(io.StringIO()), _bounded_screw(self.mp.planner, pose):
+            plan = self.mp.move_to_pose_with_screw(pose, dry_run=True)
+            if isinstance(plan, int) and plan == -1:
                 pose = sapien.Pose(p=pose.p + [0, 0, SCREW_NUDGE], q=pose.q)
-                res = self.mp.move_to_pose_with_screw(pose)
-        return self._run(res, pose, True)
+                plan = self.mp.move_to_pose_with_screw(pose, dry_run=True)
+        return self._run(plan, pose, True)
 
     def rrt(self, pose: sapien.Pose, obstacles: np.ndarray | None = None, radius: float = 0.01):
         """RRTConnect move to ``pose`` avoiding collisions with the robot itself and, when given,
@@ -123,8 +142,8 @@ class Solver:
         this move only)."""
         if obstacles is None:
             with contextlib.redirect_stdout(io.StringIO()):
-                res = self.mp.move_to_pose_with_RRTConnect(pose)
-            return self._run(res, pose, False)
+                plan = self.mp.move_to_pose_with_RRTConnect(pose, dry_run=True)
+            return self._run(plan, pose, False)
         mp = self.mp
         mp.all_collision_pts, mp.use_point_cloud = obstacles, True  # as its add_collision_pts, with our radius
         mp.planner.update_point_cloud(obstacles, radius=radius)
@@ -133,11 +152,11 @@ class Solver:
         mp.planner.planning_world.set_use_point_cloud(True)
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                res = mp.move_to_pose_with_RRTConnect(pose)
-            return self._run(res, pose, False)
+                plan = mp.move_to_pose_with_RRTConnect(pose, dry_run=True)
         finally:
             mp.clear_collisions()
             mp.planner.planning_world.set_use_point_cloud(False)
+        return self._run(plan, pose, False)
 
     def _tcp_pose(self) -> sapien.Pose:
         return self.env.unwrapped.agent.tcp.pose.sp
@@ -163,3 +182,35 @@ class Solver:
 
     def close(self) -> None:
         self.mp.close()
+
+
+class _ScrewBudget:
+    """mplib's kinematics model as its screw planner sees it, counting the planner's loop (one
+    Jacobian per joint step) and ending it with ``PlanningFailed`` past the budget."""
+
+    def __init__(self, model, pose: sapien.Pose):
+        self._model, self._pose = model, pose
+        self._iters, self._deadline = 0, time.perf_counter() + SCREW_MAX_SECONDS
+
+    def compute_full_jacobian(self, qpos):
+        self._iters += 1
+        if self._iters > SCREW_MAX_ITERS or time.perf_counter() > self._deadline:
+            raise PlanningFailed(
+                f"no screw path to p={np.round(self._pose.p, 3).tolist()} within {SCREW_MAX_ITERS} joint steps "
+                f"or {SCREW_MAX_SECONDS:.0f} s (out of reach?)"
+            )
+        return self._model.compute_full_jacobian(qpos)
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
+
+
+@contextlib.contextmanager
+def _bounded_screw(planner, pose: sapien.Pose):
+    """While inside, ``planner.plan_screw`` runs under a :class:`_ScrewBudget`."""
+    model = planner.pinocchio_model
+    planner.pinocchio_model = _ScrewBudget(model, pose)
+    try:
+        yield
+    finally:
+        planner.pinocchio_model = model

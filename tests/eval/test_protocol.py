@@ -1,6 +1,7 @@
 """The smoke protocol end to end: train, select, score, resume after a kill, workers, Ray."""
 
 import json
+import math
 import shutil
 import signal
 import statistics
@@ -111,6 +112,57 @@ def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path,
     after = load_episodes(dst / "episodes.jsonl")
     assert after[: len(before)] == before
     assert len(set(_keys(after))) == len(after) == len(load_episodes(run / "episodes.jsonl"))
+
+
+class Scripted(Runner):
+    """Answers every episode at once with the record ``outcome(unit)`` gives (no simulator)."""
+
+    def __init__(self, outcome):
+        super().__init__("local", 1, None)
+        self.outcome, self.asked = outcome, []
+
+    def map(self, units, *args, **kwargs):
+        from dataclasses import asdict
+
+        for u in units:
+            self.asked.append(u)
+            yield {
+                **asdict(u),
+                "decisions": 1,
+                "failure_reason": None,
+                "seconds": 0.1,
+                "cpu_seconds": 0.1,
+                **self.outcome(u),
+            }
+
+
+def test_an_episode_lost_to_an_error_counts_apart_and_runs_again(smoke_run, tmp_path):
+    """An ``error`` record (the observation path, not the policy) is in no rate, counted apart on the
+    leaderboard, and run again on the next rerun, whose record then counts."""
+    run, _ = smoke_run
+    dst = _fresh_copy(run, tmp_path / "run", keep=lambda r: True)
+    recs = load_episodes(dst / "episodes.jsonl")
+    lost = next(
+        i for i, r in enumerate(recs) if r["method"] == "sgr" and r["phase"] == "final" and r["split"] == "seen"
+    )
+    recs[lost] = {**recs[lost], "success": False, "failure_reason": None, "error": "ObservationError at decision 1: x"}
+    (dst / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+
+    again = Scripted(lambda u: {"success": False, "error": "RuntimeError at decision 1: the renderer lost its device"})
+    results = Protocol(TASK, ["sgr"], PRESETS["smoke"], dst, again, progress=False).execute()
+    assert [u.key for u in again.asked] == [_keys([recs[lost]])[0]]  # only the lost episode runs again
+    sgr = results["methods"]["sgr"]
+    assert sgr["errors"] == 1 and "RuntimeError" not in sgr["failure_reasons"]
+    assert math.isnan(sgr["splits"]["seen"]["mean"])  # the smoke preset's one seen final episode: no rate
+    board = (dst / "leaderboard.md").read_text()
+    assert board.splitlines()[0].endswith("| errors |") and "| sgr |" in board
+    assert [ln for ln in board.splitlines() if ln.startswith("| sgr |")][0].endswith("| 1 |")
+
+    fixed = Scripted(lambda u: {"success": True, "error": None})
+    results = Protocol(TASK, ["sgr"], PRESETS["smoke"], dst, fixed, progress=False).execute()
+    assert len(fixed.asked) == 1 and results["methods"]["sgr"]["errors"] == 0
+    assert results["methods"]["sgr"]["splits"]["seen"]["mean"] == 100.0  # the rerun's success counts
+    assert len(load_episodes(dst / "episodes.jsonl")) == len(recs) + 2  # every record kept, the last one counts
 
 
 @pytest.mark.parametrize("executor", ["local", "ray"])

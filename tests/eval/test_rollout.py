@@ -61,3 +61,52 @@ def test_oracle_solves_maniskills_pick_cube_through_the_keyframe_wrapper():
         ev.close()
         oracle.close()
     assert wins >= 3
+
+
+class Raises(Constant):
+    def __init__(self, exc):
+        super().__init__([0.0, 0.0, 0.3])
+        self.exc = exc
+
+    def predict_action(self, obs):
+        raise self.exc
+
+
+def test_what_is_not_the_policys_doing_is_an_error_not_a_failure(evaluator, monkeypatch):
+    from sgr.observation import ObservationError
+
+    res = evaluator.run(Raises(ObservationError("obs/front/depth: bad")), 9)
+    assert res.error == "ObservationError at decision 1: obs/front/depth: bad"
+    assert not res.success and res.failure_reason is None
+    res = evaluator.run(Raises(FloatingPointError("NaN translation")), 9)  # the policy's own: a failure
+    assert res.error is None and res.failure_reason == "FloatingPointError at decision 1: NaN translation"
+
+    observe, calls = evaluator.env.observe, []
+
+    def lost(*a, **k):  # reset's observation renders; the next one fails
+        calls.append(1)
+        if len(calls) > 1:
+            raise RuntimeError("the renderer lost its device")
+        return observe(*a, **k)
+
+    monkeypatch.setattr(evaluator.env, "observe", lost)
+    res = evaluator.run(Constant([0.0, 0.0, 0.3]), 9)  # decision 1 plans; decision 2 cannot observe
+    assert res.error == "RuntimeError at decision 2: the renderer lost its device" and res.failure_reason is None
+
+
+def test_an_episode_past_its_time_limit_fails_with_its_own_reason(evaluator, monkeypatch):
+    import time
+
+    class Slow(Constant):
+        def predict_action(self, obs):
+            time.sleep(5)
+            return self.act
+
+    monkeypatch.setattr(evaluator, "time_limit", 0.5)
+    t0 = time.perf_counter()
+    res = evaluator.run(Slow([0.0, 0.0, 0.3]), 9)
+    assert time.perf_counter() - t0 < 4.5
+    assert not res.success and res.error is None
+    assert res.failure_reason == "time limit at decision 1: ran past 0.5 s"
+    monkeypatch.undo()
+    assert evaluator.run(PlannerKeyframePolicy("ReachShape-v1"), 5000).success  # no alarm left behind

@@ -72,12 +72,66 @@ def test_a_failed_plan_is_reported_not_raised(pick_cube):
     env.reset(seed=0)
     q = down_pose([0, 0, 0]).q
     obs, reward, terminated, truncated, info = env.step(np.r_[2.0, 0.0, 0.3, q, 1, 0])  # 2.6 m from the base
-    assert info["plan_error"] == "PlanningFailed" and "no RRTConnect path" in info["plan_failed"]
+    assert info["plan_error"] == "PlanningFailed" and "out of reach" in info["plan_failed"]
     assert terminated and reward == 0.0
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step(np.r_[-0.615, 0.0, 0.2, q, 1, 0])  # within reach, inside the robot
+    assert info["plan_error"] == "PlanningFailed" and "no RRTConnect path" in info["plan_failed"]
     _, _, terminated, _, info = env.step(np.r_[np.nan, 0.0, 0.3, q, 1, 0])
     assert info["plan_error"] == "FloatingPointError" and terminated
     with pytest.raises(ValueError, match="9 numbers"):
         env.step(np.zeros(7))
+
+
+@pytest.mark.parametrize("x", [10.0, 0.3])
+def test_a_far_screw_move_fails_in_bounded_time(pick_cube, x):
+    """A collision-ignoring keyframe far out of reach (10 m) fails before any plan; one at the edge of
+    the arm's reach (0.92 m from the shoulder), where mplib's screw planner wanders for thousands of
+    steps (it never returned from 10 m), fails on the move's step budget, before the arm moves."""
+    import time
+
+    env = pick_cube
+    env.reset(seed=0)
+    qpos = env.unwrapped.agent.robot.get_qpos().clone()
+    t0 = time.perf_counter()
+    _, reward, terminated, _, info = env.step(np.r_[x, 0.0, 0.3, down_pose([0, 0, 0]).q, 1, 1])
+    assert time.perf_counter() - t0 < 60  # unbounded before: no return in 280 s
+    assert terminated and reward == 0.0 and info["plan_error"] == "PlanningFailed"
+    assert ("out of reach" if x > 1 else "MAX_MOVE_STEPS") in info["plan_failed"]
+    assert (env.unwrapped.agent.robot.get_qpos() - qpos).abs().max() < 1e-3  # the arm never moved
+
+
+def test_screw_plans_stop_at_their_joint_step_budget(pick_cube, monkeypatch):
+    import maniskill_tasks.planner as planner
+
+    env = pick_cube
+    env.reset(seed=0)
+    target = env.unwrapped.agent.tcp.pose.sp.p + [0.0, 0.25, 0.0]
+    monkeypatch.setattr(planner, "SCREW_MAX_ITERS", 2)  # a 25 cm move takes more
+    _, _, _, _, info = env.step(np.r_[target, down_pose([0, 0, 0]).q, 1, 1])
+    assert "within 2 joint steps" in info["plan_failed"]
+    assert env.solver.mp.planner.pinocchio_model.__class__.__name__ != "_ScrewBudget"  # restored
+    monkeypatch.undo()
+    _, _, _, _, info = env.step(np.r_[target, down_pose([0, 0, 0]).q, 1, 1])
+    assert info["plan_failed"] is None
+
+
+@pytest.mark.parametrize(
+    "flags, bad",
+    [
+        ((np.nan, 0), "gripper open=nan"),
+        ((-np.inf, 0), "gripper open=-inf"),
+        ((2.0, 0), "gripper open=2.0"),
+        ((1, np.nan), "ignore collisions=nan"),
+        ((1, -0.5), "ignore collisions=-0.5"),
+    ],
+)
+def test_bad_flags_fail_the_plan(pick_cube, flags, bad):
+    env = pick_cube
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step(np.r_[0.0, 0.0, 0.3, down_pose([0, 0, 0]).q, flags])
+    assert terminated and info["plan_error"] == "ValueError" and bad in info["plan_failed"]
+    assert env.gripper_open == 1  # a NaN gripper value once closed the gripper
 
 
 def test_bad_envs_are_refused():

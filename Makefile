@@ -31,11 +31,13 @@ $(STAMP): $(VENV)/bin/python pyproject.toml constraints.txt
 	$(PIP) install -q -c constraints.txt -e ".[dev,distributed]"
 	@touch $(STAMP)
 
+# The default tiers (unit, sim and the e2e tests that guard the README's commands; tests/conftest.py),
+# with the 25 slowest tests listed; test-all runs every tier (e2e and slow too).
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25
 
 test-all: setup
-	$(PY) -m pytest -q -m ""
+	$(PY) -m pytest -q --durations=25 --tier all
 
 # The main job on the embedded defaults: the paper's protocol on ReachShape, cpu preset,
 # SGRv2 against the PointNeXt-from-scratch baseline, offline encoder, with the planner's

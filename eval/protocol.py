@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import statistics
 import sys
 import time
@@ -349,15 +348,11 @@ class Runner:
 
 # ----------------------------------------------------------------------------- the protocol
 def load_episodes(path: Path) -> list[dict]:
-    """Records of ``episodes.jsonl``; a line cut short by a kill is ignored."""
-    out = []
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return out
+    """Records of ``episodes.jsonl``; a line cut short by a kill is ignored (and set aside, so its
+    episode runs again, when the protocol next appends: ``sgr.paths.open_jsonl_for_append``)."""
+    from sgr.paths import read_jsonl
+
+    return read_jsonl(path)
 
 
 def _key(rec: dict) -> tuple:
@@ -450,7 +445,9 @@ class Protocol:
             disable=not self.progress,
         )
         wins = n = 0
-        with open(self.episodes_path, "a") as f:
+        from sgr.paths import open_jsonl_for_append
+
+        with open_jsonl_for_append(self.episodes_path, "eval.protocol") as f:
             for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device, self.obstacles):
                 rec = {"task": self.env_id, **rec}
                 f.write(json.dumps(rec) + "\n")
@@ -505,7 +502,18 @@ class Protocol:
             + differences(old_id, new_id, ["cameras", "splits", "train_options", "obstacles"])
         )
 
-    def execute(self) -> dict:
+    def execute(self, overwrite: bool = False) -> dict:
+        """Run (or resume) the protocol, the one writer of ``self.run`` while it runs (``RUN/.lock``:
+        another process on it meets :class:`sgr.paths.RunInUse`); ``overwrite`` first discards what
+        the run directory holds."""
+        from sgr.paths import clear_dir, run_lock
+
+        with run_lock(self.run):
+            if overwrite:
+                clear_dir(self.run)
+            return self._execute()
+
+    def _execute(self) -> dict:
         p = self.preset
         diff = self.check_identity()
         if diff:
@@ -785,8 +793,6 @@ def main(argv=None) -> int:
     if run.exists() and not run.is_dir():
         print(f"eval.protocol: --out {run} is a file; pass a directory", file=sys.stderr)
         return 2
-    if args.overwrite and run.is_dir():
-        shutil.rmtree(run)
     proto = Protocol(
         env_id,
         args.methods,
@@ -802,9 +808,11 @@ def main(argv=None) -> int:
             encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights, grounding=args.grounding
         ),
     )
+    from sgr.paths import RunInUse
+
     try:
-        results = proto.execute()  # checks the run's identity before anything else
-    except ProtocolMismatch as e:
+        results = proto.execute(overwrite=args.overwrite)  # checks the run's identity before anything else
+    except (ProtocolMismatch, RunInUse) as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     print((run / "leaderboard.md").read_text())

@@ -17,11 +17,11 @@ the rank and device under ``torchrun`` in :mod:`sgr.distributed`; this module is
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import random
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -51,6 +51,7 @@ from sgr.data import (
 from sgr.distributed import Dist, barrier, init_distributed, resolve_device
 from sgr.encoders import EncoderUnavailable, build_encoder
 from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method
+from sgr.paths import RunInUse, clear_dir, open_jsonl_for_append, run_lock
 from sgr.train_args import (  # noqa: F401  (TrainArgs and the parser are this command's API too)
     TrainArgs,
     UserError,
@@ -180,7 +181,7 @@ def train(
     if dd.main and start > 0:
         _truncate_metrics(run / "metrics.jsonl", start)
     writer = SummaryWriter(str(run / "tb"), purge_step=start + 1 if start else None) if dd.main else None
-    metrics = open(run / "metrics.jsonl", "a") if dd.main else None
+    metrics = open_jsonl_for_append(run / "metrics.jsonl", "sgr.train") if dd.main else None
     bar = tqdm(
         total=total,
         initial=start,
@@ -236,24 +237,38 @@ def train(
 #: Settings that may differ between a run and its resumption: length, bookkeeping, where it runs.
 def run(a: TrainArgs) -> dict[str, Any]:
     """Train (or resume, or find finished) the run ``a`` describes; returns ``{'step', 'loss',
-    'checkpoint'}`` (``loss`` None when the run had already reached ``iters``). Bad input raises
-    :class:`UserError`, :class:`DatasetError`, :class:`EncoderUnavailable`,
+    'checkpoint'}`` (``loss`` None when the run had already reached ``iters``). The process is the
+    one writer of ``--out`` while it runs (``sgr.paths.run_lock``; a distributed run's rank 0).
+    Bad input raises :class:`UserError`, :class:`DatasetError`, :class:`EncoderUnavailable`,
     :class:`WeightsUnavailable` or :class:`CheckpointError`, each with a one-line message."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
     if a.threads:
         torch.set_num_threads(a.threads)
+    try:
+        fresh = config_from_args(a)
+    except ValueError as e:
+        raise UserError(str(e)) from e
+    out_dir = Path(a.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--out {out_dir} is a file; pass a directory")
+    with contextlib.ExitStack() as held:
+        if int(os.environ.get("RANK", "0")) == 0:
+            try:
+                held.enter_context(run_lock(out_dir))
+            except RunInUse as e:
+                raise UserError(str(e)) from None
+            except OSError as e:
+                raise UserError(f"--out {out_dir}: {e.strerror or e}; pass another directory") from None
+        if a.overwrite and out_dir.is_dir():
+            clear_dir(out_dir)
+        return _run(a, fresh, out_dir)
+
+
+def _run(a: TrainArgs, fresh: RunConfig, out_dir: Path) -> dict[str, Any]:
+    """:func:`run` once ``--out`` is this process's."""
     dd = Dist()
     try:
-        try:
-            fresh = config_from_args(a)
-        except ValueError as e:
-            raise UserError(str(e)) from e
-        out_dir = Path(a.out)
-        if out_dir.exists() and not out_dir.is_dir():
-            raise UserError(f"--out {out_dir} is a file; pass a directory")
-        if a.overwrite and out_dir.is_dir():
-            shutil.rmtree(out_dir)
         newest = newest_readable(out_dir) if checkpoint_paths(out_dir) else None
         if checkpoint_paths(out_dir) and newest is None:
             raise UserError(

@@ -1,4 +1,4 @@
-"""Shared pytest setup: offline hub, few threads, fixed seeds."""
+"""Shared pytest setup: the test tiers, offline hub, few threads, fixed seeds."""
 
 import os
 
@@ -6,6 +6,92 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 
 import pytest  # noqa: E402
+
+# ----------------------------------------------------------------------------- tiers
+TIERS = ("unit", "sim", "e2e", "slow")
+"""Cheapest first. ``unit``: no simulator, no subprocess (an unmarked test); ``sim``: renders or
+plans (a ManiSkill env; ``render`` implies it); ``e2e``: a whole command in a fresh process
+(Ctrl-C, kill and rerun, the real exit path); ``slow``: long. A test's tier is the costliest
+marker it carries (its own, its class's or its module's ``pytestmark``)."""
+DEFAULT_TIERS = ("unit", "sim")
+"""What a bare ``pytest`` (``make test``) runs, with the ``e2e`` tests also marked ``readme``: they
+guard the README's two commands. ``--tier all`` (``make test-all``) runs every tier."""
+_TIER = pytest.StashKey[str]()
+_SPENT: dict[str, float] = {}
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--tier",
+        action="append",
+        choices=(*TIERS, "all"),
+        help="run this tier (repeatable); default: unit, sim and the e2e tests marked readme; all: every tier",
+    )
+
+
+def tier_of(item) -> str:
+    marks = {m.name for m in item.iter_markers()}
+    if "render" in marks:
+        marks.add("sim")
+    return max((t for t in TIERS if t in marks), key=TIERS.index, default="unit")
+
+
+def pytest_collection_modifyitems(config, items):
+    asked = set(config.getoption("--tier") or ())
+    keep, drop = [], []
+    for item in items:
+        tier = item.stash[_TIER] = tier_of(item)
+        item.add_marker(tier)  # so that `-m unit` and the like select by tier too
+        if "all" in asked or tier in asked:
+            wanted = True
+        else:
+            wanted = not asked and (tier in DEFAULT_TIERS or (tier == "e2e" and item.get_closest_marker("readme")))
+        (keep if wanted else drop).append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = keep
+
+
+def pytest_runtest_logreport(report):
+    _SPENT[report.nodeid] = _SPENT.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """One line: the tests run in each tier and the seconds they took (setup and teardown included)."""
+    stats: dict[str, list] = {}
+    for item in getattr(config, "_tier_items", []):
+        if item.nodeid in _SPENT:
+            n_s = stats.setdefault(item.stash[_TIER], [0, 0.0])
+            n_s[0] += 1
+            n_s[1] += _SPENT[item.nodeid]
+    if stats:
+        parts = [f"{t} {stats[t][0]} in {stats[t][1]:.0f} s" for t in TIERS if t in stats]
+        terminalreporter.write_line("tiers: " + ", ".join(parts))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_finish(session):
+    session.config._tier_items = list(session.items)
+
+
+@pytest.fixture(autouse=True)
+def _unit_tests_start_no_process(request, monkeypatch):
+    """A ``unit`` test that starts a Python process belongs in ``e2e``: say so instead of running slowly."""
+    if request.node.stash.get(_TIER, "unit") != "unit":
+        return
+    import subprocess
+    import sys
+
+    popen = subprocess.Popen
+
+    class Refuse(popen):
+        def __init__(self, args, *a, **kw):
+            first = args if isinstance(args, str) else (list(args) or [""])[0]
+            if sys.executable in str(first) or "python" in os.path.basename(str(first).split()[0] if first else ""):
+                raise AssertionError(f"{request.node.nodeid} starts a Python process: mark it e2e (tests/conftest.py)")
+            super().__init__(args, *a, **kw)
+
+    monkeypatch.setattr(subprocess, "Popen", Refuse)
 
 
 @pytest.fixture(scope="session")

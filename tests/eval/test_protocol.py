@@ -165,6 +165,32 @@ def test_an_episode_lost_to_an_error_counts_apart_and_runs_again(smoke_run, tmp_
     assert len(load_episodes(dst / "episodes.jsonl")) == len(recs) + 2  # every record kept, the last one counts
 
 
+def test_a_second_protocol_on_the_same_out_is_refused(tmp_path, capsys):
+    from eval.protocol import main
+    from sgr.paths import run_lock
+
+    run = tmp_path / "run"
+    with run_lock(run):
+        rc = main(["--task", "ReachShape", "--preset", "smoke", "--methods", "sgr", "--out", str(run)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and f"--out {run} is in use by another process" in err[0], err
+    assert [p.name for p in run.iterdir()] == [".lock"]  # nothing written
+
+
+def test_a_torn_episode_record_is_set_aside_and_its_episode_runs_once_more(smoke_run, tmp_path, capsys):
+    run, _ = smoke_run
+    dst = _fresh_copy(run, tmp_path / "run", keep=lambda r: True)
+    text = (dst / "episodes.jsonl").read_text()
+    last = json.loads(text.splitlines()[-1])
+    (dst / "episodes.jsonl").write_text(text[: len(text) - 20])  # killed mid-write
+    again = Scripted(lambda u: {"success": True, "error": None})
+    Protocol(TASK, ["sgr"], PRESETS["smoke"], dst, again, progress=False).execute()
+    assert [u.key for u in again.asked] == _keys([last])
+    recs = load_episodes(dst / "episodes.jsonl")
+    assert len(recs) == len(text.splitlines()) and _keys(recs)[-1] == _keys([last])[0]
+    assert (dst / "episodes.jsonl.torn").exists() and "cut short" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("executor", ["local", "ray"])
 def test_two_workers(smoke_run, tmp_path, executor):
     run, _ = smoke_run

@@ -351,6 +351,14 @@ def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     assert main([*base[:8], "--out", str(tmp_path / "file"), "--iters", "2"]) == 2
     assert "is a file" in capsys.readouterr().err
+    from sgr.paths import run_lock
+
+    metrics = (run / "metrics.jsonl").read_text()
+    with run_lock(run):  # another process training into it: refused, nothing written
+        assert main([*base, "--points", "256", "--iters", "4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--out {run} is in use by another process" in err[0], err
+    assert (run / "metrics.jsonl").read_text() == metrics
 
 
 def test_cameras_default_to_the_datasets_own(synth_ds, tmp_path):

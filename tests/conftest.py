@@ -74,6 +74,26 @@ def pytest_collection_finish(session):
     session.config._tier_items = list(session.items)
 
 
+_RENDERER: list = []
+
+
+@pytest.fixture(autouse=True)
+def _one_renderer_for_the_session(request):
+    """Every ``sim`` test shares one SAPIEN render system, kept alive here: when the last env of a
+    process is freed SAPIEN frees its device, and the next env starts it again (about 9 s on
+    lavapipe, against 0.5 s for an env made while one lives)."""
+    if request.node.stash.get(_TIER, "unit") == "unit" or _RENDERER:
+        return
+    try:
+        import sapien
+        from mani_skill.envs.utils.system.backend import parse_sim_and_render_backend
+
+        # the device ManiSkill's env defaults give a single CPU-simulated env (sim "auto", render "gpu")
+        _RENDERER.append(sapien.render.RenderSystem(parse_sim_and_render_backend("physx_cpu", "gpu").render_device))
+    except Exception:  # no renderer here: the render tests say so themselves
+        _RENDERER.append(None)
+
+
 @pytest.fixture(autouse=True)
 def _unit_tests_start_no_process(request, monkeypatch):
     """A ``unit`` test that starts a Python process belongs in ``e2e``: say so instead of running slowly."""

@@ -7,7 +7,7 @@ Replays each episode's recorded env states and renders observations only at samp
 steps: the first step, every keyframe step, and every ``--every-n``-th step between them
 (the paper's demo augmentation). Each sample is labelled with the next keyframe action
 after it, taken from the planner's log (``keyframes.json``). The schema of
-``DS/samples.h5`` is in ``sgr/keys.py`` and ``demos/README.md``; ``DS/meta.json``
+``DS/samples.h5`` is in ``sgr/keys.py`` and ``docs/datasets.md``; ``DS/meta.json``
 records counts, seeds, split, the sampling rule and timings.
 
 Episodes are rendered into ``DS/.parts/`` one file each (so ``--workers`` can share them

@@ -98,7 +98,7 @@ PRESETS = {
         final_episodes=100,
         seeds=(0, 1, 2),
     ),
-    # make demo (SGRv2 and one baseline) within half an hour on 2 CPU cores; figures in the README.
+    # make demo (SGRv2 and one baseline) within half an hour on 2 CPU cores; figures in docs/results.md.
     # Demos are cheap and rendered decision states are what evaluation sees, so: many demos, one
     # sample per decision (every_n=0), rather than the paper's mid-motion augmentation.
     "cpu": ProtocolPreset(

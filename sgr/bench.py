@@ -20,7 +20,7 @@ seconds at any size and prints ``gflop_step=``, ``params_mb=``, ``grad_mb=``,
 ``activation_mb=``, ``optimizer_mb=`` and ``total_mb=``. ``--check`` also runs it for
 real in a fresh process and prints ``measured_mb=``, the ratio, ``step_s=`` and
 ``achieved_gflops=``. ``--table`` does both for every method at two small sizes, then
-counts the paper's sizes at batch 8 and 32 (the README's table).
+counts the paper's sizes at batch 8 and 32 (docs/results.md, "Paper-size cost").
 """
 
 from __future__ import annotations

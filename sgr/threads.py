@@ -6,7 +6,7 @@ numpy's OpenBLAS. The last one matters more than it looks: mplib's planner inver
 4x4 pose with ``np.linalg.inv`` for every plan, OpenBLAS 0.3.23 runs even that on its
 thread pool, and the pool's thread then spins while it waits for more: it used 15 % of
 a core during evaluation. Two evaluation workers on two cores then ran four busy
-threads, and each episode took 15 % longer than alone (measured, see the README).
+threads, and each episode took 15 % longer than alone (measured: docs/notes/parallel-workers.md).
 ``limit_threads`` gives every pool of a worker the same share.
 """
 

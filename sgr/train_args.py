@@ -211,7 +211,7 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         # on where the instruction names what the action is relative to (the task's RELATIONAL:
         # SlideBlockToColorTarget, 62.5% seen with it, 0% without) and every sample records where
         # that object is; off where the named object is the one reached (ReachTarget 83.3% with
-        # it, 95.8% without; ReachShape 83.3% / 87.5%: README, "The three generalization tasks")
+        # it, 95.8% without; ReachShape 83.3% / 87.5%: docs/results.md, "The generalization tasks")
         m.sgrv2.grounding = m.method == "sgrv2" and m.language and all(i.has_ground_pos and i.relational for i in infos)
     else:
         m.sgrv2.grounding = a.grounding == "on"

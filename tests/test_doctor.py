@@ -3,6 +3,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.e2e  # each test runs the command in a fresh process (a renderer, env variables)
+
 
 def _doctor(*args, env=None):
     return subprocess.run(

@@ -147,9 +147,21 @@ def test_parts_of_other_input_are_refused_not_mixed(demo_root, dataset, tmp_path
 
 
 def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "demos.build_dataset", *args], capture_output=True, text=True, timeout=300
-    )
+    """``python -m demos.build_dataset ARGS`` in this process: its status and what it wrote to stderr
+    (the real exit path, a process of its own, is the Ctrl-C test's)."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    from demos import build_dataset
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            rc = build_dataset.main(list(args))
+        except SystemExit as e:  # argparse
+            rc = e.code
+    return SimpleNamespace(returncode=rc, stderr=err.getvalue())
 
 
 @pytest.mark.parametrize("kind", ["missing", "truncated", "foreign", "other_robot"])
@@ -179,6 +191,7 @@ def test_bad_input_one_line_no_partial_dataset(demo_root, tmp_path, kind):
     assert not out.exists()
 
 
+@pytest.mark.e2e
 def test_inspect_prints_count_first_and_writes_sheet(dataset, tmp_path):
     out, meta = dataset
     sheet = tmp_path / "sheet.png"
@@ -215,6 +228,7 @@ def _children(pid: int) -> list[str]:
         return []
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("workers", [1, 2])
 def test_ctrl_c_leaves_finished_parts_only_and_the_rerun_builds_the_same_dataset(
     demo_root, dataset, tmp_path, interrupter, workers

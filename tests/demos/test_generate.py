@@ -11,6 +11,7 @@ from demos.generate import GenerateConfig, generate
 pytestmark = pytest.mark.render
 
 
+@pytest.mark.e2e
 def test_generate_records_replayable_successes(tmp_path):
     summary = generate(GenerateConfig("ReachTarget-v1", num=3, seed_start=10), tmp_path, progress=False)
     out = tmp_path / "ReachTarget-v1"
@@ -36,6 +37,7 @@ def test_generate_records_replayable_successes(tmp_path):
     assert "3/3=100.00%" in res.stdout, res.stdout + res.stderr
 
 
+@pytest.mark.e2e
 def test_generate_two_workers(tmp_path):
     summary = generate(GenerateConfig("ReachShape-v1", num=4, workers=2), tmp_path, progress=False)
     assert summary["succeeded"] == 4
@@ -43,32 +45,24 @@ def test_generate_two_workers(tmp_path):
     assert len({ep["episode_seed"] for ep in meta["episodes"]}) == 4
 
 
-def test_generate_cli_bad_input(tmp_path):
+def test_generate_cli_bad_input(tmp_path, capsys):
     def run(*a):
-        return subprocess.run(
-            [sys.executable, "-m", "demos.generate", *a, "--out", str(tmp_path)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        rc = gen.main([*a, "--out", str(tmp_path)])
+        return rc, capsys.readouterr().err
 
-    res = run("--task", "NoSuchTask")
-    assert res.returncode == 2 and "unknown task" in res.stderr and "Traceback" not in res.stderr
-    res = run("--task", "ReachShape", "--num", "0")
-    assert res.returncode == 2 and "--num" in res.stderr
-    res = run("--task", "OpenDoor", "--split", "unseen")
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "no attribute splits" in res.stderr
+    rc, err = run("--task", "NoSuchTask")
+    assert rc == 2 and "unknown task" in err
+    rc, err = run("--task", "ReachShape", "--num", "0")
+    assert rc == 2 and "--num" in err
+    rc, err = run("--task", "OpenDoor", "--split", "unseen")
+    assert rc == 2 and err.strip().count("\n") == 0 and "no attribute splits" in err
     (tmp_path / "ReachShape-v1").mkdir()
-    res = run("--task", "ReachShape", "--num", "1")
-    assert res.returncode == 2 and "--overwrite" in res.stderr
+    rc, err = run("--task", "ReachShape", "--num", "1")
+    assert rc == 2 and "--overwrite" in err
     (tmp_path / "file").write_text("")
-    res = subprocess.run(
-        [sys.executable, "-m", "demos.generate", "--task", "ReachShape", "--out", str(tmp_path / "file")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert res.returncode == 2 and "is a file" in res.stderr and "Traceback" not in res.stderr
+    assert gen.main(["--task", "ReachShape", "--out", str(tmp_path / "file")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file" in err[0]
 
 
 def _attempts_logged(part):
@@ -84,6 +78,7 @@ def _recorded(out):
     return eps, json.loads((out / "keyframes.json").read_text()), actions
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("workers", [1, 2])
 def test_ctrl_c_keeps_finished_demos_and_the_rerun_completes_them(tmp_path, interrupter, workers):
     """Ctrl-C: status 130, one line; finished demos stay and the same command continues from them

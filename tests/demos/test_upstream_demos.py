@@ -13,6 +13,7 @@ from demos.keyframes import heuristic_keyframes, trajectory_arrays
 pytestmark = pytest.mark.render
 
 
+@pytest.mark.e2e
 def test_pick_cube_demos_replay_and_carry_the_heuristics_keyframes(tmp_path):
     summary = generate(GenerateConfig("PickCubeSGR-v1", num=5), tmp_path, progress=False)
     out = tmp_path / "PickCubeSGR-v1"

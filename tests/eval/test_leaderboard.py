@@ -42,6 +42,7 @@ def test_paper_figures():
     assert paper_figure("ReachTarget-v1", "pointnext-ulip", "seen") is None
 
 
+@pytest.mark.e2e
 def test_plots_and_cli(tmp_path):
     r = _results("ReachShape-v1", ["seen", "unseen"], ["sgr", "pointnext-lfs"])
     plot_success([r], tmp_path / "s.png")

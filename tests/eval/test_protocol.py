@@ -76,7 +76,8 @@ def test_smoke_protocol_outputs(smoke_run):
     assert 0.0 <= on_disk["methods"]["sgr"]["splits"]["seen"]["mean"] <= 100.0
 
 
-@pytest.mark.parametrize("sig", ["SIGKILL", "SIGINT"])
+@pytest.mark.e2e
+@pytest.mark.parametrize("sig", ["SIGKILL", pytest.param("SIGINT", marks=pytest.mark.readme)])
 def test_killed_protocol_resumes_without_repeating_episodes(smoke_run, tmp_path, interrupter, sig):
     """Killed, or Ctrl-C (status 130, one line, no traceback): the rerun skips the recorded episodes."""
     run, _ = smoke_run
@@ -191,6 +192,7 @@ def test_a_torn_episode_record_is_set_aside_and_its_episode_runs_once_more(smoke
     assert (dst / "episodes.jsonl.torn").exists() and "cut short" in capsys.readouterr().err
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("executor", ["local", "ray"])
 def test_two_workers(smoke_run, tmp_path, executor):
     run, _ = smoke_run
@@ -201,6 +203,7 @@ def test_two_workers(smoke_run, tmp_path, executor):
     assert {r["phase"] for r in recs} == {"select", "final"}
 
 
+@pytest.mark.e2e
 def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tmp_path, capsys):
     from eval import bench, protocol
 
@@ -233,7 +236,12 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     )
     assert json.loads(out.read_text())["measurements"][0]["threads"] == 1
     assert not protocol._CACHE  # with --threads even one worker ran in a pool process, not here
-    capsys.readouterr()
+
+
+def test_bench_refuses_what_it_cannot_measure_in_one_line(smoke_run, tmp_path, capsys):
+    from eval import bench, protocol
+
+    run, _ = smoke_run
     assert bench.main(["--run", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no protocol.json" in err[0]

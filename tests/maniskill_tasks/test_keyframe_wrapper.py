@@ -176,6 +176,7 @@ def test_scene_obstacles_are_avoided_by_rrtconnect(pick_cube):
     assert info["plan_failed"] is None and base.agent.tcp.pose.sp.p[2] > -0.02
 
 
+@pytest.mark.e2e
 def test_imports_without_sgr():
     code = (
         "import sys, maniskill_tasks.keyframe\n"

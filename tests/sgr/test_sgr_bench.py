@@ -3,9 +3,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.e2e
 def test_bench_prints_step_and_memory_last():
     res = subprocess.run(
         [

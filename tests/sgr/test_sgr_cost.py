@@ -43,6 +43,7 @@ def test_meta_step_counts_as_the_real_step(method, tmp_path):
     assert meta.total_mb >= meta.params_mb + meta.grad_mb + meta.optimizer_mb
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("method", BUILDABLE)
 def test_counted_memory_is_within_25_percent_of_a_real_step(method, tmp_path):
     """The counted peak against the resident-set increase of a real first step in a fresh process."""

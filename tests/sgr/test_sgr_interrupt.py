@@ -58,6 +58,7 @@ def test_deferred_sigint_holds_the_signal_until_the_block_ends():
         steps.append("quiet")
 
 
+@pytest.mark.e2e
 def test_processes_started_in_sigint_ignored_ignore_ctrl_c(tmp_path):
     code = (
         "import multiprocessing as mp, signal\n"

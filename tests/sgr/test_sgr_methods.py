@@ -86,6 +86,7 @@ def _run(code: str, **env) -> str:
     return out.stdout.strip()
 
 
+@pytest.mark.e2e
 def test_a_config_validates_without_importing_a_model():
     code = (
         "import sys\n"
@@ -97,6 +98,7 @@ def test_a_config_validates_without_importing_a_model():
     assert _run(code) == "[]"
 
 
+@pytest.mark.e2e
 def test_a_new_method_is_one_new_file(tmp_path):
     """A module with a decorated builder, in a discovered package, is a method (here the package is
     a temporary one added to the discovered packages; in the library it is sgr/baselines)."""

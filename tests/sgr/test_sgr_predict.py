@@ -135,6 +135,7 @@ def test_bad_frames_are_one_line_and_exit_2(scene, capsys, change, needle):
     assert code == 2 and not out and len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], err
 
 
+@pytest.mark.e2e
 def test_missing_files_in_a_real_process(scene, tmp_path):
     ckpt, _, _, path, _ = scene
     for args, needle in (

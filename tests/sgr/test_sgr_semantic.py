@@ -116,6 +116,7 @@ def test_clip_rn50_from_local_state_dict(tmp_path):
     assert enc.encode_text(["open the fridge"]).shape == (1, 1024)
 
 
+@pytest.mark.e2e
 def test_fingerprint_is_exact_and_independent_of_torch_threads():
     """Pool workers run with one torch thread; their fingerprint must match the trainer's."""
     import subprocess

@@ -9,6 +9,7 @@ import pytest
 from sgr import threads
 
 
+@pytest.mark.e2e
 def test_threads_per_worker_splits_the_cores(monkeypatch):
     monkeypatch.setattr(threads, "cpu_count", lambda: 8)
     assert [threads.threads_per_worker(w) for w in (1, 2, 3, 8, 16)] == [8, 4, 2, 1, 1]

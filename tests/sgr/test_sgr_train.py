@@ -144,10 +144,10 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
     assert main([*base, "--iters", "3", "--save-every", "2"]) == 0
     assert "resuming from" in capsys.readouterr().err and (run / "checkpoints" / "step_00000003.pt").is_file()
 
-    # bad input: one line on stderr, non-zero status, no traceback (a real process for the first)
-    res = _cli("--dataset", str(tmp_path / "missing"), "--out", str(tmp_path / "x"), "--no-progress")
-    assert res.returncode != 0 and "Traceback" not in res.stdout + res.stderr
-    assert res.stderr.strip().splitlines() == [f"error: dataset directory {tmp_path / 'missing'} does not exist"]
+    # bad input: one line on stderr, status 2 (the real exit path of a process: the Ctrl-C test's)
+    assert main(["--dataset", str(tmp_path / "missing"), "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: dataset directory {tmp_path / 'missing'} does not exist"]
     for args, msg in [
         (["--dataset", str(tmp_path)], "no samples.h5"),
         ([*base, "--iters", "0"], "train.iters"),
@@ -267,6 +267,7 @@ def test_vote_radius_flag_and_resume(synth_ds, tmp_path):
         config_from_args(args("--vote-radius", "-1"))
 
 
+@pytest.mark.e2e
 def test_ddp_two_gloo_processes(synth_ds, tmp_path):
     run = tmp_path / "ddp"
     cmd = [
@@ -379,6 +380,7 @@ def test_cameras_default_to_the_datasets_own(synth_ds, tmp_path):
         cfg("--dataset", str(synth_ds), str(two))
 
 
+@pytest.mark.e2e
 def test_ctrl_c_exits_130_in_one_line_and_the_rerun_ends_as_an_uninterrupted_run(synth_ds, tmp_path, interrupter):
     import shutil
 

@@ -35,6 +35,7 @@ def _ignore_everything(flag_path: str) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.e2e
 def test_pool_workers_get_their_thread_share_and_ignore_sigint():
     with workers.pool(2, threads=1) as p:
         got = p.map(_thread_env, range(2))
@@ -45,6 +46,7 @@ def test_pool_workers_get_their_thread_share_and_ignore_sigint():
         workers.start_pool(1, threads=0)
 
 
+@pytest.mark.e2e
 def test_pool_is_terminated_when_the_block_raises():
     with pytest.raises(RuntimeError, match="stop"):
         with workers.pool(1, threads=1) as p:
@@ -53,6 +55,7 @@ def test_pool_is_terminated_when_the_block_raises():
     assert procs and not any(w.is_alive() for w in procs)
 
 
+@pytest.mark.e2e
 def test_stop_processes_forwards_sigint_then_terminates(tmp_path):
     polite, stubborn = tmp_path / "polite", tmp_path / "stubborn"
     procs = workers.start_processes(_answer_sigint, [(str(polite),)], threads=1)

@@ -711,6 +711,8 @@ def check_train_options(methods: list[str], encoder: str | None, clip_weights: s
 
 
 def main(argv=None) -> int:
+    from sgr.train_args import finite_float
+
     import maniskill_tasks
 
     parser = argparse.ArgumentParser(prog="python -m eval.protocol", description=__doc__.splitlines()[0])
@@ -729,7 +731,7 @@ def main(argv=None) -> int:
     parser.add_argument("--weights", default=None, help="local pretrained backbone checkpoint for r3m")
     parser.add_argument(
         "--yaw",
-        type=float,
+        type=finite_float,
         default=None,
         help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)",
     )

@@ -491,8 +491,14 @@ class TrainConfig:
         _check(self.preset in PRESETS, f"unknown preset {self.preset!r}; choose from {PRESETS}")
         _positive_int("train.iters", self.iters)
         _positive_int("train.batch_size", self.batch_size)
-        _check(isinstance(self.lr, (int, float)) and self.lr > 0, f"train.lr must be > 0, got {self.lr!r}")
-        _check(self.weight_decay >= 0, f"train.weight_decay must be >= 0, got {self.weight_decay!r}")
+        _check(
+            isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0,
+            f"train.lr must be a finite number > 0, got {self.lr!r}",
+        )
+        _check(
+            math.isfinite(self.weight_decay) and self.weight_decay >= 0,
+            f"train.weight_decay must be a finite number >= 0, got {self.weight_decay!r}",
+        )
         _check(
             isinstance(self.warmup, int) and self.warmup >= 0,
             f"train.warmup must be >= 0, got {self.warmup!r}",

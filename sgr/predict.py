@@ -29,6 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from sgr import interrupt, keys
+from sgr.train_args import finite_float
 
 
 class FramesError(ValueError):
@@ -71,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sgr.predict", description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True, help="a checkpoint file (RUN/checkpoints/step_*.pt)")
     ap.add_argument("--frames", required=True, help="an .npz with one observation (see the module docstring)")
-    ap.add_argument("--depth-scale", type=float, default=None, help="metres per depth unit for integer depth")
+    ap.add_argument("--depth-scale", type=finite_float, default=None, help="metres per depth unit for integer depth")
     ap.add_argument("--instruction", default=None, help="the instruction (replaces the one in the file)")
     ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
     return ap

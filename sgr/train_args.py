@@ -20,6 +20,19 @@ class UserError(RuntimeError):
     """Bad input; reported as one line, exit status 2."""
 
 
+def finite_float(text: str) -> float:
+    """An argparse ``type``: a float that is finite (``inf`` and ``nan`` parse as floats)."""
+    import math
+
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
+    return value
+
+
+finite_float.__name__ = "finite number"  # argparse names the type in its message: "invalid finite number value"
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m sgr.train", description="Train any registered method on keyframe datasets."
@@ -45,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--device", default="auto", help="auto (cuda if available), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-size", type=int)
-    ap.add_argument("--lr", type=float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
+    ap.add_argument("--lr", type=finite_float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
     ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
     ap.add_argument(
         "--encoder",
@@ -72,15 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--vote-radius",
-        type=float,
+        type=finite_float,
         metavar="M",
         help="sgrv2, at inference: pool the translation votes within M metres of their heaviest mode "
         "(model.sgrv2.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
     )
-    ap.add_argument("--color-drop", type=float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
+    ap.add_argument("--color-drop", type=finite_float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
     ap.add_argument(
         "--yaw",
-        type=float,
+        type=finite_float,
         help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
         "steps (default 45, 0 for generalization tasks)",
     )
@@ -88,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--bounds",
         nargs=6,
-        type=float,
+        type=finite_float,
         metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
         help="workspace box in metres (default: meta.json 'workspace_bounds', else the built-in box)",
     )

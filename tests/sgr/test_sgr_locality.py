@@ -277,6 +277,7 @@ def test_paper_size_builds_pointnext_xl_blocks():
     assert torch.isfinite(out["trans"]).all()
 
 
+@pytest.mark.slow  # 400 training steps on rendered demos: about 300 s on two cores
 def test_overfits_eight_real_samples_under_one_centimetre(real_reach_ds, tmp_path):
     """sgrv2 fits 8 rendered ReachShape decisions to under 1 cm within 400 steps."""
     from sgr.config import RunConfig

@@ -405,3 +405,26 @@ def test_ctrl_c_exits_130_in_one_line_and_the_rerun_ends_as_an_uninterrupted_run
     a = read_checkpoint(checkpoint_paths(run)[-1][1])["model"]
     b = read_checkpoint(checkpoint_paths(tmp_path / "straight")[-1][1])["model"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_non_finite_input_is_refused_and_a_non_finite_loss_stops_training(synth_ds, tmp_path, capsys):
+    """``--lr inf`` is refused before any work; a loss that turns non-finite stops the run in one line at
+    that step, before the update, so every checkpoint it kept holds finite weights."""
+    from sgr.checkpoint import checkpoint_paths
+    from sgr.train import main
+
+    base = ["--dataset", str(synth_ds), "--preset", "smoke", "--encoder", "random", "--encoder-size", "64"]
+    base += ["--points", "128", "--no-progress", "--threads", "1", "--out", str(tmp_path / "run")]
+    for flag in (["--lr", "inf"], ["--lr", "nan"], ["--yaw", "nan"], ["--vote-radius", "inf"]):
+        with pytest.raises(SystemExit) as e:
+            main([*base, *flag])
+        assert e.value.code == 2 and "invalid finite number value" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+    assert main([*base, "--lr", "1e30", "--iters", "8", "--save-every", "1", "--warmup", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "training stopped" in err[0] and "the last good checkpoint is" in err[0], err
+    kept = checkpoint_paths(tmp_path / "run")
+    assert len(kept) < 8
+    for _, path in kept:
+        state = torch.load(path, map_location="cpu", weights_only=False)["model"]
+        assert all(torch.isfinite(v).all() for v in state.values() if torch.is_tensor(v) and v.is_floating_point())

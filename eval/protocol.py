@@ -711,9 +711,8 @@ def check_train_options(methods: list[str], encoder: str | None, clip_weights: s
 
 
 def main(argv=None) -> int:
-    from sgr.train_args import finite_float
-
     import maniskill_tasks
+    from sgr.train_args import finite_float
 
     parser = argparse.ArgumentParser(prog="python -m eval.protocol", description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True)

@@ -300,7 +300,11 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
     from eval.protocol import main
 
     run = _fresh_copy(smoke_run[0], tmp_path / "run", keep=lambda r: True)
-    before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
+
+    def stamps():  # every file but the lock, which each command takes
+        return {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.name != ".lock"}
+
+    before = stamps()
     for extra, needle in (
         (["--task", "ReachTarget"], "env_id: 'ReachShape-v1' -> 'ReachTarget-v1'"),
         (["--task", "ReachShape", "--final-episodes", "3"], "final_episodes: 1 -> 3"),
@@ -310,7 +314,7 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
         assert main([*extra, "--preset", "smoke", "--methods", "sgr", "--out", str(run)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err
-    assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == before
+    assert stamps() == before
     # a run recorded before --obstacles existed planned around the robot only: it resumes as that
     meta = json.loads((run / "protocol.json").read_text())
     assert meta.pop("obstacles") == "robot"

@@ -113,6 +113,7 @@ def test_bench_count_at_paper_sizes(capsys):
     assert peract["total_mb"] > 10 * sgr["total_mb"] and peract["gflop_step"] > 10 * sgr["gflop_step"]
 
 
+@pytest.mark.e2e  # --check measures a step in a process of its own
 def test_bench_count_check_and_errors(capsys):
     from sgr.bench import main
 

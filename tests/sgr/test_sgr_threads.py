@@ -9,7 +9,6 @@ import pytest
 from sgr import threads
 
 
-@pytest.mark.e2e
 def test_threads_per_worker_splits_the_cores(monkeypatch):
     monkeypatch.setattr(threads, "cpu_count", lambda: 8)
     assert [threads.threads_per_worker(w) for w in (1, 2, 3, 8, 16)] == [8, 4, 2, 1, 1]
@@ -33,6 +32,7 @@ def _pools_after(code: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.e2e
 def test_limit_threads_reaches_blas_torch_and_the_renderer():
     got = _pools_after("threads.limit_threads(1)")
     assert got["blas"] and set(got["blas"]) == {1}
@@ -40,6 +40,7 @@ def test_limit_threads_reaches_blas_torch_and_the_renderer():
     assert got["env"] == {v: "1" for v in threads.THREAD_ENV}  # LP_NUM_THREADS is read when lavapipe starts
 
 
+@pytest.mark.e2e
 def test_limit_blas_is_scoped():
     got = _pools_after("ctx = threads.limit_blas(1)\nctx.__enter__()")
     assert set(got["blas"]) == {1}

@@ -45,7 +45,11 @@ def pytest_collection_modifyitems(config, items):
         if "all" in asked or tier in asked:
             wanted = True
         else:
-            wanted = not asked and (tier in DEFAULT_TIERS or (tier == "e2e" and item.get_closest_marker("readme")))
+            wanted = not asked and (
+                bool(config.option.markexpr)  # `-m slow` and the like choose by marker themselves
+                or tier in DEFAULT_TIERS
+                or (tier == "e2e" and item.get_closest_marker("readme"))
+            )
         (keep if wanted else drop).append(item)
     if drop:
         config.hook.pytest_deselected(items=drop)

@@ -264,10 +264,41 @@ RESUMABLE_CHANGES = frozenset(
 )
 
 
+def dataset_identity(path: str | os.PathLike) -> str | None:
+    """What a dataset is, wherever it lies: a hash of its ``meta.json`` (its task, demos' fingerprint,
+    sampling, cameras, sample count) and the size of its samples file; None when it has none."""
+    import hashlib
+
+    from sgr import keys
+
+    d = Path(path)
+    try:
+        meta = (d / keys.META_FILE).read_bytes()
+        size = (d / keys.SAMPLES_FILE).stat().st_size
+    except OSError:
+        return None
+    return hashlib.sha256(meta + str(size).encode()).hexdigest()
+
+
+def same_datasets(saved: Sequence[str], fresh: Sequence[str]) -> bool:
+    """The same datasets in the same order, by path or, for a run copied or moved with them, by content."""
+    if list(saved) == list(fresh):
+        return True
+    if len(saved) != len(fresh):
+        return False
+    return all(
+        (ida := dataset_identity(a)) is not None and ida == dataset_identity(b) for a, b in zip(saved, fresh)
+    )
+
+
 def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
-    """``'key: run value -> this command's value'`` for every setting that makes ``fresh`` another run."""
+    """``'key: run value -> this command's value'`` for every setting that makes ``fresh`` another run.
+    Datasets are the same when their contents are (:func:`same_datasets`), wherever they lie."""
     a, b = flatten(saved.to_dict()), flatten(fresh.to_dict())
-    return differences(a, b, sorted(set(a) | set(b)), ignore=RESUMABLE_CHANGES)
+    ignore = set(RESUMABLE_CHANGES)
+    if same_datasets(saved.data.datasets, fresh.data.datasets):
+        ignore.add("data.datasets")
+    return differences(a, b, sorted(set(a) | set(b)), ignore=ignore)
 
 
 def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Path) -> RunConfig:
@@ -281,6 +312,7 @@ def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Pa
             f"--out {run} holds another run ({'; '.join(diff[:3])}{more}); pass a new --out, or "
             "--overwrite to discard it"
         )
+    cfg.data.datasets = fresh.data.datasets  # where they lie now (a copied or moved run)
     if a.iters is not None:
         cfg.train.iters = a.iters
     if a.save_every is not None:

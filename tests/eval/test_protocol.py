@@ -52,6 +52,8 @@ def test_smoke_protocol_outputs(smoke_run):
         r["episode_seed"] for r in recs if r["method"] == "sgr" and r["phase"] == "final"
     )
     assert results["methods"]["oracle"]["splits"]["seen"]["mean"] == 100.0  # the planner solves its seeds
+    # a wild untrained policy turns the wrist camera to views past int16 millimetres: no return, not an error
+    assert not [r for r in recs if r["error"] or "ObservationError" in (r["failure_reason"] or "")]
     assert "| oracle |" in (run / "leaderboard.md").read_text()
     for r in recs:
         assert set(r) >= {
@@ -164,6 +166,24 @@ def test_an_episode_lost_to_an_error_counts_apart_and_runs_again(smoke_run, tmp_
     assert len(fixed.asked) == 1 and results["methods"]["sgr"]["errors"] == 0
     assert results["methods"]["sgr"]["splits"]["seen"]["mean"] == 100.0  # the rerun's success counts
     assert len(load_episodes(dst / "episodes.jsonl")) == len(recs) + 2  # every record kept, the last one counts
+
+
+def test_a_copied_run_resumes_where_it_lies(smoke_run, tmp_path):
+    """``cp -r RUN RUN2``, one checkpoint deleted: the protocol on RUN2 trains it again from the
+    copy's own dataset (the training identity compares datasets by content, not by path)."""
+    from eval.protocol import train_dir
+    from sgr.checkpoint import checkpoint_paths
+
+    run, _ = smoke_run
+    dst = _fresh_copy(run, tmp_path / "run2", keep=lambda r: True)
+    ckpts = checkpoint_paths(train_dir(dst, "sgr", 0))
+    ckpts[-1][1].unlink()
+    Protocol(
+        TASK, ["sgr"], PRESETS["smoke"], dst, Scripted(lambda u: {"success": True, "error": None}), progress=False
+    ).execute()
+    assert [s for s, _ in checkpoint_paths(train_dir(dst, "sgr", 0))] == [s for s, _ in ckpts]
+    saved = json.loads((train_dir(dst, "sgr", 0) / "config.json").read_text())
+    assert saved["data"]["datasets"] == [str(dst / "data" / TASK)]
 
 
 def test_a_second_protocol_on_the_same_out_is_refused(tmp_path, capsys):

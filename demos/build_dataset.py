@@ -49,6 +49,11 @@ class DemoError(ValueError):
     """Input demonstrations that cannot be used; the message names the file and the problem."""
 
 
+MAX_CAMERA_SIZE = 1024
+"""pixels per side at most (four 1024 x 1024 RGB-D views are 40 MB a sample; a side of 100,000
+asked the renderer for 40 GB an image)"""
+
+
 @dataclass(frozen=True)
 class BuildConfig:
     demos: str
@@ -69,8 +74,8 @@ class BuildConfig:
             raise ValueError(f"--every-n {self.every_n}: must be >= 0 (0 = decision states only)")
         if self.workers < 1:
             raise ValueError(f"--workers {self.workers}: must be >= 1")
-        if self.camera_size < 16:
-            raise ValueError(f"--camera-size {self.camera_size}: must be >= 16")
+        if not 16 <= self.camera_size <= MAX_CAMERA_SIZE:
+            raise ValueError(f"--camera-size {self.camera_size}: must be in [16, {MAX_CAMERA_SIZE}]")
         if self.max_episodes is not None and self.max_episodes < 1:
             raise ValueError(f"--max-episodes {self.max_episodes}: must be >= 1 (omit it for all episodes)")
         unknown = [c for c in self.cameras if c not in CAMERAS]
@@ -458,6 +463,10 @@ def main(argv=None) -> int:
             args.workers,
             args.max_episodes,
         )
+        from sgr.paths import check_out_dir
+
+        if not Path(args.out).exists():  # its parent must be writable; the directory itself is made by build()
+            check_out_dir(Path(args.out).parent, "--out's parent")
         meta = build(cfg, overwrite=args.overwrite)
     except (DemoError, ValueError, FileExistsError) as e:
         print(f"demos.build_dataset: {e}", file=sys.stderr)

@@ -412,6 +412,9 @@ def main(argv=None) -> int:
         if Path(args.out).exists() and not Path(args.out).is_dir():
             raise ValueError(f"--out {args.out} is a file; pass a directory")
         cfg = GenerateConfig(env_id, args.num, args.seed_start, args.max_attempts, args.workers, args.split)
+        from sgr.paths import check_out_dir
+
+        check_out_dir(args.out)  # one line for a path that cannot be made or written
         summary = generate(cfg, args.out, overwrite=args.overwrite)
     except (ValueError, FileExistsError) as e:
         print(f"demos.generate: {e}", file=sys.stderr)

@@ -791,8 +791,12 @@ def main(argv=None) -> int:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
-    if run.exists() and not run.is_dir():
-        print(f"eval.protocol: --out {run} is a file; pass a directory", file=sys.stderr)
+    from sgr.paths import check_out_dir
+
+    try:
+        check_out_dir(run)  # a file, or a path that cannot be made or written: one line
+    except ValueError as e:
+        print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     proto = Protocol(
         env_id,

@@ -39,7 +39,11 @@ def barrier(d: Dist) -> None:
         dist.barrier()
 
 
+DEVICES = "auto, cpu, cuda, cuda:N"
+
+
 def resolve_device(name: str, d: Dist) -> torch.device:
+    """``--device`` (one of ``DEVICES``) as a torch device; :class:`UserError` for anything else."""
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda"):
@@ -47,4 +51,10 @@ def resolve_device(name: str, d: Dist) -> torch.device:
             raise UserError(f"--device {name}: CUDA is not available on this machine")
         if name == "cuda":
             return torch.device("cuda", d.local_rank)
-    return torch.device(name)
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise UserError(f"--device {name}: not a device; choose one of {DEVICES}") from None
+    if device.type not in ("cpu", "cuda"):
+        raise UserError(f"--device {name}: this project runs on {DEVICES}")
+    return device

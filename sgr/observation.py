@@ -113,6 +113,8 @@ def conform_observation(
         k_in, k_ex = keys.obs_key(cam, keys.INTRINSIC), keys.obs_key(cam, keys.EXTRINSIC)
         rgb = _array(obs, k_rgb, "(H, W, 3) uint8 RGB")
         _shape(k_rgb, rgb, (None, None, 3), batched, "(H, W, 3) uint8 RGB")
+        if min(rgb.shape[-3:-1]) < 1:
+            raise ObservationError(f"{k_rgb}: expected an image of at least 1 x 1 pixels, got {rgb.shape[-3:-1]}")
         if rgb.dtype != np.uint8:
             raise ObservationError(
                 f"{k_rgb}: expected uint8 RGB in 0..255, got {rgb.dtype}; convert it, e.g. "

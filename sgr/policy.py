@@ -79,6 +79,8 @@ def image_observation(obs: Mapping[str, Any], cameras: Sequence[str]) -> tuple[d
     return batch, batched
 
 
+MIN_VALID_POINTS = 32
+"""points with depth inside the workspace box an observation needs before a policy acts on it"""
 PROPRIO_MIN_STD = 1e-2
 """proprioception dims with a smaller training std are only centred (see ``set_proprio_stats``)"""
 
@@ -211,6 +213,27 @@ class KeyframePolicy(nn.Module, abc.ABC):
         return self.compute_loss(self.head_outputs(self.encode(batch)), batch)
 
     @torch.no_grad()
+    def _check_enough_points(self, obs: Mapping[str, Any]) -> None:
+        """:class:`~sgr.observation.ObservationError` unless every sample of a conformed observation
+        has ``MIN_VALID_POINTS`` points with depth inside the workspace box: with fewer the action
+        is a guess from nothing (all depth missing gave the box's corner)."""
+        from sgr.observation import ObservationError
+
+        cams = self.cfg.data.cameras
+        depth = torch.as_tensor(np.stack([obs[keys.obs_key(c, keys.DEPTH)] for c in cams], 1))
+        intr = torch.as_tensor(np.stack([obs[keys.obs_key(c, keys.INTRINSIC)] for c in cams], 1))
+        extr = torch.as_tensor(np.stack([obs[keys.obs_key(c, keys.EXTRINSIC)] for c in cams], 1))
+        for i in range(depth.shape[0]):
+            pts, _, valid = geometry.multiview_points(depth[i].float(), intr[i].float(), extr[i].float())
+            n = int((valid & geometry.crop_mask(pts, self.cfg.model.bounds)).sum())
+            if n < MIN_VALID_POINTS:
+                where = f"sample {i}: " if depth.shape[0] > 1 else ""
+                raise ObservationError(
+                    f"{where}{n} points of the cameras {list(cams)} fall inside the workspace box "
+                    f"{list(self.cfg.model.bounds)}; at least MIN_VALID_POINTS={MIN_VALID_POINTS} are needed "
+                    "(depth in metres, cameras that see the workspace)"
+                )
+
     def predict_action(self, obs: Mapping[str, Any], depth_scale: float | None = None) -> act.KeyframeAction:
         """Decoded keyframe action for an observation.
 
@@ -233,6 +256,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
         obs, batched = conform_observation(
             obs, d.cameras, d.camera_size, language=self.cfg.model.language, depth_scale=depth_scale
         )
+        self._check_enough_points(obs)
         was_training = self.training
         self.eval()
         try:

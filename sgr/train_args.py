@@ -201,6 +201,12 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     if a.points is not None:
         if a.points < 1:
             raise UserError(f"--points {a.points}: must be at least 1")
+        pixels = min(len(d.cameras) * i.camera_size[0] * i.camera_size[1] for i in infos)
+        if a.points > pixels:  # each point is a pixel of a camera: more cannot be drawn (and once ran out of memory)
+            raise UserError(
+                f"--points {a.points}: more than the {pixels:,} pixels of the datasets' {len(d.cameras)} camera(s) "
+                f"of {infos[0].camera_size[0]}x{infos[0].camera_size[1]}; pass at most {pixels}"
+            )
         d.num_points = a.points
     if a.workers is not None:
         d.num_workers = a.workers
@@ -286,9 +292,7 @@ def same_datasets(saved: Sequence[str], fresh: Sequence[str]) -> bool:
         return True
     if len(saved) != len(fresh):
         return False
-    return all(
-        (ida := dataset_identity(a)) is not None and ida == dataset_identity(b) for a, b in zip(saved, fresh)
-    )
+    return all((ida := dataset_identity(a)) is not None and ida == dataset_identity(b) for a, b in zip(saved, fresh))
 
 
 def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:

@@ -54,3 +54,62 @@ def test_unwritable_out_is_one_line_and_status_2(paths, capsys, module, args, ne
     if needle:
         assert needle in err[0], err
     assert sorted(p.relative_to(paths) for p in paths.rglob("*")) == before  # nothing written
+
+
+UNWRITABLE = [
+    ("demos.generate", ["--task", "ReachShape", "--out", "{ro}/demos"]),
+    ("demos.build_dataset", ["--demos", "{tmp}", "--out", "{ro}/ds"]),
+    ("sgr.train", ["--dataset", "{tmp}/synth", "--out", "{ro}/run"]),
+    ("eval.protocol", ["--task", "ReachShape", "--out", "{ro}/run"]),
+]
+
+
+@pytest.mark.parametrize("module,args", UNWRITABLE, ids=[m for m, _ in UNWRITABLE])
+def test_an_out_under_a_directory_it_cannot_write_is_one_line(paths, capsys, monkeypatch, module, args):
+    """As a user without write permission meets it (the tests run as root, who has it: the file
+    system's refusal is simulated): one line, exit 2, nothing written."""
+    import os
+    from pathlib import Path
+
+    ro = paths / "ro"
+    ro.mkdir()
+    mkdir = Path.mkdir
+
+    def refuse(self, *a, **k):
+        if ro in (self, *self.parents):
+            raise PermissionError(13, "Permission denied", str(self))
+        return mkdir(self, *a, **k)
+
+    monkeypatch.setattr(Path, "mkdir", refuse)
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if Path(p) == ro else real_access(p, mode, **k))
+    argv = [a.format(tmp=paths, ro=ro) for a in args]
+    rc = importlib.import_module(module).main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and str(ro) in err[0], err
+    assert not list(ro.iterdir())
+
+
+def test_out_of_range_sizes_and_a_torn_trajectory_are_one_line(paths, capsys):
+    from demos import build_dataset, replay
+    from sgr import train
+
+    cases = [
+        (
+            build_dataset,
+            ["--demos", str(paths), "--out", str(paths / "big"), "--camera-size", "100000"],
+            "--camera-size 100000: must be in [16, 1024]",
+        ),
+        (
+            train,
+            ["--dataset", str(paths / "synth"), "--out", str(paths / "pts"), "--points", "100000000"],
+            "--points 100000000: more than the",
+        ),
+    ]
+    (paths / "torn.h5").write_bytes(b"\x89HDF\r\n")
+    cases.append((replay, ["--traj-path", str(paths / "torn.h5")], "not a readable HDF5 file"))
+    for module, argv, needle in cases:
+        assert module.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+    assert not (paths / "big").exists() and not (paths / "pts").exists()

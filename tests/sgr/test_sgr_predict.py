@@ -114,6 +114,10 @@ def test_action_from_640x480_frames_is_the_simulators(scene, capsys):
         ("float-rgb", "uint8"),
         ("no-intrinsics", "obs/front/intrinsic_cv"),
         ("no-instruction", "instruction"),
+        ("empty-image", "at least 1 x 1 pixels"),
+        ("no-depth", "0 points of the cameras"),
+        ("one-pixel", "MIN_VALID_POINTS=32"),
+        ("device-tpu", "--device tpu: not a device"),
     ],
 )
 def test_bad_frames_are_one_line_and_exit_2(scene, capsys, change, needle):
@@ -126,11 +130,20 @@ def test_bad_frames_are_one_line_and_exit_2(scene, capsys, change, needle):
         bad[keys.obs_key(CAM, keys.RGB)] = bad[keys.obs_key(CAM, keys.RGB)].astype(np.float32)
     elif change == "no-intrinsics":
         del bad[keys.obs_key(CAM, keys.INTRINSIC)]
-    else:
+    elif change == "empty-image":  # a ZeroDivisionError once
+        bad[keys.obs_key(CAM, keys.RGB)] = np.zeros((0, 0, 3), np.uint8)
+        bad[keys.obs_key(CAM, keys.DEPTH)] = np.zeros((0, 0), np.float32)
+    elif change == "no-depth":  # every pixel without a return: once the box's corner as the action
+        bad[keys.obs_key(CAM, keys.DEPTH)] = np.full_like(bad[keys.obs_key(CAM, keys.DEPTH)], np.nan)
+    elif change == "one-pixel":
+        bad[keys.obs_key(CAM, keys.RGB)] = bad[keys.obs_key(CAM, keys.RGB)][:1, :1]
+        bad[keys.obs_key(CAM, keys.DEPTH)] = bad[keys.obs_key(CAM, keys.DEPTH)][:1, :1]
+    elif change == "no-instruction":
         del bad[keys.INSTRUCTION]
     path = tmp / f"{change}.npz"
     np.savez(path, **bad)
-    code, out, err = _predict(capsys, "--checkpoint", ckpt, "--frames", path)
+    device = ["--device", "tpu"] if change == "device-tpu" else []
+    code, out, err = _predict(capsys, "--checkpoint", ckpt, "--frames", path, *device)
     lines = err.strip().splitlines()
     assert code == 2 and not out and len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], err
 

@@ -165,7 +165,7 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
 
     state = read_checkpoint(path)
     try:
-        cfg = RunConfig.from_dict(state["config"])
+        cfg = RunConfig.from_stored(state["config"])
         get_method(cfg.model.method)
     except ValueError as e:
         raise CheckpointError(f"checkpoint {path}: its configuration does not validate: {e}") from e

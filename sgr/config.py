@@ -8,6 +8,7 @@ JSON (``RUN/config.json`` and every checkpoint carry it).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -366,8 +367,8 @@ class ModelConfig:
             self.pointnet = PointNetConfig(**self.pointnet)
         if isinstance(self.peract, dict):
             self.peract = PerActConfig(**self.peract)
-        if isinstance(self.sgrv2, dict):  # a stored configuration: older ones pooled every vote
-            self.sgrv2 = LocalityConfig(**{"vote_radius": 0.0, **self.sgrv2})
+        if isinstance(self.sgrv2, dict):
+            self.sgrv2 = LocalityConfig(**self.sgrv2)
         _check(
             self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
             f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}",
@@ -517,16 +518,47 @@ class TrainConfig:
         )
 
 
+SCHEMA_VERSION = 2
+"""The version of :class:`RunConfig`'s stored form. 1: stored without a version, before
+``model.sgrv2.vote_radius`` (those runs pooled every vote); 2: the version recorded. A change
+that reads old run files differently adds a version and a step to :func:`migrate`."""
+
+
+def migrate(stored: dict[str, Any]) -> dict[str, Any]:
+    """A configuration stored by any version of this project (a checkpoint's, ``RUN/config.json``)
+    in today's terms: the one place where old run files are read as they were meant."""
+    d = copy.deepcopy(dict(stored))
+    version = d.pop("schema_version", 1)
+    if not isinstance(version, int) or version > SCHEMA_VERSION:
+        raise ValueError(
+            f"configuration schema_version {version!r} is newer than this code's ({SCHEMA_VERSION}); update the project"
+        )
+    if version < 2:  # before vote_radius: the action was the mean of every vote
+        sgrv2 = (d.get("model") or {}).get("sgrv2")
+        if isinstance(sgrv2, dict):
+            sgrv2.setdefault("vote_radius", 0.0)
+    d["schema_version"] = SCHEMA_VERSION
+    return d
+
+
 @dataclass
 class RunConfig:
-    """Everything one training run needs; saved as ``RUN/config.json`` and in every checkpoint."""
+    """Everything one training run needs; saved as ``RUN/config.json`` and in every checkpoint.
+    Build one from a plain dict with :meth:`from_dict` (missing fields take today's defaults) and
+    read a stored one with :meth:`from_stored` (through :func:`migrate`)."""
 
     model: ModelConfig = field(default_factory=ModelConfig)
     data: DataConfig = field(default_factory=DataConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    schema_version: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
+        _check(
+            self.schema_version == SCHEMA_VERSION,
+            f"schema_version={self.schema_version!r}: a stored configuration reads through "
+            f"RunConfig.from_stored (this code writes {SCHEMA_VERSION})",
+        )
         if isinstance(self.model, dict):
             self.model = ModelConfig(**self.model)
         if isinstance(self.data, dict):
@@ -555,6 +587,11 @@ class RunConfig:
     @classmethod
     def from_json(cls, text: str) -> RunConfig:
         return cls.from_dict(json.loads(text))
+
+    @classmethod
+    def from_stored(cls, d: dict[str, Any]) -> RunConfig:
+        """A configuration a run stored, of any schema version (:func:`migrate`)."""
+        return cls.from_dict(migrate(d))
 
 
 def preset(name: str) -> RunConfig:

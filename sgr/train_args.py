@@ -308,7 +308,7 @@ def identity_difference(saved: RunConfig, fresh: RunConfig) -> list[str]:
 def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Path) -> RunConfig:
     """The saved config with the overrides that may change on resume (length, bookkeeping, device);
     :class:`UserError` when the command describes another run."""
-    cfg = RunConfig.from_dict(saved)
+    cfg = RunConfig.from_stored(saved)
     diff = identity_difference(cfg, fresh)
     if diff:
         more = f"; and {len(diff) - 3} more" if len(diff) > 3 else ""

@@ -228,12 +228,20 @@ def test_eval_pools_the_translation_at_the_vote_mode_training_at_the_mean():
 
 
 def test_a_configuration_stored_before_vote_radius_pools_every_vote():
-    from sgr.config import RunConfig
+    """Stored before schema versions (version 1, no vote_radius): the mean of every vote, as it
+    acted then. Written by hand today without the field: the documented default."""
+    from sgr.config import SCHEMA_VERSION, RunConfig, migrate
 
     d = _cfg(True).to_dict()
-    assert RunConfig.from_dict(d).model.sgrv2.vote_radius == 0.06
+    assert d["schema_version"] == SCHEMA_VERSION
+    assert RunConfig.from_stored(d).model.sgrv2.vote_radius == 0.06
     del d["model"]["sgrv2"]["vote_radius"]
-    assert RunConfig.from_dict(d).model.sgrv2.vote_radius == 0.0
+    assert RunConfig.from_dict(d).model.sgrv2.vote_radius == 0.06  # a hand-written config: today's default
+    old = {k: v for k, v in d.items() if k != "schema_version"}  # what a run stored before the version
+    assert RunConfig.from_stored(old).model.sgrv2.vote_radius == 0.0
+    assert migrate(old)["schema_version"] == SCHEMA_VERSION and "schema_version" not in old
+    with pytest.raises(ValueError, match="newer than this code"):
+        RunConfig.from_stored({**d, "schema_version": SCHEMA_VERSION + 1})
     d["model"]["sgrv2"]["vote_radius"] = -0.01
     with pytest.raises(ValueError, match="vote_radius"):
         RunConfig.from_dict(d)

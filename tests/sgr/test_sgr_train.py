@@ -259,7 +259,7 @@ def test_vote_radius_flag_and_resume(synth_ds, tmp_path):
     # inference only: a run resumes with another radius, and keeps its own without the flag
     fresh = config_from_args(args())
     old = fresh.to_dict()
-    del old["model"]["sgrv2"]["vote_radius"]  # a run trained before the field: it pooled every vote
+    del old["model"]["sgrv2"]["vote_radius"], old["schema_version"]  # a run trained before the field pooled every vote
     assert resume_config(old, args(), fresh, tmp_path).model.sgrv2.vote_radius == 0.0
     assert resume_config(old, args("--vote-radius", "0.04"), fresh, tmp_path).model.sgrv2.vote_radius == 0.04
     assert RunConfig.from_dict(fresh.to_dict()).model.sgrv2.vote_radius == 0.06

@@ -484,5 +484,7 @@ def main(argv=None) -> int:
     return 0
 
 
+cli = interrupt.command(main, "demos.build_dataset")
+
 if __name__ == "__main__":
-    sys.exit(interrupt.run_main(main, "demos.build_dataset"))
+    cli()

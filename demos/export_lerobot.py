@@ -226,5 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+cli = interrupt.command(main, "demos.export_lerobot")
+
 if __name__ == "__main__":
-    sys.exit(interrupt.run_main(main, "demos.export_lerobot"))
+    cli()

@@ -34,6 +34,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from sgr import workers as worker_procs
+from sgr.interrupt import command
 from sgr.threads import limit_blas
 
 TRAJ_NAME = "trajectories"
@@ -426,7 +427,7 @@ def main(argv=None) -> int:
     return 0 if summary["succeeded"] == cfg.num else 1
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "demos.generate")
 
-    sys.exit(run_main(main, "demos.generate"))
+if __name__ == "__main__":
+    cli()

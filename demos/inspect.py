@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 
 from sgr import keys
+from sgr.interrupt import command
 
 
 def project(points: np.ndarray, intrinsic: np.ndarray, extrinsic: np.ndarray) -> np.ndarray:
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "demos.inspect")
 
-    sys.exit(run_main(main, "demos.inspect"))
+if __name__ == "__main__":
+    cli()

@@ -12,6 +12,7 @@ from pathlib import Path
 from mani_skill.trajectory import replay_trajectory
 
 import maniskill_tasks  # noqa: F401  (registers the tasks before ManiSkill looks them up)
+from sgr.interrupt import command
 
 
 def check_trajectory(path: str) -> None:
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "demos.replay")
 
-    sys.exit(run_main(main, "demos.replay"))
+if __name__ == "__main__":
+    cli()

@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from sgr.interrupt import command
+
 
 def record(env_id: str, seed: int, out: str | Path) -> Path:
     import gymnasium as gym
@@ -67,7 +69,7 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "demos.video")
 
-    sys.exit(run_main(main, "demos.video"))
+if __name__ == "__main__":
+    cli()

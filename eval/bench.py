@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from sgr.checkpoint import CheckpointError
+from sgr.interrupt import command
 
 BENCH_SEED_START = 3_000_000
 """episode seeds of the benchmark (the protocol uses 1,000,000 and 2,000,000 upwards)"""
@@ -178,7 +179,7 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "eval.bench")
 
-    sys.exit(run_main(main, "eval.bench"))
+if __name__ == "__main__":
+    cli()

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from eval.paper import paper_figure
+from sgr.interrupt import command
 
 
 def _columns(results: list[dict]) -> list[tuple[str, str]]:
@@ -160,7 +161,7 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "eval.leaderboard")
 
-    sys.exit(run_main(main, "eval.leaderboard"))
+if __name__ == "__main__":
+    cli()

@@ -36,6 +36,7 @@ from typing import Any, Mapping
 from tqdm import tqdm
 
 from sgr.identity import differences
+from sgr.interrupt import command
 
 DEMO_SEED_START = 0
 SELECT_SEED_START = 1_000_000
@@ -828,7 +829,7 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "eval.protocol")
 
-    sys.exit(run_main(main, "eval.protocol"))
+if __name__ == "__main__":
+    cli()

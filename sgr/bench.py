@@ -44,6 +44,7 @@ from sgr import cost
 from sgr.config import RunConfig, preset
 from sgr.data import synthetic_batch, with_synthetic_cameras
 from sgr.encoders import encoder_names
+from sgr.interrupt import command
 from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method, method_names
 
 
@@ -294,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "sgr.bench")
 
-    sys.exit(run_main(main, "sgr.bench"))
+if __name__ == "__main__":
+    cli()

@@ -15,11 +15,12 @@ from __future__ import annotations
 import argparse
 import os
 import socket
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from sgr.interrupt import command
 
 CLIP_WEIGHTS_ENV = "SGR_CLIP_WEIGHTS"
 CLIP_HUB_REPO = "timm/resnet50_clip.openai"
@@ -275,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     return min(len(failed), 1) if failed else 0
 
 
-if __name__ == "__main__":
-    from sgr.interrupt import run_main
+cli = command(main, "sgr.doctor")
 
-    sys.exit(run_main(main, "sgr.doctor"))
+if __name__ == "__main__":
+    cli()

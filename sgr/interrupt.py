@@ -132,3 +132,14 @@ def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Seque
         remove_scratch()
         if previous is not None and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, previous)  # an in-process caller gets its Ctrl-C back
+
+
+def command(main: Callable[[Sequence[str] | None], int], prog: str) -> Callable[[], None]:
+    """The console-script entry point of a command (``pyproject.toml`` ``[project.scripts]``, and
+    ``python -m``): :func:`run_main` on the process's arguments, its status as the exit status."""
+
+    def cli() -> None:
+        sys.exit(run_main(main, prog))
+
+    cli.__doc__ = f"``{prog}``'s command line."
+    return cli

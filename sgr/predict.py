@@ -103,5 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+cli = interrupt.command(main, "sgr.predict")
+
 if __name__ == "__main__":
-    sys.exit(interrupt.run_main(main, "sgr.predict"))
+    cli()

@@ -315,5 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
+cli = interrupt.command(main, "sgr.train")
+
 if __name__ == "__main__":
-    sys.exit(interrupt.run_main(main, "sgr.train"))
+    cli()

@@ -98,17 +98,27 @@ def register_method(
     return decorate
 
 
+class MethodImportError(ImportError):
+    """A module that defines methods failed to import; the message names it."""
+
+
 def _discover() -> None:
+    """Import every module that defines methods. Discovery counts as done only when all of them
+    imported: one that fails raises :class:`MethodImportError` now and on every later lookup,
+    instead of leaving a registry without its methods."""
     global _DISCOVERED
     if _DISCOVERED:
         return
-    _DISCOVERED = True
-    for mod in CORE_MODULES:
-        importlib.import_module(mod)
+    names = list(CORE_MODULES)
     for pkg_name in METHOD_PACKAGES:
         pkg = importlib.import_module(pkg_name)
-        for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-            importlib.import_module(f"{pkg_name}.{info.name}")
+        names += [f"{pkg_name}.{i.name}" for i in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name)]
+    for mod in names:
+        try:
+            importlib.import_module(mod)
+        except Exception as e:
+            raise MethodImportError(f"method module {mod} failed to import: {type(e).__name__}: {e}") from e
+    _DISCOVERED = True
 
 
 def method_names() -> tuple[str, ...]:

@@ -122,3 +122,19 @@ def test_a_new_method_is_one_new_file(tmp_path):
         "print(spec.image_features, spec.points, type(M.build_policy(cfg)).__name__, len(M.method_names()))\n"
     )
     assert _run(code, extra_path=str(tmp_path)) == "False True SGRPolicy 10"
+
+
+def test_a_method_module_that_fails_to_import_is_named_every_time(tmp_path, monkeypatch):
+    """Not a registry with the methods that happened to import before it."""
+    from sgr import methods as M
+
+    pkg = tmp_path / "broken_methods"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "bad.py").write_text("raise RuntimeError('a missing dependency')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(M, "METHOD_PACKAGES", (*M.METHOD_PACKAGES, "broken_methods"))
+    monkeypatch.setattr(M, "_DISCOVERED", False)
+    for _ in range(2):
+        with pytest.raises(M.MethodImportError, match="broken_methods.bad failed to import: RuntimeError: a missing"):
+            M.method_names()

@@ -713,7 +713,6 @@ def check_train_options(methods: list[str], encoder: str | None, clip_weights: s
 
 def main(argv=None) -> int:
     import maniskill_tasks
-    from sgr.train_args import finite_float
 
     parser = argparse.ArgumentParser(prog="python -m eval.protocol", description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True)
@@ -722,26 +721,9 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
     for name in PRESET_OVERRIDES:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
-    parser.add_argument(
-        "--encoder",
-        default=None,
-        help="frozen 2D encoder of the methods that use one (sgr.train --encoder; default effnet-lite0)",
-    )
-    parser.add_argument("--clip-weights", default=None, help="local CLIP RN50 checkpoint for --encoder clip-rn50")
-    parser.add_argument("--weights", default=None, help="local pretrained backbone checkpoint for r3m")
-    parser.add_argument(
-        "--yaw",
-        type=finite_float,
-        default=None,
-        help="yaw augmentation, +- degrees (default: the trainer's, off for generalization tasks)",
-    )
-    parser.add_argument(
-        "--grounding",
-        choices=("auto", "on", "off"),
-        default="auto",
-        help="sgrv2's grounding attention (sgr.train --grounding; default auto: on for tasks whose "
-        "instruction names what the action is relative to, SlideBlockToColorTarget)",
-    )
+    from sgr.train_args import add_train_options
+
+    add_train_options(parser, "encoder", "clip-weights", "weights", "yaw", "grounding")  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
         "--overwrite",

@@ -33,6 +33,35 @@ def finite_float(text: str) -> float:
 finite_float.__name__ = "finite number"  # argparse names the type in its message: "invalid finite number value"
 
 
+def _train_options() -> dict[str, dict[str, Any]]:
+    """The trainer flags that commands which train (``eval.protocol``) pass on, declared once."""
+    return {
+        "encoder": dict(default=None, help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)"),
+        "clip-weights": dict(help="local CLIP RN50 checkpoint for --encoder clip-rn50"),
+        "weights": dict(help="local pretrained checkpoint of the method's backbone (r3m, pointnext-ulip)"),
+        "grounding": dict(
+            choices=("auto", "on", "off"),
+            default="auto",
+            help="sgrv2: the grounding attention and relational offset (model.sgrv2.grounding); auto = on "
+            "where the instruction names what the action is relative to (meta.json's relational, "
+            "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
+        ),
+        "yaw": dict(
+            type=finite_float,
+            help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
+            "steps (default 45, 0 for generalization tasks)",
+        ),
+    }
+
+
+def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
+    """Add the trainer's flags ``names`` (``"encoder"``, ``"clip-weights"``, ``"weights"``,
+    ``"grounding"``, ``"yaw"``) to ``ap``, as ``sgr.train`` declares them."""
+    options = _train_options()
+    for name in names:
+        ap.add_argument(f"--{name}", **options[name])
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m sgr.train", description="Train any registered method on keyframe datasets."
@@ -60,14 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--lr", type=finite_float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
     ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
-    ap.add_argument(
-        "--encoder",
-        default=None,
-        help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)",
-    )
+    add_train_options(ap, "encoder")
     ap.add_argument("--encoder-size", type=int, help="encoder input side (default 256)")
-    ap.add_argument("--clip-weights", help="local CLIP RN50 checkpoint for --encoder clip-rn50")
-    ap.add_argument("--weights", help="local pretrained checkpoint of the method's backbone (r3m, pointnext-ulip)")
+    add_train_options(ap, "clip-weights", "weights")
     ap.add_argument("--voxels", type=int, help="peract: voxels per side of the grid (default: the preset's)")
     ap.add_argument(
         "--language",
@@ -75,14 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="instruction grounding; auto = on for multi-task or varying instructions",
     )
-    ap.add_argument(
-        "--grounding",
-        choices=("auto", "on", "off"),
-        default="auto",
-        help="sgrv2: the grounding attention and relational offset (model.sgrv2.grounding); auto = on "
-        "where the instruction names what the action is relative to (meta.json's relational, "
-        "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
-    )
+    add_train_options(ap, "grounding")
     ap.add_argument(
         "--vote-radius",
         type=finite_float,
@@ -91,12 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(model.sgrv2.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
     )
     ap.add_argument("--color-drop", type=finite_float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
-    ap.add_argument(
-        "--yaw",
-        type=finite_float,
-        help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
-        "steps (default 45, 0 for generalization tasks)",
-    )
+    add_train_options(ap, "yaw")
     ap.add_argument("--cameras", nargs="+", help="camera names (default: every camera the datasets record)")
     ap.add_argument(
         "--bounds",

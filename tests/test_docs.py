@@ -95,7 +95,8 @@ def _source(entry: str) -> str:
 
 
 def _argparse_flags(tree: ast.AST) -> set[str]:
-    """The ``--flags`` of every ``add_argument`` call (``--no-x`` too for a BooleanOptionalAction)."""
+    """The ``--flags`` of every ``add_argument`` call (``--no-x`` too for a BooleanOptionalAction) and
+    of every ``add_train_options`` call."""
     flags = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "add_argument":
@@ -104,6 +105,9 @@ def _argparse_flags(tree: ast.AST) -> set[str]:
                 k.arg == "action" and getattr(k.value, "attr", None) == "BooleanOptionalAction" for k in node.keywords
             )
             flags |= names | ({f"--no-{n[2:]}" for n in names} if boolean else set())
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "add_train_options":
+            # sgr.train_args.add_train_options(ap, "encoder", ...): the trainer's flags, declared once
+            flags |= {f"--{a.value}" for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)}
     return flags
 
 

@@ -32,13 +32,14 @@ EXTERNAL = ("pytest",)
 #: and ``mani_skill:`` a path inside the installed ManiSkill package.
 PARSER_SOURCES: dict[str, tuple[str, ...]] = {
     "sgr.train": ("sgr/train.py", "sgr/train_args.py"),
+    "eval.protocol": ("eval/protocol/cli.py",),
     # ManiSkill's replay tool, with this project's tasks registered first
     "demos.replay": ("demos/replay.py", "tyro:mani_skill:trajectory/replay_trajectory.py"),
 }
 
 #: Flags a parser builds from a list of names rather than spelling them: module -> (file, constant).
 GENERATED_FLAGS: dict[str, tuple[str, str]] = {
-    "eval.protocol": ("eval/protocol.py", "PRESET_OVERRIDES"),
+    "eval.protocol": ("eval/protocol/presets.py", "PRESET_OVERRIDES"),
 }
 
 COMMAND = re.compile(r"(?:^|[\s;&|(])(?:\S*/)?(?:python3?|torchrun)\b[^#]*?\s-m\s+([A-Za-z_][\w.]*)(.*)")

@@ -1,0 +1,5 @@
+"""``python -m eval.protocol``."""
+
+from eval.protocol.cli import cli
+
+cli()

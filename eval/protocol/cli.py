@@ -1,0 +1,120 @@
+"""``python -m eval.protocol``: the command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from eval.protocol.executor import Runner
+from eval.protocol.pipeline import ORACLE, TrainingFailed
+from eval.protocol.presets import PRESET_OVERRIDES, PRESETS
+from eval.protocol.run import Protocol, ProtocolMismatch, check_train_options
+from sgr.interrupt import command
+
+
+def main(argv=None) -> int:
+    import maniskill_tasks
+
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.protocol",
+        description="The paper's evaluation protocol, end to end, resumable, with a leaderboard.",
+    )
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--methods", nargs="+", default=["sgrv2", "pointnext-lfs"])
+    parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
+    for name in PRESET_OVERRIDES:
+        parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
+    from sgr.train_args import add_train_options
+
+    add_train_options(parser, "encoder", "clip-weights", "weights", "yaw", "grounding")  # as sgr.train has them
+    parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard what --out holds and start again (default: resume the same run, refuse another task or preset)",
+    )
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--executor", default="local", choices=["local", "ray"])
+    parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local one)")
+    parser.add_argument("--videos", type=int, default=0, help="save this many rollouts per method as mp4")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--cameras", nargs="+", default=None)
+    parser.add_argument(
+        "--obstacles",
+        choices=("robot", "scene"),
+        default="robot",
+        help="what the rollout's RRTConnect moves avoid: the robot's own links (default) or also the scene's "
+        "point cloud (maniskill_tasks.keyframe.KeyframeActionWrapper)",
+    )
+    parser.add_argument(
+        "--oracle",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="score the planner's own keyframes on the final episodes too (the 'oracle' row)",
+    )
+    args = parser.parse_args(argv)
+    try:
+        env_id = maniskill_tasks.resolve_task(args.task)
+        from sgr.methods import method_names
+
+        if ORACLE in args.methods:
+            raise ValueError(f"{ORACLE!r} is not a trained method; its row is on by default (--no-oracle drops it)")
+        unknown = [m for m in args.methods if m not in method_names()]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
+        preset = PRESETS[args.preset]
+        if args.seeds:
+            preset = replace(preset, seeds=tuple(args.seeds))
+        changes = {k: getattr(args, k) for k in PRESET_OVERRIDES if getattr(args, k) is not None}
+        if args.yaw is not None:
+            changes["yaw_deg"] = args.yaw
+        if changes:
+            preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
+        if args.workers < 1:
+            raise ValueError(f"--workers {args.workers}: must be >= 1")
+        check_train_options(args.methods, args.encoder, args.clip_weights, args.weights)
+    except ValueError as e:
+        print(f"eval.protocol: {e}", file=sys.stderr)
+        return 2
+    run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
+    from sgr.paths import check_out_dir
+
+    try:
+        check_out_dir(run)  # a file, or a path that cannot be made or written: one line
+    except ValueError as e:
+        print(f"eval.protocol: {e}", file=sys.stderr)
+        return 2
+    proto = Protocol(
+        env_id,
+        args.methods,
+        preset,
+        run,
+        Runner(args.executor, args.workers, args.ray_address),
+        device=args.device,
+        cameras=args.cameras,
+        videos=args.videos,
+        oracle=args.oracle,
+        obstacles=args.obstacles,
+        train_options=dict(
+            encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights, grounding=args.grounding
+        ),
+    )
+    from sgr.paths import RunInUse
+
+    try:
+        results = proto.execute(overwrite=args.overwrite)  # checks the run's identity before anything else
+    except (ProtocolMismatch, RunInUse, TrainingFailed) as e:
+        print(f"eval.protocol: {e}", file=sys.stderr)
+        return 2
+    print((run / "leaderboard.md").read_text())
+    print(
+        f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "
+        f"{run / 'checkpoints.png'}  ({results['seconds']} s)"
+    )
+    return 0
+
+
+cli = command(main, "eval.protocol")

@@ -1,0 +1,91 @@
+"""What the protocol makes before it evaluates: demos, the dataset, trained checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Mapping
+
+from eval.protocol.presets import DEMO_SEED_START, ProtocolPreset
+
+ORACLE = "oracle"
+"""the planner's own keyframes through the same rollout loop: the upper bound of a keyframe policy"""
+
+
+def ensure_dataset(
+    env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool, every_n: int = 10
+) -> Path:
+    """Demos under ``root/demos``, the dataset under ``root/data/<env_id>``; made when missing."""
+    from demos.build_dataset import BuildConfig, build
+    from demos.generate import GenerateConfig, generate
+
+    demo_dir = root / "demos" / env_id
+    summary = demo_dir / "summary.json"
+    if not summary.exists() or json.loads(summary.read_text())["succeeded"] < num_demos:
+        generate(
+            GenerateConfig(
+                env_id,
+                num=num_demos,
+                seed_start=DEMO_SEED_START,
+                max_attempts=3 * num_demos,
+                workers=workers,
+                split="seen",
+            ),
+            root / "demos",
+            overwrite=True,
+            progress=progress,
+        )
+    ds = root / "data" / env_id
+    if not (ds / "samples.h5").exists():
+        build(
+            BuildConfig(str(demo_dir), str(ds), every_n=every_n, cameras=tuple(cameras), workers=workers),
+            progress=progress,
+        )
+    return ds
+
+
+class TrainingFailed(RuntimeError):
+    """A method's training stopped on bad input or a non-finite loss; the message names the run."""
+
+
+def train_dir(run: Path, method: str, seed: int) -> Path:
+    return run / "train" / method / f"seed{seed}"
+
+
+def ensure_trained(
+    run: Path,
+    ds: Path,
+    method: str,
+    seed: int,
+    preset: ProtocolPreset,
+    device: str,
+    cameras,
+    options: Mapping[str, Any] | None = None,
+) -> list[tuple[int, Path]]:
+    """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step.
+    ``options``: more :class:`sgr.train.TrainArgs` fields (encoder, weights, grounding)."""
+    from sgr import train as trainer
+    from sgr.checkpoint import checkpoint_paths
+
+    out = train_dir(run, method, seed)
+    ckpts = checkpoint_paths(out)
+    if not ckpts or ckpts[-1][0] < preset.iters:
+        args = trainer.TrainArgs(
+            dataset=(str(ds),),
+            out=str(out),
+            method=method,
+            preset=preset.train_preset,
+            iters=preset.iters,
+            save_every=preset.save_every,
+            device=device,
+            seed=seed,
+            cameras=tuple(cameras),
+            yaw=preset.yaw_deg,
+            **dict(options or {}),
+        )
+        try:
+            trainer.run(args)
+        except trainer.USER_ERRORS as e:
+            raise TrainingFailed(f"training {method} seed {seed} failed: {e} (run directory {out})") from e
+        ckpts = checkpoint_paths(out)
+    return ckpts

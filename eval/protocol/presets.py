@@ -1,0 +1,123 @@
+"""The protocol's presets, seed ranges and episode units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEMO_SEED_START = 0
+SELECT_SEED_START = 1_000_000
+"""episodes that choose checkpoints"""
+FINAL_SEED_START = 2_000_000
+"""episodes that score the chosen checkpoints (disjoint from the selection episodes)"""
+
+
+@dataclass(frozen=True)
+class ProtocolPreset:
+    demos: int
+    """demonstrations recorded for training"""
+    train_preset: str
+    """``sgr.train --preset`` (model and batch sizes)"""
+    iters: int
+    save_every: int
+    last_k: int
+    """checkpoints scored for selection (the last ones)"""
+    select_episodes: int
+    top_k: int
+    final_episodes: int
+    seeds: tuple[int, ...]
+    every_n: int = 10
+    """dataset sampling (``demos.build_dataset --every-n``): 10 = the paper's demo augmentation
+    (mid-motion states too); 0 = only the decision states, the arm at rest as evaluation decides"""
+    yaw_deg: float | None = None
+    """yaw augmentation, +- degrees (``sgr.train --yaw``); None = the trainer's choice (off for
+    generalization tasks, 45 otherwise)"""
+
+    def __post_init__(self):
+        if self.every_n < 0:
+            raise ValueError(f"every_n={self.every_n}: must be >= 0")
+        if self.yaw_deg is not None and not 0 <= self.yaw_deg <= 180:
+            raise ValueError(f"yaw_deg={self.yaw_deg}: must be in [0, 180]")
+        for name in ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
+        if self.top_k > self.last_k:
+            raise ValueError(f"top_k={self.top_k} exceeds last_k={self.last_k}")
+        if self.iters // self.save_every < self.last_k:
+            raise ValueError(
+                f"iters={self.iters} with save_every={self.save_every} gives fewer than last_k="
+                f"{self.last_k} checkpoints"
+            )
+        if not self.seeds:
+            raise ValueError("seeds: need at least one")
+
+
+PRESETS = {
+    # the paper: 100 demos, 40k iterations, a checkpoint every 1k, last 20 x 25 episodes, top 3 x 100, 3 seeds
+    "paper": ProtocolPreset(
+        demos=100,
+        train_preset="paper",
+        iters=40_000,
+        save_every=1_000,
+        last_k=20,
+        select_episodes=25,
+        top_k=3,
+        final_episodes=100,
+        seeds=(0, 1, 2),
+    ),
+    # make demo (SGRv2 and one baseline) within half an hour on 2 CPU cores; figures in docs/results.md.
+    # Demos are cheap and rendered decision states are what evaluation sees, so: many demos, one
+    # sample per decision (every_n=0), rather than the paper's mid-motion augmentation.
+    "cpu": ProtocolPreset(
+        demos=480,
+        train_preset="cpu",
+        iters=1000,
+        save_every=250,
+        last_k=2,
+        select_episodes=8,
+        top_k=1,
+        final_episodes=24,
+        seeds=(0,),
+        every_n=0,
+    ),
+    # end to end in a few minutes, for tests
+    "smoke": ProtocolPreset(
+        demos=2,
+        train_preset="smoke",
+        iters=4,
+        save_every=2,
+        last_k=2,
+        select_episodes=1,
+        top_k=1,
+        final_episodes=1,
+        seeds=(0,),
+    ),
+}
+
+
+PRESET_OVERRIDES = (
+    "demos",
+    "iters",
+    "save_every",
+    "last_k",
+    "select_episodes",
+    "top_k",
+    "final_episodes",
+    "every_n",
+)
+"""Preset fields the command line can override (``--iters 1000`` etc.)."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One evaluated episode."""
+
+    method: str
+    seed: int
+    checkpoint: int
+    split: str
+    episode_seed: int
+    phase: str  # "select" or "final"
+
+    @property
+    def key(self) -> tuple:
+        return (self.method, self.seed, self.checkpoint, self.split, self.episode_seed)

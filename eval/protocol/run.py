@@ -1,0 +1,333 @@
+"""One protocol run: identity, training, checkpoint selection, final episodes, results."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from eval.protocol.executor import Runner
+from eval.protocol.pipeline import ORACLE, ensure_dataset, ensure_trained, train_dir
+from eval.protocol.presets import DEMO_SEED_START, FINAL_SEED_START, SELECT_SEED_START, ProtocolPreset, Unit
+from eval.protocol.records import _key, _rate, _recorded_options, _top_reasons, latest_episodes, load_episodes
+from sgr.identity import differences
+
+
+class ProtocolMismatch(ValueError):
+    """``--out`` holds a run of another task or preset; the message is one line."""
+
+
+class Protocol:
+    def __init__(
+        self,
+        env_id: str,
+        methods: list[str],
+        preset: ProtocolPreset,
+        run: Path,
+        runner: Runner,
+        device: str = "auto",
+        cameras=None,
+        progress: bool = True,
+        videos: int = 0,
+        oracle: bool = True,
+        train_options: dict[str, str] | None = None,
+        obstacles: str = "robot",
+    ):
+        from maniskill_tasks import GENERALIZATION_TASKS
+        from maniskill_tasks.base import CAMERAS
+
+        if device == "auto":
+            import torch
+
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.env_id, self.methods, self.preset, self.run = env_id, methods, preset, Path(run)
+        self.runner, self.device, self.progress, self.videos = runner, device, progress, videos
+        self.cameras = tuple(cameras or CAMERAS)
+        self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
+        self.episodes_path = self.run / "episodes.jsonl"
+        self.oracle = oracle
+        given = {k: v for k, v in (train_options or {}).items() if v is not None}
+        self.train_options = {"grounding": "auto", **given}
+        """``sgr.train`` options beyond the preset: ``encoder``, ``clip_weights``, ``weights``,
+        ``grounding`` (recorded even at its default, ``auto``)"""
+        from maniskill_tasks.keyframe import OBSTACLES
+
+        if obstacles not in OBSTACLES:
+            raise ValueError(f"obstacles={obstacles!r}: choose one of {OBSTACLES}")
+        self.obstacles = obstacles
+        """what the rollout's RRTConnect avoids: ``robot`` (its own links) or ``scene``"""
+
+    def _record(self, recs: list[dict], units: list[Unit], desc: str) -> None:
+        done = {_key(r) for r in latest_episodes(recs) if not r.get("error")}
+        todo = [u for u in units if u.key not in done]
+        if not todo:
+            return
+        bar = tqdm(
+            total=len(units),
+            initial=len(units) - len(todo),
+            desc=desc,
+            unit="episode",
+            disable=not self.progress,
+        )
+        wins = n = 0
+        from sgr.paths import open_jsonl_for_append
+
+        with open_jsonl_for_append(self.episodes_path, "eval.protocol") as f:
+            for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device, self.obstacles):
+                rec = {"task": self.env_id, **rec}
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+                recs.append(rec)
+                n += not rec.get("error")
+                wins += rec["success"]
+                bar.update(1)
+                bar.set_postfix(success=f"{100 * wins / max(n, 1):.0f}%")
+        bar.close()
+
+    def identity(self) -> dict:
+        """What makes this run's records comparable: task, preset (but its seeds), cameras, splits,
+        training options, the planner's obstacles. Methods and seeds may be added to a run; anything
+        else needs a new ``--out``."""
+        preset = {k: v for k, v in asdict(self.preset).items() if k != "seeds"}
+        return json.loads(
+            json.dumps(
+                dict(
+                    env_id=self.env_id,
+                    preset=preset,
+                    cameras=self.cameras,
+                    splits=self.splits,
+                    train_options=self.train_options,
+                    obstacles=self.obstacles,
+                )
+            )
+        )
+
+    def check_identity(self) -> list[str]:
+        """``'key: run value -> this value'`` for each difference from the run already in ``self.run``."""
+        path = self.run / "protocol.json"
+        if not path.exists():
+            return []
+        try:
+            old = json.loads(path.read_text())
+        except ValueError as e:
+            raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
+        old_id = dict(
+            env_id=old.get("env_id"),
+            preset={k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"},
+            cameras=old.get("cameras"),
+            splits=old.get("splits"),
+            train_options=_recorded_options(old.get("train_options", {}), old.get("env_id")),
+            obstacles=old.get("obstacles", "robot"),  # runs before the option planned around the robot only
+        )
+        new_id = self.identity()
+        return (
+            differences(old_id, new_id, ["env_id"])
+            + differences(old_id["preset"], new_id["preset"])
+            + differences(old_id, new_id, ["cameras", "splits", "train_options", "obstacles"])
+        )
+
+    def execute(self, overwrite: bool = False) -> dict:
+        """Run (or resume) the protocol, the one writer of ``self.run`` while it runs (``RUN/.lock``:
+        another process on it meets :class:`sgr.paths.RunInUse`); ``overwrite`` first discards what
+        the run directory holds."""
+        from sgr.paths import clear_dir, run_lock
+
+        with run_lock(self.run):
+            if overwrite:
+                clear_dir(self.run)
+            return self._execute()
+
+    def _execute(self) -> dict:
+        p = self.preset
+        diff = self.check_identity()
+        if diff:
+            raise ProtocolMismatch(
+                f"--out {self.run} holds another protocol run ({'; '.join(diff[:3])}); pass a "
+                "new --out, or --overwrite to discard it"
+            )
+        methods, recorded = self.methods, p
+        if (self.run / "protocol.json").exists():  # methods and seeds added to a run: record them all
+            old = json.loads((self.run / "protocol.json").read_text())
+            methods = list(dict.fromkeys([*old.get("methods", []), *self.methods]))
+            recorded = replace(p, seeds=tuple(dict.fromkeys([*old["preset"].get("seeds", []), *p.seeds])))
+        self.run.mkdir(parents=True, exist_ok=True)
+        (self.run / "protocol.json").write_text(
+            json.dumps(
+                dict(
+                    env_id=self.env_id,
+                    methods=methods,
+                    preset=asdict(recorded),
+                    cameras=self.cameras,
+                    splits=self.splits,
+                    train_options=self.train_options,
+                    obstacles=self.obstacles,
+                    demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
+                    select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
+                    final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes],
+                ),
+                indent=2,
+            )
+        )
+        t0 = time.perf_counter()
+        ds = ensure_dataset(
+            self.env_id,
+            self.run,
+            p.demos,
+            self.runner.workers,
+            self.cameras,
+            self.progress,
+            every_n=p.every_n,
+        )
+        ckpts = {
+            (m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, self.train_options)
+            for m in self.methods
+            for s in p.seeds
+        }
+        recs = latest_episodes(load_episodes(self.episodes_path))
+        select = [
+            Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
+            for (m, s), cs in ckpts.items()
+            for step, _ in cs[-p.last_k :]
+            for i in range(p.select_episodes)
+        ]
+        self._record(recs, select, f"{self.env_id} select")
+        chosen = {}
+        for (m, s), cs in ckpts.items():
+            steps = [step for step, _ in cs[-p.last_k :]]
+            rate = {
+                st: _rate(
+                    [
+                        r
+                        for r in recs
+                        if r["method"] == m and r["seed"] == s and r["checkpoint"] == st and r["phase"] == "select"
+                    ]
+                )
+                for st in steps
+            }
+            chosen[(m, s)] = sorted(steps, key=lambda st: (-rate[st], -st))[: p.top_k]
+        final = [
+            Unit(m, s, st, split, FINAL_SEED_START + i, "final")
+            for (m, s), sts in chosen.items()
+            for st in sts
+            for split in self.splits
+            for i in range(p.final_episodes)
+        ]
+        if self.oracle:  # the same final episodes, keyframes from the planner
+            final += [
+                Unit(ORACLE, 0, 0, split, FINAL_SEED_START + i, "final")
+                for split in self.splits
+                for i in range(p.final_episodes)
+            ]
+        self._record(recs, final, f"{self.env_id} final")
+        self.runner.close()
+        recs = latest_episodes(recs)
+        results = self.aggregate(recs, chosen)
+        results["seconds"] = round(time.perf_counter() - t0, 1)
+        (self.run / "results.json").write_text(json.dumps(results, indent=2))
+        from eval.leaderboard import plot_checkpoints, plot_success, render_markdown
+
+        (self.run / "leaderboard.md").write_text(render_markdown([results]))
+        plot_success([results], self.run / "success.png")
+        plot_checkpoints(recs, self.run / "checkpoints.png")
+        if self.videos:
+            self.record_videos(chosen)
+        return results
+
+    def aggregate(self, recs: list[dict], chosen: dict) -> dict:
+        out = {
+            "env_id": self.env_id,
+            "preset": asdict(self.preset),
+            "splits": list(self.splits),
+            "methods": {},
+        }
+        if self.oracle:
+            chosen = {**chosen, **{(ORACLE, s): [0] for s in self.preset.seeds[:1]}}
+        for m in self.methods + ([ORACLE] if self.oracle else []):
+            seeds = self.preset.seeds[:1] if m == ORACLE else self.preset.seeds
+            per_split = {}
+            for split in self.splits:
+                seed_rates = []
+                for s in seeds:
+                    s_rec = 0 if m == ORACLE else s
+                    rates = [
+                        _rate(
+                            [
+                                r
+                                for r in recs
+                                if r["method"] == m
+                                and r["seed"] == s_rec
+                                and r["checkpoint"] == st
+                                and r["split"] == split
+                                and r["phase"] == "final"
+                            ]
+                        )
+                        for st in chosen[(m, s)]
+                    ]
+                    seed_rates.append(statistics.fmean(rates))
+                per_split[split] = dict(
+                    mean=round(statistics.fmean(seed_rates), 2),
+                    std=round(statistics.pstdev(seed_rates), 2) if len(seed_rates) > 1 else 0.0,
+                    per_seed=[round(x, 2) for x in seed_rates],
+                )
+            eps = [r for r in recs if r["method"] == m]
+            out["methods"][m] = dict(
+                splits=per_split,
+                chosen_checkpoints={str(s): chosen[(m, s)] for s in seeds},
+                episodes=len(eps),
+                errors=sum(bool(r.get("error")) for r in eps),
+                episodes_per_minute=round(60 * len(eps) / max(sum(r["seconds"] for r in eps), 1e-9), 1),
+                failure_reasons=_top_reasons(eps),
+            )
+        return out
+
+    def record_videos(self, chosen: dict) -> None:
+        from eval.rollout import Evaluator
+        from sgr.checkpoint import checkpoint_paths, load_policy
+
+        for m in self.methods:
+            s = self.preset.seeds[0]
+            step = chosen[(m, s)][0]
+            path = dict(checkpoint_paths(train_dir(self.run, m, s)))[step]
+            policy = load_policy(path, device=self.device)
+            for split in self.splits:
+                ev = Evaluator(
+                    self.env_id,
+                    split=split,
+                    cameras=self.cameras,
+                    video_dir=str(self.run / "videos" / m),
+                    obstacles=self.obstacles,
+                )
+                for i in range(self.videos):
+                    ev.run(policy, FINAL_SEED_START + i, video_name=f"{split}_seed{FINAL_SEED_START + i}")
+                ev.close()
+
+
+def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None, weights: str | None) -> None:
+    """Load what the methods will need (encoder, CLIP weights, backbone weights) before any demo is
+    recorded; ``ValueError`` with one line otherwise."""
+    from maniskill_tasks.base import CAMERAS
+    from sgr.config import RunConfig, preset
+    from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
+    from sgr.methods import WeightsUnavailable, build_policy, get_method
+
+    if encoder is not None and encoder not in encoder_names():
+        raise ValueError(f"--encoder {encoder!r}: choose from {', '.join(encoder_names())}")
+    if clip_weights is not None and encoder != "clip-rn50":
+        raise ValueError("--clip-weights is for --encoder clip-rn50; pass both")
+    try:
+        if encoder is not None:
+            build_encoder(encoder, clip_weights=clip_weights)
+        for m in methods:
+            if get_method(m).weights:
+                cfg = preset("smoke")
+                cfg.model.method, cfg.model.pretrained_weights = m, weights
+                cfg.data.cameras = CAMERAS
+                build_policy(RunConfig.from_dict(cfg.to_dict()))
+    except (EncoderUnavailable, WeightsUnavailable) as e:
+        raise ValueError(str(e)) from e

@@ -91,12 +91,26 @@ def box_camera_urdf() -> str:
     return str(out)
 
 
+HAND_CAMERA_FAR = 10.0
+"""m: the wrist camera's far plane, as the static cameras' (``panda_wristcam`` sets 100 m). ManiSkill
+writes depth as int16 millimetres, so a surface past 32.767 m wraps: to a negative value up to
+65.5 m, and past it onto a false near surface. With the far plane inside the int16 range
+nothing wraps."""
+
+
 @register_agent()
 class PandaWristCamBox(PandaWristCam):
-    """``panda_wristcam`` whose camera body is drawn as a box (see the module docstring)."""
+    """``panda_wristcam`` whose camera body is drawn as a box (see the module docstring), its
+    camera's far plane at ``HAND_CAMERA_FAR``."""
 
     uid = UID
 
     @property
     def urdf_path(self) -> str:
         return box_camera_urdf()
+
+    @property
+    def _sensor_configs(self):
+        import dataclasses
+
+        return [dataclasses.replace(c, far=HAND_CAMERA_FAR) for c in super()._sensor_configs]

@@ -22,6 +22,8 @@ def test_reset_step_rgbd_four_cameras(env_id):
     env = _make(env_id, obs_mode="rgb+depth+segmentation")
     obs, _ = env.reset(seed=3)
     assert tuple(obs["sensor_data"]) == CAMERAS
+    # int16 millimetre depth cannot hold a surface past 32.767 m: no camera may see that far
+    assert all(s.config.far <= 32.767 for s in env.unwrapped._sensors.values())
     for cam in CAMERAS:
         data = obs["sensor_data"][cam]
         assert data["rgb"].shape == (1, 128, 128, 3) and data["rgb"].dtype == torch.uint8

@@ -212,7 +212,6 @@ class KeyframePolicy(nn.Module, abc.ABC):
         """Training step: batch -> (scalar loss, float logs)."""
         return self.compute_loss(self.head_outputs(self.encode(batch)), batch)
 
-    @torch.no_grad()
     def _check_enough_points(self, obs: Mapping[str, Any]) -> None:
         """:class:`~sgr.observation.ObservationError` unless every sample of a conformed observation
         has ``MIN_VALID_POINTS`` points with depth inside the workspace box: with fewer the action
@@ -234,6 +233,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
                     "(depth in metres, cameras that see the workspace)"
                 )
 
+    @torch.no_grad()
     def predict_action(self, obs: Mapping[str, Any], depth_scale: float | None = None) -> act.KeyframeAction:
         """Decoded keyframe action for an observation.
 

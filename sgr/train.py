@@ -197,7 +197,7 @@ def train(
             batch = _to_device(batch, device)
             loss, logs = model(batch)
             if not math.isfinite(logs["loss"]):  # before the step: no NaN reaches the weights or a checkpoint
-                kept = last_ckpt or (checkpoint_paths(run)[-1][1] if checkpoint_paths(run) else None)
+                kept = last_ckpt or next((path for _, path in reversed(checkpoint_paths(run))), None)
                 raise UserError(
                     f"the loss is {logs['loss']} at step {step}: training stopped; the last good checkpoint is "
                     f"{kept or 'none (none was saved)'}; lower --lr or check the dataset"

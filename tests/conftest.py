@@ -17,6 +17,8 @@ DEFAULT_TIERS = ("unit", "sim")
 """What a bare ``pytest`` (``make test``) runs, with the ``e2e`` tests also marked ``readme``: they
 guard the README's two commands. ``--tier all`` (``make test-all``) runs every tier."""
 _TIER = pytest.StashKey[str]()
+_TIER_OF: dict[str, str] = {}
+"""nodeid -> tier of the tests this run selected"""
 _SPENT: dict[str, float] = {}
 
 
@@ -54,6 +56,7 @@ def pytest_collection_modifyitems(config, items):
     if drop:
         config.hook.pytest_deselected(items=drop)
         items[:] = keep
+    _TIER_OF.update((item.nodeid, item.stash[_TIER]) for item in keep)
 
 
 def pytest_runtest_logreport(report):
@@ -63,19 +66,14 @@ def pytest_runtest_logreport(report):
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """One line: the tests run in each tier and the seconds they took (setup and teardown included)."""
     stats: dict[str, list] = {}
-    for item in getattr(config, "_tier_items", []):
-        if item.nodeid in _SPENT:
-            n_s = stats.setdefault(item.stash[_TIER], [0, 0.0])
+    for nodeid, seconds in _SPENT.items():
+        if nodeid in _TIER_OF:
+            n_s = stats.setdefault(_TIER_OF[nodeid], [0, 0.0])
             n_s[0] += 1
-            n_s[1] += _SPENT[item.nodeid]
+            n_s[1] += seconds
     if stats:
         parts = [f"{t} {stats[t][0]} in {stats[t][1]:.0f} s" for t in TIERS if t in stats]
         terminalreporter.write_line("tiers: " + ", ".join(parts))
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_collection_finish(session):
-    session.config._tier_items = list(session.items)
 
 
 _RENDERER: list = []
@@ -110,8 +108,8 @@ def _unit_tests_start_no_process(request, monkeypatch):
 
     class Refuse(popen):
         def __init__(self, args, *a, **kw):
-            first = args if isinstance(args, str) else (list(args) or [""])[0]
-            if sys.executable in str(first) or "python" in os.path.basename(str(first).split()[0] if first else ""):
+            first = str(args if isinstance(args, str) else (list(args) or [""])[0]).split(" ")[0]
+            if first == sys.executable or os.path.basename(first).startswith("python"):
                 raise AssertionError(f"{request.node.nodeid} starts a Python process: mark it e2e (tests/conftest.py)")
             super().__init__(args, *a, **kw)
 

@@ -22,7 +22,13 @@ def main(argv=None) -> int:
         description="The paper's evaluation protocol, end to end, resumable, with a leaderboard.",
     )
     parser.add_argument("--task", required=True)
-    parser.add_argument("--methods", nargs="+", default=["sgrv2", "pointnext-lfs"])
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=["sgrv2", "pointnext-lfs"],
+        help=f"methods to train and score (default: sgrv2 pointnext-lfs); '{ORACLE}' alone scores only the "
+        "planner's keyframes, without demos or training",
+    )
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the preset's)")
     for name in PRESET_OVERRIDES:
@@ -60,8 +66,13 @@ def main(argv=None) -> int:
         env_id = maniskill_tasks.resolve_task(args.task)
         from sgr.methods import method_names
 
-        if ORACLE in args.methods:
-            raise ValueError(f"{ORACLE!r} is not a trained method; its row is on by default (--no-oracle drops it)")
+        if ORACLE in args.methods:  # the planner's keyframes alone: no demos, no training
+            if args.methods != [ORACLE] or not args.oracle:
+                raise ValueError(
+                    f"{ORACLE!r} is not a trained method: pass --methods {ORACLE} alone to score only the "
+                    "planner's keyframes (its row is on by default beside trained methods; --no-oracle drops it)"
+                )
+            args.methods = []
         unknown = [m for m in args.methods if m not in method_names()]
         if unknown:
             raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")

@@ -175,14 +175,18 @@ class Protocol:
             )
         )
         t0 = time.perf_counter()
-        ds = ensure_dataset(
-            self.env_id,
-            self.run,
-            p.demos,
-            self.runner.workers,
-            self.cameras,
-            self.progress,
-            every_n=p.every_n,
+        ds = (
+            None
+            if not self.methods
+            else ensure_dataset(  # the oracle alone needs no demos
+                self.env_id,
+                self.run,
+                p.demos,
+                self.runner.workers,
+                self.cameras,
+                self.progress,
+                every_n=p.every_n,
+            )
         )
         ckpts = {
             (m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, self.train_options)

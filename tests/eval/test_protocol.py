@@ -378,3 +378,20 @@ def test_missing_weights_and_encoders_fail_before_any_demo(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
         assert not out.exists()
+
+
+def test_the_oracle_alone_records_no_demos_and_no_training(tmp_path, capsys):
+    from eval.protocol import main
+
+    run = tmp_path / "oracle"
+    assert main(["--task", "ReachTarget", "--methods", "oracle", "--preset", "smoke", "--out", str(run)]) == 0
+    assert not (run / "data").exists() and not (run / "demos").exists() and not (run / "train").exists()
+    recs = load_episodes(run / "episodes.jsonl")
+    assert {r["method"] for r in recs} == {"oracle"} and len(recs) == 2  # one final episode a split
+    results = json.loads((run / "results.json").read_text())
+    assert list(results["methods"]) == ["oracle"]
+    capsys.readouterr()
+    for argv in (["--methods", "oracle", "sgr"], ["--methods", "oracle", "--no-oracle"]):
+        assert main(["--task", "ReachTarget", "--preset", "smoke", "--out", str(tmp_path / "x"), *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--methods oracle alone" in err[0]

@@ -1,5 +1,5 @@
 """Demonstrations and datasets: joins ``maniskill_tasks`` (tasks, planner) and ``sgr`` (the dataset
-layout of :mod:`sgr.keys`); imports nothing of ``eval``.
+layout of :mod:`sgr.data.keys`); imports nothing of ``eval``.
 
 :mod:`~demos.solutions` (one motion-planning solution per task, discovered), :mod:`~demos.generate`
 (recorded demos, ManiSkill's trajectory format), :mod:`~demos.keyframes`, :mod:`~demos.observations`

@@ -7,7 +7,7 @@ Replays each episode's recorded env states and renders observations only at samp
 steps: the first step, every keyframe step, and every ``--every-n``-th step between them
 (the paper's demo augmentation). Each sample is labelled with the next keyframe action
 after it, taken from the planner's log (``keyframes.json``). The schema of
-``DS/samples.h5`` is in ``sgr/keys.py`` and ``docs/datasets.md``; ``DS/meta.json``
+``DS/samples.h5`` is in ``sgr/data/keys.py`` and ``docs/datasets.md``; ``DS/meta.json``
 records counts, seeds, split, the sampling rule and timings.
 
 Episodes are rendered into ``DS/.parts/`` one file each (so ``--workers`` can share them
@@ -33,10 +33,11 @@ from tqdm import tqdm
 from demos.keyframes import ROBOT_UID, next_keyframe, sample_steps, trajectory_arrays
 from demos.solutions import keyframe_source
 from maniskill_tasks.base import CAMERAS
-from sgr import interrupt, keys
-from sgr import workers as worker_procs
-from sgr.identity import differences
-from sgr.threads import limit_blas
+from sgr.data import keys
+from sgr.utils import interrupt
+from sgr.utils import workers as worker_procs
+from sgr.utils.identity import differences
+from sgr.utils.threads import limit_blas
 
 TRAJ_H5 = "trajectories.h5"
 TRAJ_JSON = "trajectories.json"
@@ -186,11 +187,11 @@ def _make_render_env(demo: DemoSet, cfg: BuildConfig):
 
 
 def render_episode(env, demo: DemoSet, episode: dict, cfg: BuildConfig) -> dict[str, np.ndarray]:
-    """All samples of one episode as arrays with leading dim = samples (schema of ``sgr.keys``)."""
+    """All samples of one episode as arrays with leading dim = samples (schema of ``sgr.data.keys``)."""
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
     from demos.observations import camera_arrays, camera_far, proprio_vector
-    from sgr.action import encode_action
+    from sgr.data.action import encode_action
 
     base = env.unwrapped
     log = demo.keyframes[str(episode["episode_seed"])]
@@ -463,7 +464,7 @@ def main(argv=None) -> int:
             args.workers,
             args.max_episodes,
         )
-        from sgr.paths import check_out_dir
+        from sgr.utils.paths import check_out_dir
 
         if not Path(args.out).exists():  # its parent must be writable; the directory itself is made by build()
             check_out_dir(Path(args.out).parent, "--out's parent")

@@ -34,7 +34,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from sgr import interrupt
+from sgr.utils import interrupt
 
 TRAJ = "trajectories"
 

@@ -33,9 +33,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from sgr import workers as worker_procs
-from sgr.interrupt import command
-from sgr.threads import limit_blas
+from sgr.utils import workers as worker_procs
+from sgr.utils.interrupt import command
+from sgr.utils.threads import limit_blas
 
 TRAJ_NAME = "trajectories"
 
@@ -89,7 +89,7 @@ def make_env(env_id: str, split: str, record_dir: str | None = None, name: str =
 
 
 def _process_worker(*args) -> None:
-    """``_worker`` in a process of its own (:func:`sgr.workers.start_processes`: its thread share set,
+    """``_worker`` in a process of its own (:func:`sgr.utils.workers.start_processes`: its thread share set,
     SIGINT ignored at start); answers SIGINT from the first seed on: Ctrl-C (or the parent, which
     forwards it) stops the worker after it has closed its files, the seed in progress dropped."""
     import signal
@@ -107,11 +107,11 @@ def _worker(cfg: GenerateConfig, part_dir: str, name: str, todo: list[int], coun
 
     Every finished seed is one line of ``<name>.attempts.jsonl`` (seed, kept, reason and, when
     kept, the planner's keyframes), written with the episode's trajectory in one step that
-    Ctrl-C cannot split (:func:`sgr.interrupt.deferred_sigint`): what the log says was kept is in
+    Ctrl-C cannot split (:func:`sgr.utils.interrupt.deferred_sigint`): what the log says was kept is in
     ``<name>.h5``, so an interrupted generation resumes from it."""
     from demos.solutions import SOLUTIONS
     from maniskill_tasks.planner import PlanningFailed, Solver
-    from sgr.interrupt import deferred_sigint
+    from sgr.utils.interrupt import deferred_sigint
 
     env = make_env(cfg.env_id, cfg.split, part_dir, name)
     log = open(os.path.join(part_dir, f"{name}{ATTEMPTS_SUFFIX}"), "a")
@@ -413,7 +413,7 @@ def main(argv=None) -> int:
         if Path(args.out).exists() and not Path(args.out).is_dir():
             raise ValueError(f"--out {args.out} is a file; pass a directory")
         cfg = GenerateConfig(env_id, args.num, args.seed_start, args.max_attempts, args.workers, args.split)
-        from sgr.paths import check_out_dir
+        from sgr.utils.paths import check_out_dir
 
         check_out_dir(args.out)  # one line for a path that cannot be made or written
         summary = generate(cfg, args.out, overwrite=args.overwrite)

@@ -18,8 +18,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sgr import keys
-from sgr.interrupt import command
+from sgr.data import keys
+from sgr.utils.interrupt import command
 
 
 def project(points: np.ndarray, intrinsic: np.ndarray, extrinsic: np.ndarray) -> np.ndarray:
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     if not out.parent.is_dir():
         print(f"demos.inspect: --out {out}: directory {out.parent} does not exist", file=sys.stderr)
         return 2
-    from sgr.paths import check_out_file
+    from sgr.utils.paths import check_out_file
 
     try:
         check_out_file(out, suffix=".png")

@@ -1,4 +1,4 @@
-"""Turn ManiSkill observations into the arrays datasets and policies use (``sgr.keys``' layout).
+"""Turn ManiSkill observations into the arrays datasets and policies use (``sgr.data.keys``' layout).
 
 The joint between the ManiSkill side (``maniskill_tasks``) and the policy library
 (``sgr``): shared by the dataset builder (``demos.build_dataset``) and closed-loop
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sgr import keys
+from sgr.data import keys
 
 DEPTH_SCALE = 1000.0
 """ManiSkill returns depth as int16 millimetres; datasets store float32 metres."""
@@ -25,7 +25,7 @@ def depth_metres(raw: np.ndarray, far: float | None = None) -> np.ndarray:
     ManiSkill casts ``-z * 1000`` to int16, so a surface past 32.767 m wraps to a negative value
     or to the int16 extremes: every value <= 0, the saturated 32767, a non-finite value and
     anything past the camera's ``far`` plane (metres) is a view of nothing, not a surface, and
-    drops out of the point cloud (``sgr.observation``'s "0 = no return")."""
+    drops out of the point cloud (``sgr.data.observation``'s "0 = no return")."""
     raw = np.asarray(raw)
     if np.issubdtype(raw.dtype, np.integer):
         d = raw.astype(np.float32) / np.float32(DEPTH_SCALE)

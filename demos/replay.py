@@ -12,7 +12,7 @@ from pathlib import Path
 from mani_skill.trajectory import replay_trajectory
 
 import maniskill_tasks  # noqa: F401  (registers the tasks before ManiSkill looks them up)
-from sgr.interrupt import command
+from sgr.utils.interrupt import command
 
 
 def check_trajectory(path: str) -> None:

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sgr.interrupt import command
+from sgr.utils.interrupt import command
 
 
 def record(env_id: str, seed: int, out: str | Path) -> Path:
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="videos")
     args = parser.parse_args(argv)
-    from sgr.paths import check_out_dir
+    from sgr.utils.paths import check_out_dir
 
     try:
         env_ids = (

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from sgr.checkpoint import CheckpointError
-from sgr.interrupt import command
+from sgr.utils.interrupt import command
 
 BENCH_SEED_START = 3_000_000
 """episode seeds of the benchmark (the protocol uses 1,000,000 and 2,000,000 upwards)"""
@@ -140,7 +140,7 @@ def main(argv=None) -> int:
         if not (run / "protocol.json").is_file():
             raise ValueError(f"{run}: no protocol.json; pass a directory written by eval.protocol")
         if a.out:
-            from sgr.paths import check_out_file
+            from sgr.utils.paths import check_out_file
 
             check_out_file(a.out)
         if (

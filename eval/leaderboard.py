@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from eval.paper import paper_figure
-from sgr.interrupt import command
+from sgr.utils.interrupt import command
 
 
 def _columns(results: list[dict]) -> list[tuple[str, str]]:
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="write the markdown here too")
     parser.add_argument("--plot", default=None, help="write the success bar chart here")
     args = parser.parse_args(argv)
-    from sgr.paths import check_out_file
+    from sgr.utils.paths import check_out_file
 
     try:
         for opt, path, suffix in (("--out", args.out, None), ("--plot", args.plot, None)):

@@ -22,9 +22,9 @@ from typing import Protocol
 
 import numpy as np
 
-from sgr import keys
-from sgr.action import KeyframeAction
-from sgr.observation import ObservationError
+from sgr.data import keys
+from sgr.data.action import KeyframeAction
+from sgr.data.observation import ObservationError
 
 EPISODE_SECONDS = 600.0
 """wall-clock seconds one episode may run (about ten times the longest seen on a slow day);

@@ -77,6 +77,6 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     try:
         sys.exit(main())
-    except KeyboardInterrupt:  # one line and the shell's status for SIGINT (as sgr.interrupt.run_main)
+    except KeyboardInterrupt:  # one line and the shell's status for SIGINT (as sgr.utils.interrupt.run_main)
         print("maniskill_tasks.contact_sheet: interrupted", file=sys.stderr)
         sys.exit(130)

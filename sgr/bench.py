@@ -42,10 +42,10 @@ import torch
 
 from sgr import cost
 from sgr.config import RunConfig, preset
-from sgr.data import synthetic_batch, with_synthetic_cameras
-from sgr.encoders import encoder_names
-from sgr.interrupt import command
-from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method, method_names
+from sgr.data.synthetic import synthetic_batch, with_synthetic_cameras
+from sgr.nn.encoders import encoder_names
+from sgr.policies import WeightsUnavailable, build_policy, check_weights, get_method, method_names
+from sgr.utils.interrupt import command
 
 
 def machine_line(device: torch.device) -> str:

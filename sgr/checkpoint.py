@@ -26,9 +26,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from sgr.utils.safe_load import refuses_a_global
+
 if TYPE_CHECKING:
     from sgr.config import RunConfig
-    from sgr.policy import KeyframePolicy
+    from sgr.policies.base import KeyframePolicy
 
 CKPT_DIR = "checkpoints"
 CKPT_RE = re.compile(r"^step_(\d{8})\.pt$")
@@ -47,11 +49,6 @@ def _legacy_numpy_globals() -> list[Any]:
     except ImportError:  # numpy < 2
         from numpy.core.multiarray import _reconstruct
     return [_reconstruct, np.ndarray, np.dtype, type(np.dtype(np.uint32))]
-
-
-def refuses_a_global(error: str) -> bool:
-    """Whether a weights-only unpickling error is about a refused global (code or an arbitrary object)."""
-    return "GLOBAL" in error or "Unsupported global" in error or "global" in error.split("WeightsUnpickler", 1)[-1]
 
 
 def checkpoint_paths(run: str | os.PathLike) -> list[tuple[int, Path]]:
@@ -161,7 +158,7 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
     """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``.
     Raises :class:`CheckpointError` for a file that cannot be used."""
     from sgr.config import RunConfig
-    from sgr.methods import build_policy, get_method
+    from sgr.policies import build_policy, get_method
 
     state = read_checkpoint(path)
     try:
@@ -182,7 +179,6 @@ __all__ = [
     "load_policy",
     "newest_readable",
     "read_checkpoint",
-    "refuses_a_global",
     "rng_state",
     "save_checkpoint",
     "set_rng_state",

@@ -7,7 +7,7 @@ that
 * counts FLOPs with torch's own formulas (:data:`torch.utils.flop_counter.flop_registry`:
   matrix products, convolutions, attention; elementwise ops, gathers and reductions are
   not counted, as in every FLOP counter) plus ``2 * nnz * columns`` for the sparse
-  products of the fused grouped-MLP kernel (:mod:`sgr.grouped_mlp`);
+  products of the fused grouped-MLP kernel (:mod:`sgr.nn.grouped_mlp`);
 * tracks every storage an op creates and when it dies (a weak reference to the storage),
   so the peak of live bytes is what an allocator without fragmentation would need;
 * answers the few data-dependent ops a step has (``Tensor.item`` in the logs,
@@ -232,14 +232,14 @@ def timed_steps(
 @contextlib.contextmanager
 def _as_device(target: str) -> Iterator[None]:
     """Device-dependent choices (the fused kernel's chunk size) made as on ``target`` ('cpu' or 'cuda')."""
-    from sgr import geometric
+    from sgr.nn import pointnext
 
-    original = geometric.chunk_elems
-    geometric.chunk_elems = lambda device: original(torch.device(target if device.type == "meta" else device.type))
+    original = pointnext.chunk_elems
+    pointnext.chunk_elems = lambda device: original(torch.device(target if device.type == "meta" else device.type))
     try:
         yield
     finally:
-        geometric.chunk_elems = original
+        pointnext.chunk_elems = original
 
 
 def count_step(cfg: RunConfig, batch_size: int, target: str = "cpu", *, real: bool = False) -> StepCost:
@@ -248,8 +248,8 @@ def count_step(cfg: RunConfig, batch_size: int, target: str = "cpu", *, real: bo
 
     ``real=True`` counts the same step as it runs on the CPU (slow at large sizes): the test that the
     meta step is the real one."""
-    from sgr.data import synthetic_batch
-    from sgr.methods import build_policy, get_method
+    from sgr.data.synthetic import synthetic_batch
+    from sgr.policies import build_policy, get_method
 
     if target not in ("cpu", "cuda"):
         raise ValueError(f"target must be 'cpu' or 'cuda', not {target!r}")
@@ -341,8 +341,8 @@ def measure_step(cfg: RunConfig, batch_size: int, device: torch.device, *, iters
     ``step_s``. Run it in a fresh process for a clean high-water mark (``sgr.bench --count
     --check`` does).
     """
-    from sgr.data import synthetic_batch
-    from sgr.methods import build_policy, get_method
+    from sgr.data.synthetic import synthetic_batch
+    from sgr.policies import build_policy, get_method
 
     spec = get_method(cfg.model.method)
     batch = synthetic_batch(cfg, spec, batch_size, seed=cfg.train.seed)
@@ -421,6 +421,6 @@ __all__ = [
 if __name__ == "__main__":
     import sys
 
-    from sgr.interrupt import run_main
+    from sgr.utils.interrupt import run_main
 
     sys.exit(run_main(_main, "sgr.cost", sys.argv[1:]))

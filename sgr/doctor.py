@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sgr.interrupt import command
+from sgr.utils.interrupt import command
 
 CLIP_WEIGHTS_ENV = "SGR_CLIP_WEIGHTS"
 CLIP_HUB_REPO = "timm/resnet50_clip.openai"
@@ -211,7 +211,7 @@ def check_clip_weights(weights: str) -> Check:
     import torch
 
     from sgr.config import EncoderConfig
-    from sgr.encoders import EncoderUnavailable, build_encoder
+    from sgr.nn.encoders import EncoderUnavailable, build_encoder
 
     name = "encoder clip-rn50"
     size = EncoderConfig(name="clip-rn50").image_size

@@ -3,7 +3,7 @@
     python -m sgr.predict --checkpoint runs/reach/checkpoints/step_00002000.pt --frames frames.npz \\
         [--depth-scale 0.001] [--instruction "reach the red ball"] [--device auto]
 
-``F.npz`` holds one observation in the layout of :mod:`sgr.observation` (``np.savez``
+``F.npz`` holds one observation in the layout of :mod:`sgr.data.observation` (``np.savez``
 takes the keys as written): for every camera ``<cam>`` the policy was trained with,
 ``obs/<cam>/rgb`` (H, W, 3) uint8, ``obs/<cam>/depth`` (H, W) metres (or integers with
 ``--depth-scale``, metres per unit), ``obs/<cam>/intrinsic_cv`` (3, 3) and
@@ -28,8 +28,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sgr import interrupt, keys
-from sgr.train_args import finite_float
+from sgr.data import keys
+from sgr.utils import interrupt
+from sgr.utils.cli import finite_float
 
 
 class FramesError(ValueError):
@@ -61,7 +62,7 @@ def load_frames(path: str | Path, instruction: str | None = None) -> dict[str, A
 
 
 def action_json(a) -> dict[str, Any]:
-    """A decoded :class:`~sgr.action.KeyframeAction` as plain JSON values."""
+    """A decoded :class:`~sgr.data.action.KeyframeAction` as plain JSON values."""
     pos = [float(v) for v in np.asarray(a.pos).reshape(3)]
     quat = [float(v) for v in np.asarray(a.quat).reshape(4)]
     opn, ign = int(np.asarray(a.open)), int(np.asarray(a.ignore_collisions))
@@ -83,10 +84,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     from sgr.checkpoint import CheckpointError, load_policy
-    from sgr.distributed import Dist, resolve_device
-    from sgr.encoders import EncoderUnavailable
-    from sgr.observation import ObservationError
-    from sgr.train_args import UserError
+    from sgr.data.observation import ObservationError
+    from sgr.nn.encoders import EncoderUnavailable
+    from sgr.utils.cli import UserError
+    from sgr.utils.distributed import Dist, resolve_device
 
     try:
         device = resolve_device(a.device, Dist())

@@ -12,7 +12,7 @@ trains data-parallel (gloo on CPU, NCCL on CUDA).
 
 The arguments and the configuration they resolve to are in :mod:`sgr.train_args`
 (:class:`TrainArgs`: the command line typed, what ``eval.protocol`` passes to :func:`run`),
-the rank and device under ``torchrun`` in :mod:`sgr.distributed`; this module is the loop.
+the rank and device under ``torchrun`` in :mod:`sgr.utils.distributed`; this module is the loop.
 """
 
 from __future__ import annotations
@@ -30,28 +30,13 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from sgr import interrupt
-from sgr.checkpoint import (
-    CKPT_DIR,
-    CheckpointError,
-    checkpoint_paths,
-    newest_readable,
-    save_checkpoint,
-    set_rng_state,
-)
+from sgr.checkpoint import CKPT_DIR, CheckpointError, checkpoint_paths, newest_readable, save_checkpoint, set_rng_state
 from sgr.config import RunConfig
-from sgr.data import (
-    DatasetError,
-    SGRDataset,
-    StepSampler,
-    cache_fingerprint,
-    collate,
-    ensure_caches,
-)
-from sgr.distributed import Dist, barrier, init_distributed, resolve_device
-from sgr.encoders import EncoderUnavailable, build_encoder
-from sgr.methods import WeightsUnavailable, build_policy, check_weights, get_method
-from sgr.paths import RunInUse, clear_dir, open_jsonl_for_append, run_lock
+from sgr.data.caches import cache_fingerprint, ensure_caches
+from sgr.data.dataset import SGRDataset, StepSampler, collate
+from sgr.data.files import DatasetError
+from sgr.nn.encoders import EncoderUnavailable, build_encoder
+from sgr.policies import WeightsUnavailable, build_policy, check_weights, get_method
 from sgr.train_args import (  # noqa: F401  (TrainArgs and the parser are this command's API too)
     TrainArgs,
     UserError,
@@ -60,6 +45,9 @@ from sgr.train_args import (  # noqa: F401  (TrainArgs and the parser are this c
     identity_difference,
     resume_config,
 )
+from sgr.utils import interrupt
+from sgr.utils.distributed import Dist, barrier, init_distributed, resolve_device
+from sgr.utils.paths import RunInUse, clear_dir, open_jsonl_for_append, run_lock
 
 
 # =========================================================================== schedule, metrics, batches
@@ -244,7 +232,7 @@ def train(
 def run(a: TrainArgs) -> dict[str, Any]:
     """Train (or resume, or find finished) the run ``a`` describes; returns ``{'step', 'loss',
     'checkpoint'}`` (``loss`` None when the run had already reached ``iters``). The process is the
-    one writer of ``--out`` while it runs (``sgr.paths.run_lock``; a distributed run's rank 0).
+    one writer of ``--out`` while it runs (``sgr.utils.paths.run_lock``; a distributed run's rank 0).
     Bad input raises :class:`UserError`, :class:`DatasetError`, :class:`EncoderUnavailable`,
     :class:`WeightsUnavailable` or :class:`CheckpointError`, each with a one-line message."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")

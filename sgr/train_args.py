@@ -10,27 +10,11 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from sgr.config import PRESETS, RunConfig, preset
-from sgr.data import dataset_info
-from sgr.encoders import encoder_names
-from sgr.identity import differences, flatten
-from sgr.methods import get_method, method_names
-
-
-class UserError(RuntimeError):
-    """Bad input; reported as one line, exit status 2."""
-
-
-def finite_float(text: str) -> float:
-    """An argparse ``type``: a float that is finite (``inf`` and ``nan`` parse as floats)."""
-    import math
-
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(text)
-    return value
-
-
-finite_float.__name__ = "finite number"  # argparse names the type in its message: "invalid finite number value"
+from sgr.data.files import dataset_info
+from sgr.nn.encoders import encoder_names
+from sgr.policies import get_method, method_names
+from sgr.utils.cli import UserError, finite_float
+from sgr.utils.identity import differences, flatten
 
 
 def _train_options() -> dict[str, dict[str, Any]]:
@@ -287,7 +271,7 @@ def dataset_identity(path: str | os.PathLike) -> str | None:
     sampling, cameras, sample count) and the size of its samples file; None when it has none."""
     import hashlib
 
-    from sgr import keys
+    from sgr.data import keys
 
     d = Path(path)
     try:

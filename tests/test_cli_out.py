@@ -19,7 +19,7 @@ def paths(tmp_path):
     (tmp_path / "run" / "results.json").write_text(json.dumps({"task": "ReachShape-v1", "methods": {}}))
     (tmp_path / "ds").mkdir()
     (tmp_path / "ds" / "samples.h5").write_text("")
-    from sgr.data import write_synthetic_dataset
+    from sgr.data.synthetic import write_synthetic_dataset
 
     write_synthetic_dataset(tmp_path / "synth", 2, image_size=(32, 32), seed=0)
     return tmp_path

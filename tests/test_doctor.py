@@ -58,7 +58,7 @@ def test_doctor_without_clip_weights_does_not_fail(tmp_path):
 
 def test_doctor_loads_clip_weights_as_training_does(tmp_path):
     """A garbage file fails where training fails, with the trainer's reason and fix, in one line."""
-    from sgr.encoders import EncoderUnavailable, build_encoder
+    from sgr.nn.encoders import EncoderUnavailable, build_encoder
 
     garbage = tmp_path / "RN50.pt"
     garbage.write_bytes(b"not a checkpoint" * 100)

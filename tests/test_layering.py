@@ -3,7 +3,11 @@
 ``sgr`` (the policy library) and ``maniskill_tasks`` (the ManiSkill side: tasks, robot, cameras,
 planner, wrappers) import nothing of each other, nor of ``demos`` or ``eval``; ``demos`` and
 ``eval`` join them (``eval`` may use ``demos``, not the reverse). No import cycle, counting imports
-inside functions too (only ``TYPE_CHECKING`` blocks, which never run, are left out of that check).
+inside functions too (only ``TYPE_CHECKING`` blocks, which never run, are left out of that check),
+and counting imports by name: ``importlib.import_module("a.b")`` imports ``a.b``, and a module that
+imports by a computed name (a registry that discovers its package: ``sgr.policies``,
+``sgr.nn.encoders``, ``maniskill_tasks``, ``demos.solutions``) counts as importing every module of
+its package, and of every project package it names in a string.
 """
 
 from __future__ import annotations
@@ -45,6 +49,13 @@ def _imports(path: Path, top_level_only: bool, name: str | None = None, type_che
         nodes = [n for n in ast.walk(tree) if type_checking or not _under_type_checking(tree, n)]
     out = set()
     for n in nodes:
+        if isinstance(n, ast.Call) and _is_import_module(n):
+            arg = n.args[0] if n.args else None
+            if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+                out.add(arg.value)
+            else:  # a computed name: everything the registry could find
+                named = {c.value for c in ast.walk(tree) if isinstance(c, ast.Constant) and isinstance(c.value, str)}
+                out |= {m for m in _all_modules() if _under(m, pkg) or any(_under(m, x) for x in named)}
         if isinstance(n, ast.Import):
             out |= {a.name for a in n.names}
         elif isinstance(n, ast.ImportFrom):
@@ -55,6 +66,22 @@ def _imports(path: Path, top_level_only: bool, name: str | None = None, type_che
             out.add(base)
             out |= {f"{base}.{a.name}" for a in n.names}
     return {m for m in out if m.split(".")[0] in PACKAGES}
+
+
+def _is_import_module(call: ast.Call) -> bool:
+    f = call.func
+    return (isinstance(f, ast.Attribute) and f.attr == "import_module") or (
+        isinstance(f, ast.Name) and f.id == "import_module"
+    )
+
+
+def _under(module: str, package: str) -> bool:
+    """Whether ``module`` lies inside ``package`` (not the package itself)."""
+    return bool(package) and module.startswith(package + ".")
+
+
+def _all_modules() -> set[str]:
+    return set(MODULES) if "MODULES" in globals() else set()
 
 
 def _under_type_checking(tree: ast.Module, node: ast.AST) -> bool:
@@ -93,7 +120,7 @@ def _import_graph(modules: dict[str, Path], top_level_only: bool) -> dict[str, s
         for m in _imports(path, top_level_only=top_level_only, name=name, type_checking=False):
             while m and m not in modules:  # `from pkg import name` names a module or an attribute
                 m = m.rpartition(".")[0]
-            if m and m != name:
+            if m and m != name and not _under(name, m):  # a module's own packages are imported before it
                 deps.add(m)
         graph[name] = deps
     return graph
@@ -145,6 +172,17 @@ def test_the_cycle_check_sees_a_function_level_cycle(tmp_path):
     assert _find_cycle(_import_graph(mods, top_level_only=False)) == ["sgr.a", "sgr.b", "sgr.a"]
     mods["sgr.b"].write_text("import sgr.c\n")  # a TYPE_CHECKING import closes no cycle
     assert _find_cycle(_import_graph(mods, top_level_only=False)) is None
+
+
+def test_the_cycle_check_follows_imports_by_name(tmp_path):
+    """``import_module("sgr.a")`` is an import of ``sgr.a``; a discovering ``import_module(name)`` in a
+    package imports its whole package (so what a registry finds cannot import what imports the registry)."""
+    (tmp_path / "a.py").write_text("import importlib\ndef f():\n    importlib.import_module('sgr.b')\n")
+    (tmp_path / "b.py").write_text("import sgr.a\n")
+    mods = {"sgr.a": tmp_path / "a.py", "sgr.b": tmp_path / "b.py"}
+    assert _find_cycle(_import_graph(mods, top_level_only=False)) == ["sgr.a", "sgr.b", "sgr.a"]
+    found = _imports(REPO / "sgr" / "policies" / "__init__.py", top_level_only=False)
+    assert {"sgr.policies.sgrv2", "sgr.policies.peract.modeling_peract"} <= found
 
 
 def test_the_checker_sees_a_violation(tmp_path):

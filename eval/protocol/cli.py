@@ -11,7 +11,7 @@ from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ORACLE, TrainingFailed
 from eval.protocol.presets import PRESET_OVERRIDES, PRESETS
 from eval.protocol.run import Protocol, ProtocolMismatch, check_train_options
-from sgr.interrupt import command
+from sgr.utils.interrupt import command
 
 
 def main(argv=None) -> int:
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         env_id = maniskill_tasks.resolve_task(args.task)
-        from sgr.methods import method_names
+        from sgr.policies import method_names
 
         if ORACLE in args.methods:  # the planner's keyframes alone: no demos, no training
             if args.methods != [ORACLE] or not args.oracle:
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
-    from sgr.paths import check_out_dir
+    from sgr.utils.paths import check_out_dir
 
     try:
         check_out_dir(run)  # a file, or a path that cannot be made or written: one line
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
             encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights, grounding=args.grounding
         ),
     )
-    from sgr.paths import RunInUse
+    from sgr.utils.paths import RunInUse
 
     try:
         results = proto.execute(overwrite=args.overwrite)  # checks the run's identity before anything else

@@ -67,7 +67,7 @@ class Runner:
         if self.executor == "ray":
             yield from self._ray(units, env_id, run, cameras, device, obstacles)
         elif self.workers <= 1 and self.threads is None:
-            from sgr.threads import limit_blas
+            from sgr.utils.threads import limit_blas
 
             for a in args:
                 with limit_blas(1):
@@ -75,7 +75,7 @@ class Runner:
                 yield rec
         else:
             if self._pool is None:  # kept from the selection phase to the final one
-                from sgr.workers import start_pool
+                from sgr.utils.workers import start_pool
 
                 self._pool = start_pool(max(1, self.workers), self.threads)
             try:

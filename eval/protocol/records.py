@@ -8,8 +8,8 @@ from typing import Any, Mapping
 
 def load_episodes(path: Path) -> list[dict]:
     """Records of ``episodes.jsonl``; a line cut short by a kill is ignored (and set aside, so its
-    episode runs again, when the protocol next appends: ``sgr.paths.open_jsonl_for_append``)."""
-    from sgr.paths import read_jsonl
+    episode runs again, when the protocol next appends: ``sgr.utils.paths.open_jsonl_for_append``)."""
+    from sgr.utils.paths import read_jsonl
 
     return read_jsonl(path)
 

@@ -15,7 +15,7 @@ from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ORACLE, ensure_dataset, ensure_trained, train_dir
 from eval.protocol.presets import DEMO_SEED_START, FINAL_SEED_START, SELECT_SEED_START, ProtocolPreset, Unit
 from eval.protocol.records import _key, _rate, _recorded_options, _top_reasons, latest_episodes, load_episodes
-from sgr.identity import differences
+from sgr.utils.identity import differences
 
 
 class ProtocolMismatch(ValueError):
@@ -75,7 +75,7 @@ class Protocol:
             disable=not self.progress,
         )
         wins = n = 0
-        from sgr.paths import open_jsonl_for_append
+        from sgr.utils.paths import open_jsonl_for_append
 
         with open_jsonl_for_append(self.episodes_path, "eval.protocol") as f:
             for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device, self.obstacles):
@@ -134,9 +134,9 @@ class Protocol:
 
     def execute(self, overwrite: bool = False) -> dict:
         """Run (or resume) the protocol, the one writer of ``self.run`` while it runs (``RUN/.lock``:
-        another process on it meets :class:`sgr.paths.RunInUse`); ``overwrite`` first discards what
+        another process on it meets :class:`sgr.utils.paths.RunInUse`); ``overwrite`` first discards what
         the run directory holds."""
-        from sgr.paths import clear_dir, run_lock
+        from sgr.utils.paths import clear_dir, run_lock
 
         with run_lock(self.run):
             if overwrite:
@@ -317,8 +317,8 @@ def check_train_options(methods: list[str], encoder: str | None, clip_weights: s
     recorded; ``ValueError`` with one line otherwise."""
     from maniskill_tasks.base import CAMERAS
     from sgr.config import RunConfig, preset
-    from sgr.encoders import EncoderUnavailable, build_encoder, encoder_names
-    from sgr.methods import WeightsUnavailable, build_policy, get_method
+    from sgr.nn.encoders import EncoderUnavailable, build_encoder, encoder_names
+    from sgr.policies import WeightsUnavailable, build_policy, get_method
 
     if encoder is not None and encoder not in encoder_names():
         raise ValueError(f"--encoder {encoder!r}: choose from {', '.join(encoder_names())}")

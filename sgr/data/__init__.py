@@ -1,7 +1,7 @@
 """Datasets of keyframe samples: files, caches, augmentation, the dataset and sampler, synthetic data.
 
 A dataset directory ``DS`` holds ``samples.h5`` and ``meta.json`` (schema in
-:mod:`sgr.keys`). Training reads two caches written beside them once:
+:mod:`sgr.data.keys`). Training reads two caches written beside them once:
 
 * ``DS/points-<hash>.h5``: for every sample, ``R`` resamplings of the cropped point
   cloud (``N`` points: world xyz, colour, source pixel) with the FPS and ball-query
@@ -21,48 +21,12 @@ points and action together and keeps
 the FPS / ball-query indices valid (it is rigid); colour drop zeroes a sample's
 colours; resampling picks one of the R cached FPS resamplings.
 
-Modules: :mod:`~sgr.data.files` (directory checks, :func:`dataset_info`),
-:mod:`~sgr.data.caches` (the two caches), :mod:`~sgr.data.augment` (SE(3) perturbation),
-:mod:`~sgr.data.dataset` (:class:`SGRDataset`, :func:`collate`, :class:`StepSampler`),
-:mod:`~sgr.data.synthetic` (the ray-cast dataset writer and random batches). Every public
-name is importable from ``sgr.data`` itself.
+Modules: :mod:`~sgr.data.keys` (every dataset, observation and batch key),
+:mod:`~sgr.data.observation` (the observation contract of ``predict_action``),
+:mod:`~sgr.data.pointcloud` (depth to points, crop, FPS resampling), :mod:`~sgr.data.action`
+(the keyframe action and its encoding), :mod:`~sgr.data.files` (directory checks,
+``dataset_info``), :mod:`~sgr.data.caches` (the two caches), :mod:`~sgr.data.augment` (SE(3)
+perturbation), :mod:`~sgr.data.dataset` (``SGRDataset``, ``collate``, ``StepSampler``),
+:mod:`~sgr.data.synthetic` (the ray-cast dataset writer and random batches). This package
+imports none of them: import the module that defines a name.
 """
-
-from __future__ import annotations
-
-from sgr.data.augment import apply_se3, se3_perturbation
-from sgr.data.caches import (
-    CACHE_VERSION,
-    build_feature_cache,
-    build_point_cache,
-    cache_fingerprint,
-    ensure_caches,
-    feature_cache_path,
-    point_cache_path,
-)
-from sgr.data.dataset import SGRDataset, StepSampler, collate
-from sgr.data.files import DatasetError, DatasetInfo, check_dataset_dir, dataset_info
-from sgr.data.synthetic import SYNTHETIC_CAMERAS, synthetic_batch, with_synthetic_cameras, write_synthetic_dataset
-
-__all__ = [
-    "CACHE_VERSION",
-    "SYNTHETIC_CAMERAS",
-    "DatasetError",
-    "DatasetInfo",
-    "SGRDataset",
-    "StepSampler",
-    "apply_se3",
-    "build_feature_cache",
-    "build_point_cache",
-    "cache_fingerprint",
-    "check_dataset_dir",
-    "collate",
-    "dataset_info",
-    "ensure_caches",
-    "feature_cache_path",
-    "point_cache_path",
-    "se3_perturbation",
-    "synthetic_batch",
-    "with_synthetic_cameras",
-    "write_synthetic_dataset",
-]

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from sgr import action as act
+from sgr.data import action as act
 
 
 def se3_perturbation(

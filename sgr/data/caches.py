@@ -13,11 +13,12 @@ import h5py
 import numpy as np
 import torch
 
-from sgr import geometry, interrupt, keys
 from sgr.config import RunConfig
+from sgr.data import keys, pointcloud
 from sgr.data.files import DatasetError, check_dataset_dir, read_strings
-from sgr.geometric import build_plan
-from sgr.methods import MethodSpec
+from sgr.nn.pointnext import build_plan
+from sgr.policies import MethodSpec
+from sgr.utils import interrupt
 
 CACHE_VERSION = 1
 
@@ -88,7 +89,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
 
     n, r = cfg.data.num_points, cfg.data.resamples
     pn = cfg.model.point_net()
-    centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
+    centre, scale = pointcloud.bounds_centre_scale(cfg.model.bounds)
     sizes = pn.stage_sizes(n)
     downs = pn.down_stages()
     tmp = interrupt.scratch(out.with_name(f".{out.name}.tmp-{os.getpid()}"))
@@ -116,7 +117,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
             intr, extr = views[keys.INTRINSIC], views[keys.EXTRINSIC]
             xyz_l, rgb_l, pix_l = [], [], []
             for i in range(e - a):
-                xyz_i, rgb_i, pix_i = geometry.observation_points(
+                xyz_i, rgb_i, pix_i = pointcloud.observation_points(
                     torch.from_numpy(depth[i]),
                     torch.from_numpy(intr[i]),
                     torch.from_numpy(extr[i]),
@@ -125,7 +126,7 @@ def build_point_cache(ds: Path, cfg: RunConfig, out: Path, progress: bool = Fals
                     n,
                     candidates_ratio=cfg.data.candidates_ratio,
                     num_draws=r,
-                    seed=geometry.resample_seed(cfg.data.seed, a + i),
+                    seed=pointcloud.resample_seed(cfg.data.seed, a + i),
                 )
                 xyz_l.append(xyz_i.numpy())
                 pix_l.append(pix_i.numpy().astype(np.int16))

@@ -11,13 +11,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from sgr import action as act
-from sgr import geometry, keys
 from sgr.config import RunConfig
+from sgr.data import action as act
+from sgr.data import keys, pointcloud
 from sgr.data.augment import apply_se3, se3_perturbation
 from sgr.data.files import DatasetError, check_dataset_dir, read_strings
-from sgr.grouped_mlp import transpose_order
-from sgr.methods import MethodSpec
+from sgr.nn.grouped_mlp import transpose_order
+from sgr.policies import MethodSpec
 
 
 class SGRDataset(Dataset):
@@ -120,7 +120,7 @@ class SGRDataset(Dataset):
             pc = self._file(d, "points")
             r = int(rng.integers(self.cfg.data.resamples)) if (self.training and aug.resample) else 0
             xyz = pc["xyz"][i, r]
-            colors = geometry.colors_to_unit(torch.from_numpy(pc["rgb"][i, r])).numpy()
+            colors = pointcloud.colors_to_unit(torch.from_numpy(pc["rgb"][i, r])).numpy()
             out[keys.B_PIXELS] = torch.from_numpy(pc["pix"][i, r].astype(np.int64))
             for s in self.cfg.model.point_net().down_stages():
                 out[keys.fps_key(s)] = torch.from_numpy(pc[keys.fps_key(s)][i, r].astype(np.int64))

@@ -1,5 +1,5 @@
 """Dataset directories: the checks of ``DS/samples.h5`` and ``DS/meta.json`` and what the trainer
-reads of a dataset without loading it (schema in :mod:`sgr.keys`)."""
+reads of a dataset without loading it (schema in :mod:`sgr.data.keys`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sgr import keys
+from sgr.data import keys
 
 
 class DatasetError(RuntimeError):

@@ -12,11 +12,12 @@ import h5py
 import numpy as np
 import torch
 
-from sgr import action as act
-from sgr import geometry, interrupt, keys
 from sgr.config import RunConfig
-from sgr.geometric import build_plan
-from sgr.methods import MethodSpec
+from sgr.data import action as act
+from sgr.data import keys, pointcloud
+from sgr.nn.pointnext import build_plan
+from sgr.policies import MethodSpec
+from sgr.utils import interrupt
 
 #: The synthetic scene's cameras: three fixed views and one above the target (a wrist view). Also the
 #: cameras of dataset-free configurations (benchmarks, tests) through :func:`with_synthetic_cameras`.
@@ -254,7 +255,7 @@ def synthetic_batch(
     Points lie on random planes and spheres inside the workspace (so ball queries see
     realistic neighbourhoods); dense maps have the encoder's channels and map size.
     """
-    from sgr.encoders import encoder_class
+    from sgr.nn.encoders import encoder_class
 
     g = torch.Generator().manual_seed(seed)
     n, k = cfg.data.num_points, len(cfg.data.cameras or SYNTHETIC_CAMERAS)
@@ -312,6 +313,6 @@ def synthetic_batch(
             torch.cat([torch.eye(3), torch.tensor([[0.0], [0.0], [1.0]])], 1).expand(batch_size, k, 3, 4).clone()
         )
     if spec.points:
-        centre, scale = geometry.bounds_centre_scale(cfg.model.bounds)
+        centre, scale = pointcloud.bounds_centre_scale(cfg.model.bounds)
         batch.update(build_plan((points - centre) / scale, cfg.model.point_net()))
     return batch

@@ -18,7 +18,7 @@ from demos.build_dataset import (
 )
 from demos.keyframes import ROBOT_UID
 from maniskill_tasks.base import CAMERAS
-from sgr import keys
+from sgr.data import keys
 
 pytestmark = pytest.mark.render
 

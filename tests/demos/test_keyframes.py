@@ -15,7 +15,7 @@ from demos.keyframes import (
     tcp_poses,
     trajectory_arrays,
 )
-from sgr import action
+from sgr.data import action
 
 pytestmark = pytest.mark.render
 

@@ -5,7 +5,7 @@ import numpy as np
 import torch
 
 from demos.observations import camera_arrays, depth_metres
-from sgr.observation import conform_observation
+from sgr.data.observation import conform_observation
 
 
 def test_wrapped_saturated_and_far_depth_is_no_return():

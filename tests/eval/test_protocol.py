@@ -188,7 +188,7 @@ def test_a_copied_run_resumes_where_it_lies(smoke_run, tmp_path):
 
 def test_a_second_protocol_on_the_same_out_is_refused(tmp_path, capsys):
     from eval.protocol import main
-    from sgr.paths import run_lock
+    from sgr.utils.paths import run_lock
 
     run = tmp_path / "run"
     with run_lock(run):

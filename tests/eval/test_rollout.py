@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from eval.rollout import Evaluator, PlannerKeyframePolicy
-from sgr.action import KeyframeAction
+from sgr.data.action import KeyframeAction
 
 pytestmark = pytest.mark.render
 
@@ -73,7 +73,7 @@ class Raises(Constant):
 
 
 def test_what_is_not_the_policys_doing_is_an_error_not_a_failure(evaluator, monkeypatch):
-    from sgr.observation import ObservationError
+    from sgr.data.observation import ObservationError
 
     res = evaluator.run(Raises(ObservationError("obs/front/depth: bad")), 9)
     assert res.error == "ObservationError at decision 1: obs/front/depth: bad"

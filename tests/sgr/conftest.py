@@ -22,6 +22,6 @@ def _few_threads():
 @pytest.fixture(scope="session")
 def synth_ds(tmp_path_factory):
     """A 10-sample synthetic dataset (four 64x64 cameras)."""
-    from sgr.data import write_synthetic_dataset
+    from sgr.data.synthetic import write_synthetic_dataset
 
     return write_synthetic_dataset(tmp_path_factory.mktemp("ds") / "synth", 10, image_size=(64, 64), seed=3)

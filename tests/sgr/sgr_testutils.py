@@ -6,7 +6,7 @@ from __future__ import annotations
 def small_cfg(**data):
     """Smoke-sized run config with the random encoder (no weights needed) and the synthetic cameras."""
     from sgr.config import RunConfig, preset
-    from sgr.data import SYNTHETIC_CAMERAS
+    from sgr.data.synthetic import SYNTHETIC_CAMERAS
 
     cfg = preset("smoke")
     cfg.data.cameras = SYNTHETIC_CAMERAS  # the synthetic datasets' (the tests' data)

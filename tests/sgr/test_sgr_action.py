@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from sgr import action as A
-from sgr import keys
+from sgr.data import action as A
+from sgr.data import keys
 
 
 def _random_quats(n, seed=0):

@@ -6,10 +6,11 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import data, keys
-from sgr.action import KeyframeAction
 from sgr.config import RunConfig
-from sgr.methods import WeightsUnavailable, build_policy, get_method, method_names
+from sgr.data import keys
+from sgr.data.action import KeyframeAction
+from sgr.data.synthetic import synthetic_batch
+from sgr.policies import WeightsUnavailable, build_policy, get_method, method_names
 
 NEEDS_WEIGHTS = [m for m in method_names() if get_method(m).weights]
 TRAINABLE = [m for m in method_names() if not get_method(m).weights]
@@ -45,7 +46,7 @@ def _assert_action(a: KeyframeAction, lead=()):
 def _roundtrip(cfg, tmp_path):
     """A few optimizer steps, checkpoint_state through a file, rebuild: identical outputs."""
     pol = build_policy(cfg)
-    batch = data.synthetic_batch(cfg, get_method(cfg.model.method), 3, seed=1, image_hw=(64, 64))
+    batch = synthetic_batch(cfg, get_method(cfg.model.method), 3, seed=1, image_hw=(64, 64))
     opt = torch.optim.AdamW(pol.trainable_parameters(), 1e-3)
     for _ in range(2):
         loss, logs = pol(batch)
@@ -89,8 +90,8 @@ def test_method_trains_saves_reloads_and_predicts(method, synth_ds, tmp_path):
 
 
 def test_variants_differ_from_sgr_where_they_say():
-    from sgr.baselines.densefusion import DenseFusionPolicy
-    from sgr.baselines.peract import PerActPolicy
+    from sgr.policies.densefusion.modeling_densefusion import DenseFusionPolicy
+    from sgr.policies.peract.modeling_peract import PerActPolicy
 
     lfs = build_policy(_tiny("pointnext-lfs"))
     assert not lfs.uses_semantics and lfs.point_features.rgb is not None
@@ -99,9 +100,9 @@ def test_variants_differ_from_sgr_where_they_say():
     assert isinstance(df, DenseFusionPolicy) and df.uses_semantics
     assert all(p.requires_grad for p in df.scratch.parameters())
     cfg = _tiny("densefusion")
-    batch = data.synthetic_batch(cfg, get_method("densefusion"), 2, image_hw=(64, 64))
+    batch = synthetic_batch(cfg, get_method("densefusion"), 2, image_hw=(64, 64))
     feats, _ = df._image_features(batch)
-    from sgr.encoders import encoder_class
+    from sgr.nn.encoders import encoder_class
 
     enc = encoder_class(cfg.model.encoder.name)
     assert feats.shape == (
@@ -113,12 +114,12 @@ def test_variants_differ_from_sgr_where_they_say():
     pa = build_policy(_tiny("peract"))
     assert isinstance(pa, PerActPolicy)
     v = _tiny("peract").model.peract.voxel_size
-    pb = data.synthetic_batch(_tiny("peract"), get_method("peract"), 2, image_hw=(64, 64))
+    pb = synthetic_batch(_tiny("peract"), get_method("peract"), 2, image_hw=(64, 64))
     assert pa.encode(pb).shape == (2, pa.global_dim + v**3)
 
 
 def test_voxelize_places_points_in_their_cells():
-    from sgr.baselines.peract import voxelize
+    from sgr.policies.peract.modeling_peract import voxelize
 
     # one camera looking down -z from (0, 0, 1): every pixel at depth 1 lands on the plane z = 0
     h = w = 8
@@ -184,7 +185,7 @@ def test_r3m_loads_a_checkpoint_in_r3m_format(tmp_path):
     """The loader on a file of R3M's layout (random trunk weights, written here only to test the format)."""
     import torchvision
 
-    from sgr.baselines.r3m import R3MPolicy
+    from sgr.policies.r3m.modeling_r3m import R3MPolicy
 
     net = torchvision.models.resnet50(weights=None)
     sd = {f"module.convnet.{k}": v for k, v in net.state_dict().items() if not k.startswith("fc.")}

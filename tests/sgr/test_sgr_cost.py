@@ -9,11 +9,11 @@ import torch
 import torch.fx.experimental._config as fx_config
 import torch.nn.functional as F
 
-from sgr import geometric
 from sgr.config import RunConfig, preset
 from sgr.cost import MB, _CountingMode, count_step, measure_in_subprocess, r3m_layout_weights
-from sgr.data import with_synthetic_cameras
-from sgr.methods import get_method, method_names
+from sgr.data.synthetic import with_synthetic_cameras
+from sgr.nn import pointnext
+from sgr.policies import get_method, method_names
 
 #: Every method that can be built here (pointnext-ulip has no loadable weights by design).
 BUILDABLE = [m for m in method_names() if m != "pointnext-ulip"]
@@ -84,12 +84,12 @@ def test_counting_mode_on_known_ops():
 def test_count_leaves_no_patch_behind(tmp_path):
     sdpa, chunks, flag = (
         F.scaled_dot_product_attention,
-        geometric.chunk_elems,
+        pointnext.chunk_elems,
         fx_config.meta_nonzero_assume_all_nonzero,
     )
     count_step(_cfg("peract", tmp_path), 1)
     count_step(_cfg("sgr", tmp_path), 1, target="cuda")
-    assert F.scaled_dot_product_attention is sdpa and geometric.chunk_elems is chunks
+    assert F.scaled_dot_product_attention is sdpa and pointnext.chunk_elems is chunks
     assert fx_config.meta_nonzero_assume_all_nonzero == flag
     with pytest.raises(ValueError, match="target"):
         count_step(_cfg("sgr", tmp_path), 1, target="tpu")

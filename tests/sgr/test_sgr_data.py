@@ -6,17 +6,22 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import action as A
-from sgr import data, keys
-from sgr.encoders import build_encoder
-from sgr.methods import get_method
+from sgr.data import action as A
+from sgr.data import keys
+from sgr.data.augment import apply_se3, se3_perturbation
+from sgr.data.caches import ensure_caches, point_cache_path
+from sgr.data.dataset import SGRDataset, StepSampler, collate
+from sgr.data.files import DatasetError, check_dataset_dir
+from sgr.data.synthetic import SYNTHETIC_CAMERAS
+from sgr.nn.encoders import build_encoder
+from sgr.policies import get_method
 
 
 def test_synthetic_dataset_follows_the_schema(synth_ds):
     with h5py.File(synth_ds / keys.SAMPLES_FILE, "r") as f:
         s = f[keys.ACTION_POS].shape[0]
         assert s == 10
-        for cam in data.SYNTHETIC_CAMERAS:
+        for cam in SYNTHETIC_CAMERAS:
             assert (
                 f[keys.obs_key(cam, keys.RGB)].shape == (s, 64, 64, 3)
                 and f[keys.obs_key(cam, keys.RGB)].dtype == np.uint8
@@ -32,17 +37,17 @@ def test_synthetic_dataset_follows_the_schema(synth_ds):
         for k in (keys.ACTION_OPEN, keys.ACTION_IGNORE_COLLISIONS, keys.EPISODE_ID, keys.SEED, keys.STEP):
             assert f[k].shape == (s,) and f[k].dtype == np.int64
         assert f[keys.INSTRUCTION][0].decode().startswith("reach the")
-        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(data.SYNTHETIC_CAMERAS)
+        assert list(f.attrs[keys.ATTR_CAMERAS]) == list(SYNTHETIC_CAMERAS)
         assert (A.quat_to_bins(f[keys.ACTION_QUAT][()].astype(np.float64)) == f[keys.ACTION_ROT_BINS][()]).all()
     assert (synth_ds / keys.META_FILE).is_file()
 
 
 def test_missing_dataset_errors(tmp_path):
-    with pytest.raises(data.DatasetError, match="does not exist"):
-        data.check_dataset_dir(tmp_path / "nope")
+    with pytest.raises(DatasetError, match="does not exist"):
+        check_dataset_dir(tmp_path / "nope")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(data.DatasetError, match="samples.h5"):
-        data.check_dataset_dir(tmp_path / "empty")
+    with pytest.raises(DatasetError, match="samples.h5"):
+        check_dataset_dir(tmp_path / "empty")
 
 
 def test_point_cache_is_shared_by_networks_with_the_same_subsampling_plan(synth_ds):
@@ -53,7 +58,7 @@ def test_point_cache_is_shared_by_networks_with_the_same_subsampling_plan(synth_
         cfg.model.method = method
         for k, v in pointnet.items():
             setattr(cfg.model.point_net(), k, v)
-        return data.point_cache_path(synth_ds, RunConfig.from_dict(cfg.to_dict()))
+        return point_cache_path(synth_ds, RunConfig.from_dict(cfg.to_dict()))
 
     # pointnext-lfs ends in a global stage that sgrv2 has not; their subsampling stages are the same
     assert small_cfg().model.pointnet.strides[:-1] == small_cfg().model.sgrv2.pointnet.strides
@@ -67,10 +72,10 @@ def test_point_cache_is_shared_by_networks_with_the_same_subsampling_plan(synth_
 def test_caches_items_and_augmentation(synth_ds):
     cfg = small_cfg()
     spec = get_method("sgr")
-    caches = data.ensure_caches([synth_ds], cfg, spec, lambda: build_encoder("random", 64))
+    caches = ensure_caches([synth_ds], cfg, spec, lambda: build_encoder("random", 64))
     assert caches[0]["points"].exists() and caches[0]["features"].exists()
-    assert data.point_cache_path(synth_ds, small_cfg(num_points=128)) != caches[0]["points"]
-    ds = data.SGRDataset([synth_ds], caches, cfg, spec, training=False)
+    assert point_cache_path(synth_ds, small_cfg(num_points=128)) != caches[0]["points"]
+    ds = SGRDataset([synth_ds], caches, cfg, spec, training=False)
     item = ds[(0, 0)]
     n = cfg.data.num_points
     assert item[keys.B_POINTS].shape == (n, 3) and item[keys.B_PIXELS].shape == (n, 3)
@@ -78,21 +83,21 @@ def test_caches_items_and_augmentation(synth_ds):
     assert item[keys.B_COLORS].min() >= -1 and item[keys.B_COLORS].max() <= 1
     # cached points are the back-projections of their pixels and lie in the workspace
     with h5py.File(synth_ds / keys.SAMPLES_FILE, "r") as f:
-        from sgr import geometry
+        from sgr.data import pointcloud
 
         pix = item[keys.B_PIXELS]
         cams = cfg.data.cameras
         d = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.DEPTH)][0] for c in cams]))
         k = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.INTRINSIC)][0] for c in cams]))
         e = torch.from_numpy(np.stack([f[keys.obs_key(c, keys.EXTRINSIC)][0] for c in cams]))
-        pts = geometry.backproject(d, k, e)[pix[:, 0], pix[:, 1], pix[:, 2]]
+        pts = pointcloud.backproject(d, k, e)[pix[:, 0], pix[:, 1], pix[:, 2]]
         assert torch.allclose(pts, item[keys.B_POINTS], atol=1e-5)
-        assert geometry.crop_mask(pts, cfg.model.bounds).all()
+        assert pointcloud.crop_mask(pts, cfg.model.bounds).all()
     # training items: the SE(3) perturbation moves points and action together (rigidly)
     cfg_rigid = small_cfg()
     cfg_rigid.augment.resample = False
     cfg_rigid.augment.color_drop = 0.0
-    tr = data.SGRDataset([synth_ds], caches, cfg_rigid, spec, training=True)
+    tr = SGRDataset([synth_ds], caches, cfg_rigid, spec, training=True)
     a, b = ds[(3, 5)], tr[(3, 5)]
     assert not torch.allclose(a[keys.B_POINTS], b[keys.B_POINTS])
     da = torch.cdist(a[keys.B_ACT_POS][None], a[keys.B_POINTS])[0]
@@ -108,10 +113,10 @@ def test_caches_items_and_augmentation(synth_ds):
     # resampling and colour drop draw other subsets / zero colours
     cfg_aug = small_cfg()
     cfg_aug.augment.color_drop = 1.0
-    c = data.SGRDataset([synth_ds], caches, cfg_aug, spec, training=True)[(3, 5)]
+    c = SGRDataset([synth_ds], caches, cfg_aug, spec, training=True)[(3, 5)]
     assert (c[keys.B_COLORS] == 0).all()
-    tr = data.SGRDataset([synth_ds], caches, cfg, spec, training=True)
-    batch = data.collate([tr[(i, i)] for i in range(4)])
+    tr = SGRDataset([synth_ds], caches, cfg, spec, training=True)
+    batch = collate([tr[(i, i)] for i in range(4)])
     assert batch[keys.B_POINTS].shape == (4, n, 3) and len(batch[keys.B_INSTRUCTION]) == 4
     assert batch[keys.B_IMAGE_HW] == (64, 64)
 
@@ -121,9 +126,9 @@ def test_apply_se3_is_rigid_and_moves_the_action():
     pts = rng.normal(size=(50, 3)).astype(np.float32)
     pos = pts[7].copy()
     quat = A.euler_to_quat(np.array([math.pi, 0.0, 0.3]))
-    shift, yaw = data.se3_perturbation(rng, 0.125, 45)
+    shift, yaw = se3_perturbation(rng, 0.125, 45)
     assert np.abs(shift).max() <= 0.125 and abs(yaw) <= math.radians(45)
-    p2, pos2, q2 = data.apply_se3(pts, pos, quat, shift, yaw, np.zeros(3))
+    p2, pos2, q2 = apply_se3(pts, pos, quat, shift, yaw, np.zeros(3))
     assert np.allclose(np.linalg.norm(p2[1:] - p2[:-1], axis=1), np.linalg.norm(pts[1:] - pts[:-1], axis=1), atol=1e-5)
     assert np.allclose(p2[7], pos2, atol=1e-5)
     e2 = A.quat_to_euler(q2.astype(np.float64))
@@ -131,12 +136,12 @@ def test_apply_se3_is_rigid_and_moves_the_action():
 
 
 def test_step_sampler_is_a_function_of_step():
-    s = data.StepSampler([10, 90], 8, seed=3, start_step=0, total_steps=50)
-    again = data.StepSampler([10, 90], 8, seed=3, start_step=20, total_steps=50)
+    s = StepSampler([10, 90], 8, seed=3, start_step=0, total_steps=50)
+    again = StepSampler([10, 90], 8, seed=3, start_step=20, total_steps=50)
     assert list(s)[20:] == list(again)
     tasks = np.array([g >= 10 for st in range(50) for g, _ in s.batch(st)])
     assert 0.35 < tasks.mean() < 0.65  # task-balanced despite 10 vs 90 samples
-    assert data.StepSampler([5], 4, 0, 0, 3, rank=1).batch(0) != data.StepSampler([5], 4, 0, 0, 3, rank=0).batch(0)
+    assert StepSampler([5], 4, 0, 0, 3, rank=1).batch(0) != StepSampler([5], 4, 0, 0, 3, rank=0).batch(0)
 
 
 @pytest.mark.parametrize("method", ["sgr", "sgrv2", "pointnext-lfs"])
@@ -146,10 +151,11 @@ def test_dataset_and_predict_action_give_identical_network_inputs(synth_ds, meth
     import h5py
     from sgr_testutils import small_cfg
 
-    from sgr import keys as K
-    from sgr.data import SGRDataset, collate, ensure_caches
-    from sgr.encoders import build_encoder
-    from sgr.methods import build_policy, get_method
+    from sgr.data import keys as K
+    from sgr.data.caches import ensure_caches
+    from sgr.data.dataset import SGRDataset, collate
+    from sgr.nn.encoders import build_encoder
+    from sgr.policies import build_policy, get_method
 
     cfg = small_cfg()
     cfg.model.method = method

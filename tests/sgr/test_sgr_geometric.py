@@ -4,9 +4,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from sgr import keys, pointops
 from sgr.config import PointNetConfig
-from sgr.geometric import GlobalSetAbstraction, PointNeXtEncoder, SetAbstraction, build_plan
+from sgr.data import keys
+from sgr.nn import pointops
+from sgr.nn.pointnext import GlobalSetAbstraction, PointNeXtEncoder, SetAbstraction, build_plan
 
 
 def _openpoints_sa(sa: SetAbstraction, p, f, fps, nbr):
@@ -66,7 +67,7 @@ def test_fused_and_plain_paths_agree_with_chunking():
     sa.double()
     plain = copy.deepcopy(sa)
     plain.fused = False
-    from sgr.grouped_mlp import grouped_mlp_max
+    from sgr.nn.grouped_mlp import grouped_mlp_max
 
     s = torch.randn(3, 200, 8, dtype=torch.float64, requires_grad=True)
     c = torch.randn(3, 50, 8, dtype=torch.float64, requires_grad=True)

@@ -1,4 +1,4 @@
-"""sgr.interrupt: Ctrl-C gives one line and status 130, and takes the temporary files with it."""
+"""sgr.utils.interrupt: Ctrl-C gives one line and status 130, and takes the temporary files with it."""
 
 import os
 import signal
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from sgr_testutils import small_cfg
 
-from sgr import interrupt
+from sgr.utils import interrupt
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -62,7 +62,7 @@ def test_deferred_sigint_holds_the_signal_until_the_block_ends():
 def test_processes_started_in_sigint_ignored_ignore_ctrl_c(tmp_path):
     code = (
         "import multiprocessing as mp, signal\n"
-        "from sgr.interrupt import sigint_ignored\n"
+        "from sgr.utils.interrupt import sigint_ignored\n"
         "def f(q): q.put(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)\n"
         "if __name__ == '__main__':\n"
         "    ctx = mp.get_context('spawn'); q = ctx.Queue()\n"
@@ -87,8 +87,9 @@ def test_ctrl_c_while_a_cache_is_built_leaves_no_temporary_file(synth_ds, tmp_pa
     """The caches beside a dataset are written under ``.<name>.tmp-<pid>``; Ctrl-C takes that file."""
     import shutil
 
-    from sgr import data, geometry
-    from sgr.encoders import build_encoder
+    from sgr.data import pointcloud
+    from sgr.data.caches import build_feature_cache, build_point_cache, feature_cache_path, point_cache_path
+    from sgr.nn.encoders import build_encoder
 
     ds = tmp_path / "ds"
     shutil.copytree(synth_ds, ds)
@@ -107,12 +108,12 @@ def test_ctrl_c_while_a_cache_is_built_leaves_no_temporary_file(synth_ds, tmp_pa
     if cache == "features":
         enc = build_encoder("random", 64)
         monkeypatch.setattr(enc, "dense", stop_on_second(enc.dense))
-        out = data.feature_cache_path(ds, cfg)
-        run = lambda argv: data.build_feature_cache(ds, cfg, out, enc, chunk=2)  # noqa: E731
+        out = feature_cache_path(ds, cfg)
+        run = lambda argv: build_feature_cache(ds, cfg, out, enc, chunk=2)  # noqa: E731
     else:
-        monkeypatch.setattr(geometry, "observation_points", stop_on_second(geometry.observation_points))
-        out = data.point_cache_path(ds, cfg)
-        run = lambda argv: data.build_point_cache(ds, cfg, out, chunk=2)  # noqa: E731
+        monkeypatch.setattr(pointcloud, "observation_points", stop_on_second(pointcloud.observation_points))
+        out = point_cache_path(ds, cfg)
+        run = lambda argv: build_point_cache(ds, cfg, out, chunk=2)  # noqa: E731
     before = sorted(p.name for p in ds.iterdir())
     assert interrupt.run_main(run, "sgr.train", []) == 130
     signal.signal(signal.SIGINT, signal.default_int_handler)

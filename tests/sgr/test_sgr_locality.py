@@ -8,9 +8,10 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import data, keys
-from sgr.locality import NUM_WEIGHTS, RGC_DIM, SGRv2Policy, vote_mode
-from sgr.methods import build_policy, get_method
+from sgr.data import keys
+from sgr.data.synthetic import synthetic_batch
+from sgr.policies import build_policy, get_method
+from sgr.policies.sgrv2.modeling_sgrv2 import DIST_DIM, NUM_WEIGHTS, SGRv2Policy, vote_mode
 
 
 def _cfg(language=True, **kw):
@@ -25,7 +26,7 @@ def _cfg(language=True, **kw):
 
 
 def _batch(cfg, b=3, seed=0):
-    return data.synthetic_batch(cfg, get_method("sgrv2"), b, seed=seed, image_hw=(64, 64))
+    return synthetic_batch(cfg, get_method("sgrv2"), b, seed=seed, image_hw=(64, 64))
 
 
 @pytest.mark.parametrize("language", [False, True])
@@ -37,7 +38,7 @@ def test_per_point_outputs_and_weights_sum_to_one(language):
     enc = pol.encode(batch)
     n = cfg.data.num_points
     assert enc["point_trans"].shape == (3, n, 3)
-    assert enc["rgc"].shape == (3, n, RGC_DIM)
+    assert enc["distributions"].shape == (3, n, DIST_DIM)
     assert enc["weights"].shape == (3, n, NUM_WEIGHTS)
     assert torch.allclose(enc["weights"].sum(1), torch.ones(3, NUM_WEIGHTS), atol=1e-5)
     assert (enc["point_trans"] >= pol.box_lo - 1e-6).all() and (enc["point_trans"] <= pol.box_hi + 1e-6).all()
@@ -127,7 +128,7 @@ def test_grounding_attention_is_supervised_with_the_named_object():
 
 
 def test_relational_offset_goes_towards_or_away_from_the_grounded_position():
-    from sgr.locality import _relational
+    from sgr.policies.sgrv2.modeling_sgrv2 import _relational
 
     p = torch.tensor([[[0.0, 0.0, 0.1], [0.3, 0.4, 0.2]]])  # (1, 2, 3)
     where = torch.tensor([[0.6, 0.8, -0.5]])  # its height is never used
@@ -264,7 +265,7 @@ def test_save_load_round_trip_is_exact(tmp_path):
 
 def test_paper_size_builds_pointnext_xl_blocks():
     from sgr.config import RunConfig, preset
-    from sgr.geometric import InvResMLP
+    from sgr.nn.pointnext import InvResMLP
 
     cfg = preset("paper")
     cfg.model.method = "sgrv2"
@@ -278,7 +279,7 @@ def test_paper_size_builds_pointnext_xl_blocks():
     assert n_blocks == 3 + 6 + 3 + 3
     # a forward at a reduced point count runs through every block
     cfg.data.num_points = 512
-    batch = data.synthetic_batch(cfg, get_method("sgrv2"), 1, image_hw=(64, 64))
+    batch = synthetic_batch(cfg, get_method("sgrv2"), 1, image_hw=(64, 64))
     pol.eval()
     with torch.no_grad():
         out = pol.head_outputs(pol.encode(batch))

@@ -3,7 +3,7 @@
 import pytest
 from sgr_testutils import small_cfg
 
-from sgr.methods import build_policy, get_method, method_names
+from sgr.policies import build_policy, get_method, method_names
 
 
 def _signature(policy):
@@ -45,8 +45,8 @@ def test_language_reaches_the_points_of_pointnext_lfs():
     assert build_policy(cfg).point_features.text is None
 
 
-def test_the_registry_finds_every_method_file():
-    """The paper's two beside their policies, one per module of sgr/baselines (common.py registers none)."""
+def test_the_registry_finds_every_policy_folder():
+    """One method a folder of sgr/policies (base.py and spec.py are modules, not policies)."""
     assert set(method_names()) == {
         "sgr",
         "sgrv2",
@@ -87,54 +87,86 @@ def _run(code: str, **env) -> str:
 
 
 @pytest.mark.e2e
-def test_a_config_validates_without_importing_a_model():
+def test_a_config_validates_and_methods_list_without_importing_a_model():
     code = (
         "import sys\n"
         "from sgr.config import RunConfig, preset\n"
         "RunConfig.from_dict(preset('cpu').to_dict())\n"
-        "print(sorted(m for m in sys.modules if m in ('sgr.methods', 'sgr.policy', 'sgr.locality')"
-        " or m.startswith('sgr.baselines')))\n"
+        "from sgr.policies import method_names\n"
+        "assert len(method_names()) == 9\n"
+        "print(sorted(m for m in sys.modules if '.modeling_' in m or m == 'sgr.policies.base'))\n"
     )
     assert _run(code) == "[]"
 
 
-@pytest.mark.e2e
-def test_a_new_method_is_one_new_file(tmp_path):
-    """A module with a decorated builder, in a discovered package, is a method (here the package is
-    a temporary one added to the discovered packages; in the library it is sgr/baselines)."""
-    pkg = tmp_path / "more_methods"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    (pkg / "geometry_only.py").write_text(
-        "from sgr.methods import register_method\n"
-        "from sgr.policy import SGRPolicy\n\n"
-        "@register_method('geometry-only', image_features=False, description='PointNeXt alone')\n"
-        "def build(cfg):\n"
-        "    return SGRPolicy(cfg, semantic=False)\n"
-    )
-    code = (
-        "import sgr.methods as M\n"
-        "M.METHOD_PACKAGES = (*M.METHOD_PACKAGES, 'more_methods')\n"
-        "import sys; sys.path.insert(0, 'tests/sgr')\n"
-        "from sgr_testutils import small_cfg\n"
-        "cfg = small_cfg(); cfg.model.method = 'geometry-only'\n"
-        "spec = M.get_method('geometry-only')\n"
-        "print(spec.image_features, spec.points, type(M.build_policy(cfg)).__name__, len(M.method_names()))\n"
-    )
-    assert _run(code, extra_path=str(tmp_path)) == "False True SGRPolicy 10"
+TOY_INIT = """from sgr.policies.spec import MethodSpec
 
 
-def test_a_method_module_that_fails_to_import_is_named_every_time(tmp_path, monkeypatch):
-    """Not a registry with the methods that happened to import before it."""
-    from sgr import methods as M
+def build(cfg):
+    from toy_policies.toy import modeling_toy
 
-    pkg = tmp_path / "broken_methods"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    (pkg / "bad.py").write_text("raise RuntimeError('a missing dependency')\n")
+    return modeling_toy.ToyPolicy(cfg)
+
+
+METHOD = MethodSpec(name="toy", build=build, image_features=False, description="mean point + proprio, linear")
+"""
+
+TOY_MODEL = """import torch
+import torch.nn as nn
+
+from sgr.data import keys
+from sgr.policies.base import KeyframePolicy
+
+
+class ToyPolicy(KeyframePolicy):
+    def __init__(self, cfg):
+        super().__init__(cfg, feature_dim=16)
+        self.net = nn.Linear(3 + keys.PROPRIO_DIM, 16)
+
+    def encode(self, batch):
+        p = self.normalize_points(batch[keys.B_POINTS].float()).mean(1)
+        z = self.normalize_proprio(batch[keys.B_PROPRIO].float())
+        return torch.relu(self.net(torch.cat([p, z], -1)))
+
+    def prepare_observation(self, obs):
+        raise NotImplementedError("the toy is trained in a test, never rolled out")
+"""
+
+
+def test_a_new_method_is_one_new_folder(tmp_path, monkeypatch, synth_ds):
+    """A folder with ``METHOD`` and its model, in a package named by ``$SGR_POLICY_PACKAGES`` (here a
+    temporary one; in the library, ``sgr/policies``), is a method ``sgr.train`` trains and loads."""
+    from sgr.checkpoint import checkpoint_paths, load_policy
+    from sgr.train import main
+
+    folder = tmp_path / "toy_policies" / "toy"
+    folder.mkdir(parents=True)
+    (tmp_path / "toy_policies" / "__init__.py").write_text("")
+    (folder / "__init__.py").write_text(TOY_INIT)
+    (folder / "modeling_toy.py").write_text(TOY_MODEL)
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(M, "METHOD_PACKAGES", (*M.METHOD_PACKAGES, "broken_methods"))
-    monkeypatch.setattr(M, "_DISCOVERED", False)
+    monkeypatch.setenv("SGR_POLICY_PACKAGES", "toy_policies")
+    assert "toy" in method_names() and not get_method("toy").image_features
+    run = tmp_path / "run"
+    argv = ["--dataset", str(synth_ds), "--method", "toy", "--preset", "smoke", "--points", "128"]
+    assert main([*argv, "--iters", "2", "--save-every", "2", "--out", str(run), "--no-progress"]) == 0
+    pol = load_policy(checkpoint_paths(run)[-1][1])
+    assert type(pol).__name__ == "ToyPolicy" and pol.net.weight.shape == (16, 7)
+    monkeypatch.delenv("SGR_POLICY_PACKAGES")
+    assert "toy" not in method_names()
+
+
+def test_a_policy_folder_that_fails_to_import_is_named_every_time(tmp_path, monkeypatch):
+    """Not a registry with the methods that happened to import before it."""
+    from sgr import policies as M
+
+    (tmp_path / "broken_policies" / "bad").mkdir(parents=True)
+    (tmp_path / "broken_policies" / "__init__.py").write_text("")
+    (tmp_path / "broken_policies" / "bad" / "__init__.py").write_text("raise RuntimeError('a missing dependency')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("SGR_POLICY_PACKAGES", "broken_policies")
     for _ in range(2):
-        with pytest.raises(M.MethodImportError, match="broken_methods.bad failed to import: RuntimeError: a missing"):
+        with pytest.raises(M.MethodImportError, match="broken_policies.bad failed to import: RuntimeError: a missing"):
             M.method_names()
+    monkeypatch.delenv("SGR_POLICY_PACKAGES")
+    assert "sgrv2" in M.method_names()

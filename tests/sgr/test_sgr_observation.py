@@ -1,4 +1,4 @@
-"""The observation contract of predict_action (sgr/observation.py): checked keys, dtypes and units,
+"""The observation contract of predict_action (sgr/data/observation.py): checked keys, dtypes and units,
 any image size cropped and resized with its intrinsics corrected (paper, Appendix D)."""
 
 import numpy as np
@@ -6,12 +6,11 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import geometry, keys
-from sgr.data import SYNTHETIC_CAMERAS
-from sgr.data.synthetic import _look_at, _render
-from sgr.encoders import build_encoder
-from sgr.methods import build_policy
-from sgr.observation import ObservationError, conform_observation, crop_and_resize
+from sgr.data import keys, pointcloud
+from sgr.data.observation import ObservationError, conform_observation, crop_and_resize
+from sgr.data.synthetic import SYNTHETIC_CAMERAS, _look_at, _render
+from sgr.nn.encoders import build_encoder
+from sgr.policies import build_policy
 
 CAMS = SYNTHETIC_CAMERAS
 EYES = [np.array([0.7, 0.0, 0.75]), np.array([0.1, 0.7, 0.8]), np.array([0.1, -0.7, 0.8]), np.array([-0.1, 0.05, 0.5])]
@@ -132,13 +131,13 @@ def test_any_size_back_projects_onto_the_points_of_the_trained_camera(hw):
         d_ref = torch.from_numpy(ref[keys.obs_key(cam, keys.DEPTH)])
         valid = (d > 0) & (d_ref > 0)
         assert valid.sum() > 1000
-        p_ref = geometry.backproject(d_ref, torch.from_numpy(K64)[None], e)[valid]
-        err = (geometry.backproject(d, k, e)[valid] - p_ref).norm(dim=-1)
+        p_ref = pointcloud.backproject(d_ref, torch.from_numpy(K64)[None], e)[valid]
+        err = (pointcloud.backproject(d, k, e)[valid] - p_ref).norm(dim=-1)
         one_source_pixel = d_ref[valid].median() / (57.6 * min(h, w) / 64)  # metres a source pixel spans
         assert err.median() < one_source_pixel, (cam, float(err.median()))
         uncorrected = k.clone()
         uncorrected[:, :2, 2] = torch.tensor(_k(h, w)[:2, 2]) * 64 / min(h, w)  # scaled, crop offset forgotten
-        bad = (geometry.backproject(d, uncorrected, e)[valid] - p_ref).norm(dim=-1)
+        bad = (pointcloud.backproject(d, uncorrected, e)[valid] - p_ref).norm(dim=-1)
         assert bad.median() > 10 * err.median() + 0.01, (cam, float(bad.median()))
 
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from sgr.paths import LOCK_NAME, RunInUse, clear_dir, open_jsonl_for_append, read_jsonl, run_lock
+from sgr.utils.paths import LOCK_NAME, RunInUse, clear_dir, open_jsonl_for_append, read_jsonl, run_lock
 
 
 def test_a_second_writer_is_refused_in_one_line(tmp_path):
@@ -50,7 +50,7 @@ def test_a_torn_last_line_is_set_aside_and_the_next_record_starts_a_line(tmp_pat
 @pytest.mark.e2e
 def test_a_killed_writer_leaves_no_lock_behind(tmp_path):
     code = (
-        "import sys, time\nfrom sgr.paths import run_lock\n"
+        "import sys, time\nfrom sgr.utils.paths import run_lock\n"
         "with run_lock(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(600)\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE, text=True)

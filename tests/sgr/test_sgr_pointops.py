@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from sgr import pointops
+from sgr.nn import pointops
 
 
 def _brute_fps(p, m):

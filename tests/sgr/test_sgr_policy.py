@@ -4,15 +4,17 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import data, keys
-from sgr.action import KeyframeAction
-from sgr.encoders import build_encoder
-from sgr.methods import build_policy, get_method, method_names
-from sgr.policy import HEAD_DIM, SGRPolicy
+from sgr.data import keys
+from sgr.data.action import KeyframeAction
+from sgr.data.synthetic import synthetic_batch
+from sgr.nn.encoders import build_encoder
+from sgr.policies import build_policy, get_method, method_names
+from sgr.policies.base import HEAD_DIM
+from sgr.policies.sgr.modeling_sgr import SGRPolicy
 
 
 def _batch(cfg, b=3, seed=0):
-    return data.synthetic_batch(cfg, get_method(cfg.model.method), b, seed=seed, image_hw=(64, 64))
+    return synthetic_batch(cfg, get_method(cfg.model.method), b, seed=seed, image_hw=(64, 64))
 
 
 @pytest.mark.parametrize("language", [False, True])
@@ -133,13 +135,13 @@ def test_every_method_trains_a_step_and_decodes(method):
     cfg = small_cfg()
     cfg.model.method = method
     pol = build_policy(cfg)
-    batch = data.synthetic_batch(cfg, get_method(method), 2, image_hw=(64, 64))
+    batch = synthetic_batch(cfg, get_method(method), 2, image_hw=(64, 64))
     loss, _ = pol(batch)
     loss.backward()
     pol.eval()
     with torch.no_grad():
         out = pol.head_outputs(pol.encode(batch))
-    from sgr.action import decode_logits
+    from sgr.data.action import decode_logits
 
     a = decode_logits(out["trans"], out["rot"], out["open"], out["collide"])
     assert a.quat.shape == (2, 4)

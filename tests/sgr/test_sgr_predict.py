@@ -10,7 +10,7 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import keys
+from sgr.data import keys
 
 pytestmark = pytest.mark.render
 REPO = Path(__file__).resolve().parents[2]
@@ -40,8 +40,8 @@ def scene(tmp_path_factory):
     import maniskill_tasks  # noqa: F401
     from sgr.checkpoint import save_checkpoint
     from sgr.config import RunConfig
-    from sgr.encoders import build_encoder
-    from sgr.methods import build_policy
+    from sgr.nn.encoders import build_encoder
+    from sgr.policies import build_policy
 
     tmp = tmp_path_factory.mktemp("predict")
     cfg = small_cfg(cameras=(CAM,), camera_size=(96, 96))

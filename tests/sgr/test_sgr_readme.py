@@ -19,8 +19,8 @@ def _use_block() -> str:
 
 def test_readme_use_a_checkpoint_runs_as_written(tmp_path, monkeypatch, capsys):
     from sgr.checkpoint import save_checkpoint
-    from sgr.encoders import build_encoder
-    from sgr.methods import build_policy
+    from sgr.nn.encoders import build_encoder
+    from sgr.policies import build_policy
 
     code = _use_block()
     path = re.search(r'load_policy\("([^"]+)"\)', code).group(1)

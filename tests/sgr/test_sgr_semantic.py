@@ -2,8 +2,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from sgr.encoders import EncoderUnavailable, build_encoder, encoder_class, encoder_names
-from sgr.semantic import SemanticBranch, bilinear_lift
+from sgr.nn.encoders import EncoderUnavailable, build_encoder, encoder_class, encoder_names
+from sgr.nn.semantic import SemanticBranch, bilinear_lift
 
 
 def test_bilinear_lift_equals_upsample_then_index():
@@ -123,7 +123,7 @@ def test_fingerprint_is_exact_and_independent_of_torch_threads():
     import sys
 
     code = (
-        "import sys, torch; torch.set_num_threads(int(sys.argv[1])); from sgr.encoders import build_encoder; "
+        "import sys, torch; torch.set_num_threads(int(sys.argv[1])); from sgr.nn.encoders import build_encoder; "
         "print(build_encoder('effnet-lite0', 128).fingerprint())"
     )
     prints = {

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from sgr import threads
+from sgr.utils import threads
 
 
 def test_threads_per_worker_splits_the_cores(monkeypatch):

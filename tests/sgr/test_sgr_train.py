@@ -10,8 +10,8 @@ import pytest
 import torch
 from sgr_testutils import small_cfg
 
-from sgr import keys
 from sgr.config import RunConfig
+from sgr.data import keys
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -352,7 +352,7 @@ def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     assert main([*base[:8], "--out", str(tmp_path / "file"), "--iters", "2"]) == 2
     assert "is a file" in capsys.readouterr().err
-    from sgr.paths import run_lock
+    from sgr.utils.paths import run_lock
 
     metrics = (run / "metrics.jsonl").read_text()
     with run_lock(run):  # another process training into it: refused, nothing written
@@ -365,7 +365,7 @@ def test_another_run_in_the_same_out_is_refused(synth_ds, tmp_path, capsys):
 def test_cameras_default_to_the_datasets_own(synth_ds, tmp_path):
     """Without --cameras a run takes the cameras the dataset records, in its order; datasets that record
     different ones need --cameras."""
-    from sgr.data import write_synthetic_dataset
+    from sgr.data.synthetic import write_synthetic_dataset
     from sgr.train import UserError, build_parser, config_from_args
 
     def cfg(*args):

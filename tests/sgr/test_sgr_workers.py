@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from sgr import workers
+from sgr.utils import workers
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -70,10 +70,10 @@ def test_stop_processes_forwards_sigint_then_terminates(tmp_path):
 
 
 def test_no_other_module_spawns_workers():
-    """Processes and pools are started by sgr/workers.py only."""
+    """Processes and pools are started by sgr/utils/workers.py only."""
     offenders = []
     for path in [*ROOT.glob("sgr/**/*.py"), *ROOT.glob("demos/**/*.py"), *ROOT.glob("eval/**/*.py")]:
-        if path.name == "workers.py" and path.parent.name == "sgr":
+        if path == ROOT / "sgr" / "utils" / "workers.py":
             continue
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

@@ -1,0 +1,50 @@
+"""What a policy folder declares: its :class:`MethodSpec` (name, builder, what its batches need)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
+
+if TYPE_CHECKING:
+    from sgr.config import RunConfig
+    from sgr.policies.base import KeyframePolicy
+
+Builder = Callable[["RunConfig"], "KeyframePolicy"]
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One trainable method, the ``METHOD`` of its folder ``sgr/policies/<name>/__init__.py``.
+
+    Attributes:
+        name: the CLI id (``--method``).
+        build: ``RunConfig -> KeyframePolicy``; the folder's ``__init__`` imports its model inside it,
+            so that listing the methods imports no model.
+        image_features: batches carry the frozen encoder's cached dense maps (``image_feats``)
+            and, with language, sentence embeddings (``text_emb``).
+        points: batches carry the cropped, resampled point cloud and its FPS / ball-query plan.
+        images: batches carry the raw camera images and depths (``rgb``, ``depth``) and camera
+            parameters, for methods that consume 2D views or voxelise themselves.
+        description: one line for ``--help``.
+        weights: for methods built on pretrained weights that no package ships (``r3m``,
+            ``pointnext-ulip``): the one-line message given when ``model.pretrained_weights``
+            is not set; '' for methods that need none.
+    """
+
+    name: str
+    build: Builder
+    image_features: bool = True
+    points: bool = True
+    images: bool = False
+    description: str = ""
+    weights: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"MethodSpec.name must be a non-empty string, got {self.name!r}")
+        if not callable(self.build):
+            raise ValueError(f"MethodSpec {self.name!r}: build must be callable, got {self.build!r}")
+
+
+class WeightsUnavailable(RuntimeError):
+    """A method's pretrained weights are missing or unusable; the message is one line."""

@@ -1,0 +1,20 @@
+"""What every command shares: the one-line bad-input error and argparse types."""
+
+from __future__ import annotations
+
+
+class UserError(RuntimeError):
+    """Bad input; reported as one line, exit status 2."""
+
+
+def finite_float(text: str) -> float:
+    """An argparse ``type``: a float that is finite (``inf`` and ``nan`` parse as floats)."""
+    import math
+
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
+    return value
+
+
+finite_float.__name__ = "finite number"  # argparse names the type in its message: "invalid finite number value"

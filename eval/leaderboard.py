@@ -6,6 +6,10 @@ One row per method, one column per task (seen and unseen for generalization task
 our success rate, mean +- std over training seeds, with the paper's figure for the
 RLBench counterpart in brackets; then the episodes lost to errors (the simulator, the
 observation path: counted in no rate).
+
+``--out`` writes the table under a first line that names the command which wrote it
+(:data:`HEADER`), so a committed table can be checked against the committed results it was
+made from (:func:`regenerate`; ``tests/eval/test_leaderboard.py`` does it for ``docs/tables/``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,40 @@ from pathlib import Path
 
 from eval.paper import paper_figure
 from sgr.utils.interrupt import command
+
+HEADER = "<!-- written by: python -m eval.leaderboard {runs} --out {out} -->"
+"""the first line of a table ``--out`` writes: the command that writes it again"""
+
+
+def load_results(runs: list[str]) -> list[dict]:
+    """Every run's ``results.json``; ``ValueError`` (one line) for a missing or unreadable one."""
+    results = []
+    for run in runs:
+        path = Path(run) / "results.json"
+        if not path.is_file():
+            raise ValueError(f"{path}: missing (run `python -m eval.protocol` first)")
+        try:
+            results.append(json.loads(path.read_text()))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: not valid JSON ({e})") from e
+    return results
+
+
+def table_file(runs: list[str], out: str, root: Path = Path(".")) -> str:
+    """What ``--out`` writes: the :data:`HEADER` line, then the markdown of ``runs`` (read under ``root``)."""
+    results = load_results([str(root / r) for r in runs])
+    return HEADER.format(runs=" ".join(runs), out=out) + "\n" + render_markdown(results)
+
+
+def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
+    """(what ``table`` holds, what its header's command writes today), the runs read under ``root``."""
+    text = table.read_text()
+    first = text.splitlines()[0] if text else ""
+    prefix, sep = HEADER.split("{runs}")[0], " --out "
+    if not first.startswith(prefix) or sep not in first:
+        raise ValueError(f"{table}: its first line does not name the command that wrote it")
+    runs, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
+    return text, table_file(runs.split(), out, root)
 
 
 def _columns(results: list[dict]) -> list[tuple[str, str]]:
@@ -141,21 +179,15 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
-    results = []
-    for run in args.runs:
-        path = Path(run) / "results.json"
-        if not path.is_file():
-            print(f"eval.leaderboard: {path}: missing (run `python -m eval.protocol` first)", file=sys.stderr)
-            return 2
-        try:
-            results.append(json.loads(path.read_text()))
-        except json.JSONDecodeError as e:
-            print(f"eval.leaderboard: {path}: not valid JSON ({e})", file=sys.stderr)
-            return 2
+    try:
+        results = load_results(args.runs)
+    except ValueError as e:
+        print(f"eval.leaderboard: {e}", file=sys.stderr)
+        return 2
     md = render_markdown(results)
     print(md)
     if args.out:
-        Path(args.out).write_text(md)
+        Path(args.out).write_text(table_file(args.runs, args.out))
     if args.plot:
         plot_success(results, Path(args.plot))
     return 0

@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -93,3 +94,33 @@ def test_truncated_episode_line_is_ignored(tmp_path):
     p = tmp_path / "episodes.jsonl"
     p.write_text(json.dumps({"a": 1}) + "\n" + '{"a": 2, "succ')
     assert load_episodes(p) == [{"a": 1}]
+
+
+REPO = Path(__file__).resolve().parents[2]
+TABLES = sorted((REPO / "docs" / "tables").glob("*.md"))
+
+
+def test_there_are_committed_tables():
+    assert TABLES, "docs/tables/ holds the tables eval.leaderboard writes from results/"
+
+
+@pytest.mark.parametrize("table", TABLES, ids=lambda p: p.name)
+def test_a_committed_table_is_what_the_leaderboard_writes_from_the_committed_results(table):
+    from eval.leaderboard import regenerate
+
+    held, written = regenerate(table, REPO)
+    assert held == written, f"{table.relative_to(REPO)} is stale: run the command on its first line"
+
+
+def test_the_table_check_sees_a_typed_figure_and_a_table_without_its_command(tmp_path):
+    from eval.leaderboard import regenerate
+
+    held, _ = regenerate(TABLES[0], REPO)
+    typed = tmp_path / "typed.md"
+    typed.write_text(held.replace("100.0 +- 0.0", "99.0 +- 0.0", 1) if "100.0" in held else held + "x")
+    held2, written2 = regenerate(typed, REPO)
+    assert held2 != written2
+    bare = tmp_path / "bare.md"
+    bare.write_text("\n".join(held.splitlines()[1:]))
+    with pytest.raises(ValueError, match="does not name the command"):
+        regenerate(bare, REPO)

@@ -4,8 +4,9 @@
 
 One row per method, one column per task (seen and unseen for generalization tasks):
 our success rate, mean +- std over training seeds, with the paper's figure for the
-RLBench counterpart in brackets; then the episodes lost to errors (the simulator, the
-observation path: counted in no rate).
+RLBench counterpart in brackets; with several tasks, each method's mean seen success over
+them; then the episodes lost to errors (the simulator, the observation path: counted in no
+rate). A multi-task run (``eval.protocol --tasks``) gives one column per task.
 
 ``--out`` writes the table under a first line that names the command which wrote it
 (:data:`HEADER`), so a committed table can be checked against the committed results it was
@@ -34,9 +35,10 @@ def load_results(runs: list[str]) -> list[dict]:
         if not path.is_file():
             raise ValueError(f"{path}: missing (run `python -m eval.protocol` first)")
         try:
-            results.append(json.loads(path.read_text()))
+            loaded = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: not valid JSON ({e})") from e
+        results += loaded["tasks"] if "tasks" in loaded else [loaded]  # a multi-task run: each task's
     return results
 
 
@@ -79,6 +81,9 @@ def render_markdown(results: list[dict]) -> str:
     head = ["method"] + [
         f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen" else "") for e, s in cols
     ]
+    tasks = list(dict.fromkeys(e for e, _ in cols))
+    if len(tasks) > 1:
+        head.append("average (seen)")
     head.append("errors")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in methods:
@@ -88,6 +93,9 @@ def render_markdown(results: list[dict]) -> str:
             ref = paper_figure(e, m, s)
             ref_txt = f" [paper {ref:.1f}]" if ref is not None else ""
             row.append(f"{c['mean']:.1f} +- {c['std']:.1f}{ref_txt}" if c else "-")
+        if len(tasks) > 1:
+            seen = [cell[(m, e, "seen")]["mean"] for e in tasks if (m, e, "seen") in cell]
+            row.append(f"{sum(seen) / len(seen):.1f}" if len(seen) == len(tasks) else "-")
         errors = [r["methods"][m]["errors"] for r in results if "errors" in r["methods"].get(m, {})]
         row.append(str(sum(errors)) if errors else "-")
         lines.append("| " + " | ".join(row) + " |")

@@ -1,6 +1,6 @@
 """The paper's evaluation protocol, end to end, resumable, with a leaderboard.
 
-    python -m eval.protocol --task ReachShape [--methods sgrv2 pointnext-lfs] [--preset cpu]
+    python -m eval.protocol --task ReachShape | --tasks household  [--methods sgrv2 pointnext-lfs] [--preset cpu]
         [--seeds 0 1 2] [--out runs/ReachShape] [--workers 2] [--executor local|ray]
         [--ray-address auto] [--videos 2] [--device auto]
         [--demos N] [--iters N] [--save-every N] [--last-k K] [--select-episodes E1] [--top-k K]
@@ -23,7 +23,8 @@ Results: ``RUN/results.json``, ``RUN/leaderboard.md``, ``RUN/success.png``, ``RU
 Its parts: :mod:`~eval.protocol.presets` (presets, seed ranges, units),
 :mod:`~eval.protocol.pipeline` (demos, dataset, training), :mod:`~eval.protocol.executor`
 (where episodes run), :mod:`~eval.protocol.records` (``episodes.jsonl``, rates),
-:mod:`~eval.protocol.run` (:class:`Protocol`) and :mod:`~eval.protocol.cli`.
+:mod:`~eval.protocol.run` (:class:`Protocol`), :mod:`~eval.protocol.multitask` (one agent for
+several tasks, ``--tasks``) and :mod:`~eval.protocol.cli`.
 """
 
 from eval.protocol.cli import cli, main

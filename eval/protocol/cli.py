@@ -21,7 +21,14 @@ def main(argv=None) -> int:
         prog="python -m eval.protocol",
         description="The paper's evaluation protocol, end to end, resumable, with a leaderboard.",
     )
-    parser.add_argument("--task", required=True)
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--task", help="one task (ReachShape, OpenDoor, PickCube, ...)")
+    which.add_argument(
+        "--tasks",
+        nargs="+",
+        help="several tasks, or a group (household, generalization): one agent of each method trained on all "
+        "their datasets, scored on each (eval.protocol.multitask)",
+    )
     parser.add_argument(
         "--methods",
         nargs="+",
@@ -63,7 +70,12 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     try:
-        env_id = maniskill_tasks.resolve_task(args.task)
+        if args.tasks:
+            from eval.protocol.multitask import resolve_tasks
+
+            env_ids = resolve_tasks(args.tasks)
+        else:
+            env_ids = [maniskill_tasks.resolve_task(args.task)]
         from sgr.policies import method_names
 
         if ORACLE in args.methods:  # the planner's keyframes alone: no demos, no training
@@ -72,6 +84,8 @@ def main(argv=None) -> int:
                     f"{ORACLE!r} is not a trained method: pass --methods {ORACLE} alone to score only the "
                     "planner's keyframes (its row is on by default beside trained methods; --no-oracle drops it)"
                 )
+            if len(env_ids) > 1:
+                raise ValueError(f"--methods {ORACLE} scores one task at a time (--task), not a multi-task agent")
             args.methods = []
         unknown = [m for m in args.methods if m not in method_names()]
         if unknown:
@@ -90,7 +104,8 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
-    run = Path(args.out or f"runs/{env_id[:-3]}-{args.preset}")
+    name = env_ids[0][:-3] if len(env_ids) == 1 else "-".join(args.tasks)
+    run = Path(args.out or f"runs/{name}-{args.preset}")
     from sgr.utils.paths import check_out_dir
 
     try:
@@ -98,12 +113,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
-    proto = Protocol(
-        env_id,
-        args.methods,
-        preset,
-        run,
-        Runner(args.executor, args.workers, args.ray_address),
+    options = dict(
         device=args.device,
         cameras=args.cameras,
         videos=args.videos,
@@ -113,6 +123,13 @@ def main(argv=None) -> int:
             encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights, grounding=args.grounding
         ),
     )
+    runner = Runner(args.executor, args.workers, args.ray_address)
+    if len(env_ids) > 1:
+        from eval.protocol.multitask import MultiTaskProtocol
+
+        proto = MultiTaskProtocol(env_ids, args.methods, preset, run, runner, **options)
+    else:
+        proto = Protocol(env_ids[0], args.methods, preset, run, runner, **options)
     from sgr.utils.paths import RunInUse
 
     try:
@@ -121,9 +138,10 @@ def main(argv=None) -> int:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
     print((run / "leaderboard.md").read_text())
+    per_task = run / "tasks" / "*" if len(env_ids) > 1 else run
     print(
-        f"results: {run / 'results.json'}  episodes: {proto.episodes_path}  plots: {run / 'success.png'}, "
-        f"{run / 'checkpoints.png'}  ({results['seconds']} s)"
+        f"results: {run / 'results.json'}  episodes: {per_task / 'episodes.jsonl'}  plots: {run / 'success.png'}, "
+        f"{per_task / 'checkpoints.png'}  ({results['seconds']} s)"
     )
     return 0
 

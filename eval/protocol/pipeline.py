@@ -54,7 +54,7 @@ def train_dir(run: Path, method: str, seed: int) -> Path:
 
 def ensure_trained(
     run: Path,
-    ds: Path,
+    datasets: list[Path],
     method: str,
     seed: int,
     preset: ProtocolPreset,
@@ -62,7 +62,8 @@ def ensure_trained(
     cameras,
     options: Mapping[str, Any] | None = None,
 ) -> list[tuple[int, Path]]:
-    """Train (or resume) one method/seed; returns its checkpoints ``[(step, path)]`` by step.
+    """Train (or resume) one method/seed on ``datasets`` (several: one multi-task agent); returns its
+    checkpoints ``[(step, path)]`` by step.
     ``options``: more :class:`sgr.train.TrainArgs` fields (encoder, weights, grounding)."""
     from sgr import train as trainer
     from sgr.checkpoint import checkpoint_paths
@@ -71,7 +72,7 @@ def ensure_trained(
     ckpts = checkpoint_paths(out)
     if not ckpts or ckpts[-1][0] < preset.iters:
         args = trainer.TrainArgs(
-            dataset=(str(ds),),
+            dataset=tuple(str(d) for d in datasets),
             out=str(out),
             method=method,
             preset=preset.train_preset,

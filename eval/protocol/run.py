@@ -37,6 +37,7 @@ class Protocol:
         oracle: bool = True,
         train_options: dict[str, str] | None = None,
         obstacles: str = "robot",
+        train_root: Path | None = None,
     ):
         from maniskill_tasks import GENERALIZATION_TASKS
         from maniskill_tasks.base import CAMERAS
@@ -50,6 +51,8 @@ class Protocol:
         self.cameras = tuple(cameras or CAMERAS)
         self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
         self.episodes_path = self.run / "episodes.jsonl"
+        self.train_root = Path(train_root) if train_root is not None else self.run
+        """where ``train/<method>/seed<s>`` lies: the run itself, or a multi-task run's root"""
         self.oracle = oracle
         given = {k: v for k, v in (train_options or {}).items() if v is not None}
         self.train_options = {"grounding": "auto", **given}
@@ -78,7 +81,7 @@ class Protocol:
         from sgr.utils.paths import open_jsonl_for_append
 
         with open_jsonl_for_append(self.episodes_path, "eval.protocol") as f:
-            for rec in self.runner.map(todo, self.env_id, self.run, self.cameras, self.device, self.obstacles):
+            for rec in self.runner.map(todo, self.env_id, self.train_root, self.cameras, self.device, self.obstacles):
                 rec = {"task": self.env_id, **rec}
                 f.write(json.dumps(rec) + "\n")
                 f.flush()
@@ -145,6 +148,36 @@ class Protocol:
 
     def _execute(self) -> dict:
         p = self.preset
+        self.write_identity()
+        t0 = time.perf_counter()
+        ds = (
+            None
+            if not self.methods
+            else ensure_dataset(  # the oracle alone needs no demos
+                self.env_id,
+                self.run,
+                p.demos,
+                self.runner.workers,
+                self.cameras,
+                self.progress,
+                every_n=p.every_n,
+            )
+        )
+        ckpts = {
+            (m, s): ensure_trained(self.run, [ds], m, s, p, self.device, self.cameras, self.train_options)
+            for m in self.methods
+            for s in p.seeds
+        }
+        recs = self.select(ckpts)
+        chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}
+        results = self.finish(recs, chosen)
+        results["seconds"] = round(time.perf_counter() - t0, 1)
+        self.write_results(results, recs, chosen)
+        return results
+
+    def write_identity(self, **extra) -> None:
+        """Refuse a run directory of another protocol; record this one's ``protocol.json``."""
+        p = self.preset
         diff = self.check_identity()
         if diff:
             raise ProtocolMismatch(
@@ -170,51 +203,43 @@ class Protocol:
                     demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
                     select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
                     final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes],
+                    **extra,
                 ),
                 indent=2,
             )
         )
-        t0 = time.perf_counter()
-        ds = (
-            None
-            if not self.methods
-            else ensure_dataset(  # the oracle alone needs no demos
-                self.env_id,
-                self.run,
-                p.demos,
-                self.runner.workers,
-                self.cameras,
-                self.progress,
-                every_n=p.every_n,
-            )
-        )
-        ckpts = {
-            (m, s): ensure_trained(self.run, ds, m, s, p, self.device, self.cameras, self.train_options)
-            for m in self.methods
-            for s in p.seeds
-        }
+
+    def select(self, ckpts: dict) -> list[dict]:
+        """Run the selection episodes of the last ``last_k`` checkpoints of every (method, seed);
+        returns every record of the run so far (one per episode)."""
+        p = self.preset
         recs = latest_episodes(load_episodes(self.episodes_path))
-        select = [
+        units = [
             Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
             for (m, s), cs in ckpts.items()
             for step, _ in cs[-p.last_k :]
             for i in range(p.select_episodes)
         ]
-        self._record(recs, select, f"{self.env_id} select")
-        chosen = {}
-        for (m, s), cs in ckpts.items():
-            steps = [step for step, _ in cs[-p.last_k :]]
-            rate = {
-                st: _rate(
-                    [
-                        r
-                        for r in recs
-                        if r["method"] == m and r["seed"] == s and r["checkpoint"] == st and r["phase"] == "select"
-                    ]
-                )
-                for st in steps
-            }
-            chosen[(m, s)] = sorted(steps, key=lambda st: (-rate[st], -st))[: p.top_k]
+        self._record(recs, units, f"{self.env_id} select")
+        return recs
+
+    def select_rates(self, recs: list[dict], key: tuple, ckpts: list) -> dict[int, float]:
+        """Selection success (%) of each of the last ``last_k`` checkpoints of ``key`` = (method, seed)."""
+        m, s = key
+        return {
+            step: _rate(
+                [
+                    r
+                    for r in recs
+                    if r["method"] == m and r["seed"] == s and r["checkpoint"] == step and r["phase"] == "select"
+                ]
+            )
+            for step, _ in ckpts[-self.preset.last_k :]
+        }
+
+    def finish(self, recs: list[dict], chosen: dict) -> dict:
+        """Run the final episodes of the chosen checkpoints (and the oracle's); the results."""
+        p = self.preset
         final = [
             Unit(m, s, st, split, FINAL_SEED_START + i, "final")
             for (m, s), sts in chosen.items()
@@ -230,18 +255,18 @@ class Protocol:
             ]
         self._record(recs, final, f"{self.env_id} final")
         self.runner.close()
-        recs = latest_episodes(recs)
-        results = self.aggregate(recs, chosen)
-        results["seconds"] = round(time.perf_counter() - t0, 1)
+        return self.aggregate(latest_episodes(recs), chosen)
+
+    def write_results(self, results: dict, recs: list[dict], chosen: dict) -> None:
+        """``results.json``, ``leaderboard.md``, the plots (and the videos)."""
         (self.run / "results.json").write_text(json.dumps(results, indent=2))
         from eval.leaderboard import plot_checkpoints, plot_success, render_markdown
 
         (self.run / "leaderboard.md").write_text(render_markdown([results]))
         plot_success([results], self.run / "success.png")
-        plot_checkpoints(recs, self.run / "checkpoints.png")
+        plot_checkpoints(latest_episodes(recs), self.run / "checkpoints.png")
         if self.videos:
             self.record_videos(chosen)
-        return results
 
     def aggregate(self, recs: list[dict], chosen: dict) -> dict:
         out = {
@@ -297,7 +322,7 @@ class Protocol:
         for m in self.methods:
             s = self.preset.seeds[0]
             step = chosen[(m, s)][0]
-            path = dict(checkpoint_paths(train_dir(self.run, m, s)))[step]
+            path = dict(checkpoint_paths(train_dir(self.train_root, m, s)))[step]
             policy = load_policy(path, device=self.device)
             for split in self.splits:
                 ev = Evaluator(
@@ -310,6 +335,11 @@ class Protocol:
                 for i in range(self.videos):
                     ev.run(policy, FINAL_SEED_START + i, video_name=f"{split}_seed{FINAL_SEED_START + i}")
                 ev.close()
+
+
+def choose(rates: dict[int, float], preset: ProtocolPreset) -> list[int]:
+    """The ``top_k`` checkpoints by selection success (the later one on a tie)."""
+    return sorted(rates, key=lambda st: (-rates[st], -st))[: preset.top_k]
 
 
 def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None, weights: str | None) -> None:

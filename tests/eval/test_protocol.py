@@ -291,7 +291,7 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
     seen = []
     monkeypatch.setattr(trainer, "run", lambda args: seen.append(args) or {})
     for yaw in (None, 30.0):
-        ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
+        ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
         args = seen.pop()
         assert isinstance(args, trainer.TrainArgs) and args.yaw == yaw
         assert (args.method, args.preset, args.iters, args.cameras) == (
@@ -301,7 +301,7 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
             ("front",),
         )
     # options beyond the preset reach the trainer as fields; a trainer error names the run
-    ensure_trained(tmp_path, tmp_path / "ds", "sgrv2", 0, PRESETS["smoke"], "cpu", ["front"], {"grounding": "on"})
+    ensure_trained(tmp_path, [tmp_path / "ds"], "sgrv2", 0, PRESETS["smoke"], "cpu", ["front"], {"grounding": "on"})
     assert seen.pop().grounding == "on"
 
     def refuse(args):
@@ -309,7 +309,7 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
 
     monkeypatch.setattr(trainer, "run", refuse)
     with pytest.raises(RuntimeError, match="training sgr seed 0 failed: the dataset has no samples"):
-        ensure_trained(tmp_path, tmp_path / "ds", "sgr", 0, PRESETS["smoke"], "cpu", ["front"])
+        ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, PRESETS["smoke"], "cpu", ["front"])
     assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "yaw_deg=200.0" in err[0] and not (tmp_path / "x").exists()

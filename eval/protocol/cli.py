@@ -86,6 +86,10 @@ def main(argv=None) -> int:
                 )
             if len(env_ids) > 1:
                 raise ValueError(f"--methods {ORACLE} scores one task at a time (--task), not a multi-task agent")
+            if PRESETS[args.preset].scenes == "demos":
+                raise ValueError(
+                    f"--preset {args.preset} scores the training demos' scenes; --methods {ORACLE} has none"
+                )
             args.methods = []
         unknown = [m for m in args.methods if m not in method_names()]
         if unknown:

@@ -11,6 +11,9 @@ FINAL_SEED_START = 2_000_000
 """episodes that score the chosen checkpoints (disjoint from the selection episodes)"""
 
 
+SCENES = ("new", "demos")
+
+
 @dataclass(frozen=True)
 class ProtocolPreset:
     demos: int
@@ -28,11 +31,21 @@ class ProtocolPreset:
     every_n: int = 10
     """dataset sampling (``demos.build_dataset --every-n``): 10 = the paper's demo augmentation
     (mid-motion states too); 0 = only the decision states, the arm at rest as evaluation decides"""
+    scenes: str = "new"
+    """the episodes scored: ``new`` (selection and final seeds of their own, never demonstrated) or
+    ``demos`` (the training demos' own scenes: a method's fit, not its generalization)"""
     yaw_deg: float | None = None
     """yaw augmentation, +- degrees (``sgr.train --yaw``); None = the trainer's choice (off for
     generalization tasks, 45 otherwise)"""
 
     def __post_init__(self):
+        if self.scenes not in SCENES:
+            raise ValueError(f"scenes={self.scenes!r}: choose one of {SCENES}")
+        if self.scenes == "demos" and max(self.select_episodes, self.final_episodes) > self.demos:
+            raise ValueError(
+                f"scenes='demos': select_episodes={self.select_episodes} and final_episodes={self.final_episodes} "
+                f"must not exceed demos={self.demos}"
+            )
         if self.every_n < 0:
             raise ValueError(f"every_n={self.every_n}: must be >= 0")
         if self.yaw_deg is not None and not 0 <= self.yaw_deg <= 180:
@@ -79,6 +92,20 @@ PRESETS = {
         seeds=(0,),
         every_n=0,
     ),
+    # a method's fit (#30): 16 ReachTarget-sized demos, scored on those 16 training scenes, the last checkpoint
+    "fit": ProtocolPreset(
+        demos=16,
+        train_preset="cpu",
+        iters=1000,
+        save_every=500,
+        last_k=1,
+        select_episodes=1,
+        top_k=1,
+        final_episodes=16,
+        seeds=(0,),
+        every_n=0,
+        scenes="demos",
+    ),
     # end to end in a few minutes, for tests
     "smoke": ProtocolPreset(
         demos=2,
@@ -120,4 +147,4 @@ class Unit:
 
     @property
     def key(self) -> tuple:
-        return (self.method, self.seed, self.checkpoint, self.split, self.episode_seed)
+        return (self.method, self.seed, self.checkpoint, self.split, self.episode_seed, self.phase)

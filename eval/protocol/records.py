@@ -15,7 +15,7 @@ def load_episodes(path: Path) -> list[dict]:
 
 
 def _key(rec: dict) -> tuple:
-    return (rec["method"], rec["seed"], rec["checkpoint"], rec["split"], rec["episode_seed"])
+    return (rec["method"], rec["seed"], rec["checkpoint"], rec["split"], rec["episode_seed"], rec["phase"])
 
 
 def latest_episodes(records: list[dict]) -> list[dict]:

@@ -49,7 +49,8 @@ class Protocol:
         self.env_id, self.methods, self.preset, self.run = env_id, methods, preset, Path(run)
         self.runner, self.device, self.progress, self.videos = runner, device, progress, videos
         self.cameras = tuple(cameras or CAMERAS)
-        self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS else ("seen",)
+        self.splits = ("seen", "unseen") if env_id in GENERALIZATION_TASKS and preset.scenes == "new" else ("seen",)
+        """the training scenes (``scenes="demos"``) are all of the seen split"""
         self.episodes_path = self.run / "episodes.jsonl"
         self.train_root = Path(train_root) if train_root is not None else self.run
         """where ``train/<method>/seed<s>`` lies: the run itself, or a multi-task run's root"""
@@ -122,7 +123,7 @@ class Protocol:
             raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
         old_id = dict(
             env_id=old.get("env_id"),
-            preset={k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"},
+            preset={"scenes": "new", **{k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"}},
             cameras=old.get("cameras"),
             splits=old.get("splits"),
             train_options=_recorded_options(old.get("train_options", {}), old.get("env_id")),
@@ -201,12 +202,34 @@ class Protocol:
                     train_options=self.train_options,
                     obstacles=self.obstacles,
                     demo_seeds=[DEMO_SEED_START, DEMO_SEED_START + 3 * p.demos],
-                    select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
-                    final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes],
+                    **self.recorded_episode_seeds(),
                     **extra,
                 ),
                 indent=2,
             )
+        )
+
+    def episode_seeds(self, phase: str) -> list[int]:
+        """The episode seeds of ``phase`` (``select``, ``final``): seeds of their own from
+        ``SELECT_SEED_START`` / ``FINAL_SEED_START``, or with ``scenes="demos"`` the first of the
+        training demos' seeds (the scenes the method was fitted on)."""
+        p = self.preset
+        n = p.select_episodes if phase == "select" else p.final_episodes
+        if p.scenes == "demos":
+            summary = self.train_root / "demos" / self.env_id / "summary.json"
+            return json.loads(summary.read_text())["seeds"][:n] if summary.exists() else []
+        start = SELECT_SEED_START if phase == "select" else FINAL_SEED_START
+        return [start + i for i in range(n)]
+
+    def recorded_episode_seeds(self) -> dict:
+        """What ``protocol.json`` says of the episode seeds (before any demo exists)."""
+        p = self.preset
+        if p.scenes == "demos":
+            where = f"the first of the demo seeds in demos/{self.env_id}/summary.json"
+            return dict(select_episode_seeds=where, final_episode_seeds=where)
+        return dict(
+            select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
+            final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes],
         )
 
     def select(self, ckpts: dict) -> list[dict]:
@@ -215,10 +238,10 @@ class Protocol:
         p = self.preset
         recs = latest_episodes(load_episodes(self.episodes_path))
         units = [
-            Unit(m, s, step, "seen", SELECT_SEED_START + i, "select")
+            Unit(m, s, step, "seen", seed, "select")
             for (m, s), cs in ckpts.items()
             for step, _ in cs[-p.last_k :]
-            for i in range(p.select_episodes)
+            for seed in self.episode_seeds("select")
         ]
         self._record(recs, units, f"{self.env_id} select")
         return recs
@@ -239,19 +262,18 @@ class Protocol:
 
     def finish(self, recs: list[dict], chosen: dict) -> dict:
         """Run the final episodes of the chosen checkpoints (and the oracle's); the results."""
-        p = self.preset
         final = [
-            Unit(m, s, st, split, FINAL_SEED_START + i, "final")
+            Unit(m, s, st, split, seed, "final")
             for (m, s), sts in chosen.items()
             for st in sts
             for split in self.splits
-            for i in range(p.final_episodes)
+            for seed in self.episode_seeds("final")
         ]
         if self.oracle:  # the same final episodes, keyframes from the planner
             final += [
-                Unit(ORACLE, 0, 0, split, FINAL_SEED_START + i, "final")
+                Unit(ORACLE, 0, 0, split, seed, "final")
                 for split in self.splits
-                for i in range(p.final_episodes)
+                for seed in self.episode_seeds("final")
             ]
         self._record(recs, final, f"{self.env_id} final")
         self.runner.close()

@@ -8,6 +8,7 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pytest
 
@@ -18,7 +19,7 @@ TASK = "ReachShape-v1"
 
 
 def _keys(recs):
-    return [(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"]) for r in recs]
+    return [(r["method"], r["seed"], r["checkpoint"], r["split"], r["episode_seed"], r["phase"]) for r in recs]
 
 
 @pytest.fixture(scope="module")
@@ -395,3 +396,26 @@ def test_the_oracle_alone_records_no_demos_and_no_training(tmp_path, capsys):
         assert main(["--task", "ReachTarget", "--preset", "smoke", "--out", str(tmp_path / "x"), *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--methods oracle alone" in err[0]
+
+
+def test_the_fit_preset_scores_the_training_scenes_and_is_validated():
+    fit = PRESETS["fit"]
+    assert fit.scenes == "demos" and fit.final_episodes == fit.demos == 16
+    with pytest.raises(ValueError, match="must not exceed demos"):
+        replace(fit, final_episodes=17)
+    with pytest.raises(ValueError, match="scenes='nope'"):
+        replace(fit, scenes="nope")
+
+
+@pytest.mark.e2e
+def test_a_fit_run_scores_exactly_the_demonstrated_scenes(tmp_path):
+    from eval.protocol import main
+
+    run = tmp_path / "fit"
+    argv = ["--task", "ReachTarget", "--preset", "fit", "--methods", "sgr", "--demos", "3", "--final-episodes", "3"]
+    assert main([*argv, "--iters", "2", "--save-every", "2", "--out", str(run)]) == 0
+    demo_seeds = json.loads((run / "demos" / "ReachTarget-v1" / "summary.json").read_text())["seeds"]
+    recs = load_episodes(run / "episodes.jsonl")
+    assert sorted(r["episode_seed"] for r in recs if r["phase"] == "final" and r["method"] == "sgr") == demo_seeds
+    assert {r["split"] for r in recs} == {"seen"}  # the training scenes are seen-split scenes
+    assert json.loads((run / "results.json").read_text())["splits"] == ["seen"]

@@ -42,10 +42,11 @@ def load_results(runs: list[str]) -> list[dict]:
     return results
 
 
-def table_file(runs: list[str], out: str, root: Path = Path(".")) -> str:
+def table_file(runs: list[str], out: str, root: Path = Path("."), paper: tuple[str, ...] = ()) -> str:
     """What ``--out`` writes: the :data:`HEADER` line, then the markdown of ``runs`` (read under ``root``)."""
     results = load_results([str(root / r) for r in runs])
-    return HEADER.format(runs=" ".join(runs), out=out) + "\n" + render_markdown(results)
+    args = " ".join([*runs, *(["--paper", *paper] if paper else [])])
+    return HEADER.format(runs=args, out=out) + "\n" + render_markdown(results, paper)
 
 
 def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
@@ -55,8 +56,9 @@ def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
     prefix, sep = HEADER.split("{runs}")[0], " --out "
     if not first.startswith(prefix) or sep not in first:
         raise ValueError(f"{table}: its first line does not name the command that wrote it")
-    runs, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
-    return text, table_file(runs.split(), out, root)
+    args, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
+    runs, _, paper = args.partition(" --paper ")
+    return text, table_file(runs.split(), out, root, tuple(paper.split()))
 
 
 def _columns(results: list[dict]) -> list[tuple[str, str]]:
@@ -68,7 +70,9 @@ def _columns(results: list[dict]) -> list[tuple[str, str]]:
     return cols
 
 
-def render_markdown(results: list[dict]) -> str:
+def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
+    """The leaderboard table; ``paper``: methods whose figures in the paper get a row of their own
+    (``<method> (paper)``), beside ours, for every column the paper reports."""
     cols = _columns(results)
     methods = []
     for r in results:
@@ -99,6 +103,13 @@ def render_markdown(results: list[dict]) -> str:
         errors = [r["methods"][m]["errors"] for r in results if "errors" in r["methods"].get(m, {})]
         row.append(str(sum(errors)) if errors else "-")
         lines.append("| " + " | ".join(row) + " |")
+    for m in paper:
+        figures = [paper_figure(e, m, s) for e, s in cols]
+        row = [f"{m} (paper)"] + [f"{f:.1f}" if f is not None else "-" for f in figures]
+        if len(tasks) > 1:
+            seen = [paper_figure(e, m, "seen") for e in tasks]
+            row.append(f"{sum(seen) / len(seen):.1f}" if None not in seen else "-")
+        lines.append("| " + " | ".join([*row, "-"]) + " |")
     presets = sorted({r["preset"]["train_preset"] for r in results})
     lines.append("")
     lines.append(
@@ -177,6 +188,13 @@ def main(argv=None) -> int:
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--out", default=None, help="write the markdown here too")
     parser.add_argument("--plot", default=None, help="write the success bar chart here")
+    parser.add_argument(
+        "--paper",
+        nargs="+",
+        default=(),
+        metavar="METHOD",
+        help="add a row of the paper's figures for each of these methods (e.g. sgr pointnext-lfs peract)",
+    )
     args = parser.parse_args(argv)
     from sgr.utils.paths import check_out_file
 
@@ -192,10 +210,11 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
-    md = render_markdown(results)
+    paper = tuple(args.paper)
+    md = render_markdown(results, paper)
     print(md)
     if args.out:
-        Path(args.out).write_text(table_file(args.runs, args.out))
+        Path(args.out).write_text(table_file(args.runs, args.out, paper=paper))
     if args.plot:
         plot_success(results, Path(args.plot))
     return 0

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ORACLE, TrainingFailed
-from eval.protocol.presets import PRESET_OVERRIDES, PRESETS
+from eval.protocol.presets import PRESET_OVERRIDES, PRESETS, task_preset
 from eval.protocol.run import Protocol, ProtocolMismatch, check_train_options
 from sgr.utils.interrupt import command
 
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
         unknown = [m for m in args.methods if m not in method_names()]
         if unknown:
             raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
-        preset = PRESETS[args.preset]
+        preset = task_preset(args.preset, env_ids)  # the household budget of a preset, where it has one
         if args.seeds:
             preset = replace(preset, seeds=tuple(args.seeds))
         changes = {k: getattr(args, k) for k in PRESET_OVERRIDES if getattr(args, k) is not None}

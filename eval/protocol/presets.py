@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 DEMO_SEED_START = 0
 SELECT_SEED_START = 1_000_000
@@ -119,6 +119,23 @@ PRESETS = {
         seeds=(0,),
     ),
 }
+
+
+HOUSEHOLD_DEMOS = {"cpu": 100}
+"""Demos a preset records for a household task instead of its ``demos``. ``cpu``: 100, the paper's
+number, with which sgrv2 learned OpenMicrowave to 62.5% seen in 1,000 steps (docs/results.md); the
+480 of the reaching tasks would take five times the rendering and caching for datasets of
+several keyframes an episode."""
+
+
+def task_preset(name: str, env_ids: list[str]) -> ProtocolPreset:
+    """Preset ``name`` for these tasks: :data:`HOUSEHOLD_DEMOS` where every task is a household task."""
+    from maniskill_tasks import HOUSEHOLD_TASKS
+
+    preset = PRESETS[name]
+    if name in HOUSEHOLD_DEMOS and env_ids and all(e in HOUSEHOLD_TASKS for e in env_ids):
+        preset = replace(preset, demos=HOUSEHOLD_DEMOS[name])
+    return preset
 
 
 PRESET_OVERRIDES = (

@@ -124,3 +124,14 @@ def test_the_table_check_sees_a_typed_figure_and_a_table_without_its_command(tmp
     bare.write_text("\n".join(held.splitlines()[1:]))
     with pytest.raises(ValueError, match="does not name the command"):
         regenerate(bare, REPO)
+
+
+def test_paper_rows_give_table_1_beside_ours():
+    from eval.paper import paper_figure
+
+    results = [_results(e, ["seen"], ["sgrv2"]) for e in ("OpenDoor-v1", "OpenMicrowave-v1")]
+    md = render_markdown(results, paper=("sgr", "peract")).splitlines()
+    sgr = next(line for line in md if line.startswith("| sgr (paper) |"))
+    want = (paper_figure("OpenDoor-v1", "sgr") + paper_figure("OpenMicrowave-v1", "sgr")) / 2
+    assert f"| {paper_figure('OpenDoor-v1', 'sgr'):.1f} |" in sgr and f"| {want:.1f} |" in sgr
+    assert any(line.startswith("| peract (paper) |") for line in md)

@@ -419,3 +419,27 @@ def test_a_fit_run_scores_exactly_the_demonstrated_scenes(tmp_path):
     assert sorted(r["episode_seed"] for r in recs if r["phase"] == "final" and r["method"] == "sgr") == demo_seeds
     assert {r["split"] for r in recs} == {"seen"}  # the training scenes are seen-split scenes
     assert json.loads((run / "results.json").read_text())["splits"] == ["seen"]
+
+
+def test_the_cpu_preset_records_100_demos_for_a_household_task(tmp_path, monkeypatch):
+    from eval.protocol import main
+    from eval.protocol.presets import task_preset
+
+    assert task_preset("cpu", ["OpenDoor-v1"]).demos == 100
+    assert task_preset("cpu", ["OpenDoor-v1", "OpenFridge-v1"]).demos == 100
+    assert (
+        task_preset("cpu", ["ReachShape-v1"]).demos == task_preset("cpu", ["OpenDoor-v1", "ReachShape-v1"]).demos == 480
+    )
+    assert task_preset("paper", ["OpenDoor-v1"]).demos == 100 and task_preset("smoke", ["OpenDoor-v1"]).demos == 2
+
+    class Stop(Exception):
+        pass
+
+    def stop_with_the_preset(self, overwrite=False):
+        raise Stop(self.preset)
+
+    monkeypatch.setattr(Protocol, "execute", stop_with_the_preset)  # what the command line hands the run
+    for argv, demos in ((["--task", "OpenDoor"], 100), (["--task", "OpenDoor", "--demos", "7"], 7)):
+        with pytest.raises(Stop) as stopped:
+            main([*argv, "--methods", "sgrv2", "--out", str(tmp_path / "x")])
+        assert stopped.value.args[0].demos == demos

@@ -1,0 +1,213 @@
+"""Success against training budget: one run of each method, scored at several step counts.
+
+    python -m eval.curve --task ReachTarget --methods sgrv2 sgr pointnext-lfs peract \\
+        --steps 250 500 1000 2000 4000 8000 [--preset cpu] [--out runs/curve-ReachTarget-cpu]
+
+Each method is trained once (one seed) to the largest budget, with a checkpoint at every
+budget (the learning-rate schedule is the largest budget's), on the preset's demos and
+dataset; each budget's checkpoint is scored on the preset's final episodes of every split,
+with no selection (the budget is the variable). Training-batch error at each budget (the
+translation error in metres and the rotation-bin accuracy the trainer logs) sits beside it,
+so a method that stays low shows whether it was still descending.
+
+Writes ``RUN/curve.json`` (per method and budget: success per split, training seconds, batch
+error), ``RUN/curve.md`` (the table) and ``RUN/budget.png`` (success against steps and against
+training seconds, batch error against steps); episodes go to ``RUN/episodes.jsonl`` and a
+rerun resumes as the protocol does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+from functools import reduce
+from pathlib import Path
+
+from sgr.utils.interrupt import command
+
+
+def budget_preset(name: str, env_id: str, steps: list[int]):
+    """The protocol preset ``name`` (for ``env_id``) trained to ``max(steps)`` with a checkpoint at each."""
+    from eval.protocol.presets import task_preset
+
+    if not steps or any(s < 1 for s in steps) or len(set(steps)) != len(steps):
+        raise ValueError(f"--steps {steps}: give distinct positive step counts")
+    every = reduce(math.gcd, steps)
+    return replace(task_preset(name, [env_id]), iters=max(steps), save_every=every, last_k=1, top_k=1)
+
+
+def _batch_error(train_dir: Path, step: int) -> dict:
+    """The trainer's last logged batch metrics at or before ``step`` (``metrics.jsonl``)."""
+    path = train_dir / "metrics.jsonl"
+    best = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if rec.get("step", math.inf) <= step:
+                best = rec
+    return {k: best[k] for k in ("trans_err_m", "rot_acc", "loss", "time_s") if k in best}
+
+
+def main(argv=None) -> int:
+    import maniskill_tasks
+
+    parser = argparse.ArgumentParser(prog="python -m eval.curve", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--methods", nargs="+", default=["sgrv2", "pointnext-lfs"])
+    parser.add_argument("--steps", nargs="+", type=int, default=[250, 500, 1000, 2000])
+    parser.add_argument("--preset", default="cpu", help="the protocol preset: demos, sizes, final episodes")
+    parser.add_argument("--final-episodes", type=int, default=None, help="episodes per split and budget")
+    parser.add_argument("--seed", type=int, default=0, help="the training seed")
+    parser.add_argument("--out", default=None, help="run directory (default runs/curve-<task>-<preset>)")
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    from eval.protocol.presets import PRESETS
+
+    try:
+        env_id = maniskill_tasks.resolve_task(args.task)
+        if args.preset not in PRESETS:
+            raise ValueError(f"--preset {args.preset!r}: choose from {', '.join(PRESETS)}")
+        from sgr.policies import method_names
+
+        unknown = [m for m in args.methods if m not in method_names()]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
+        preset = budget_preset(args.preset, env_id, args.steps)
+        preset = replace(preset, seeds=(args.seed,))
+        if args.final_episodes is not None:
+            preset = replace(preset, final_episodes=args.final_episodes)
+        from sgr.utils.paths import check_out_dir
+
+        run = Path(args.out or f"runs/curve-{env_id[:-3]}-{args.preset}")
+        check_out_dir(run)
+    except ValueError as e:
+        print(f"eval.curve: {e}", file=sys.stderr)
+        return 2
+    from eval.protocol.run import ProtocolMismatch
+    from sgr.utils.paths import RunInUse, run_lock
+
+    try:
+        with run_lock(run):
+            curve = run_curve(env_id, args.methods, preset, sorted(args.steps), run, args.device, not args.no_progress)
+    except (ProtocolMismatch, RunInUse) as e:
+        print(f"eval.curve: {e}", file=sys.stderr)
+        return 2
+    print((run / "curve.md").read_text())
+    print(f"curve: {run / 'curve.json'}  plot: {run / 'budget.png'}  ({curve['seconds']} s)")
+    return 0
+
+
+def run_curve(
+    env_id: str, methods: list[str], preset, steps: list[int], run: Path, device: str, progress: bool
+) -> dict:
+    """Train, score every budget, write ``curve.json``, ``curve.md`` and ``budget.png``; the curve."""
+    import time
+
+    from eval.protocol.executor import Runner
+    from eval.protocol.pipeline import ensure_dataset, ensure_trained, train_dir
+    from eval.protocol.presets import Unit
+    from eval.protocol.records import _rate, latest_episodes, load_episodes
+    from eval.protocol.run import Protocol
+
+    t0 = time.perf_counter()
+    proto = Protocol(
+        env_id, methods, preset, run, Runner("local", 1, None), device=device, progress=progress, oracle=False
+    )
+    proto.write_identity(curve_steps=steps)
+    ds = ensure_dataset(env_id, run, preset.demos, 1, proto.cameras, progress, every_n=preset.every_n)
+    seed = preset.seeds[0]
+    for m in methods:
+        ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options)
+    recs = latest_episodes(load_episodes(proto.episodes_path))
+    units = [
+        Unit(m, seed, step, split, e, "final")
+        for m in methods
+        for step in steps
+        for split in proto.splits
+        for e in proto.episode_seeds("final")
+    ]
+    proto._record(recs, units, f"{env_id} budgets")
+    proto.runner.close()
+    recs = latest_episodes(recs)
+    from dataclasses import asdict
+
+    out = {"env_id": env_id, "steps": steps, "splits": list(proto.splits), "preset": asdict(preset), "methods": {}}
+    for m in methods:
+        rows = {}
+        for step in steps:
+            mine = [r for r in recs if r["method"] == m and r["checkpoint"] == step]
+            rows[str(step)] = dict(
+                success={s: round(_rate([r for r in mine if r["split"] == s]), 2) for s in proto.splits},
+                batch=_batch_error(train_dir(run, m, seed), step),
+            )
+        out["methods"][m] = rows
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    (run / "curve.json").write_text(json.dumps(out, indent=2))
+    (run / "curve.md").write_text(render_curve(out))
+    plot_curve(out, run / "budget.png")
+    return out
+
+
+def render_curve(curve: dict) -> str:
+    """The curve as a markdown table: a row per method and budget."""
+    splits = curve["splits"]
+    head = ["method", "steps", *[f"{s} (%)" for s in splits], "train s", "batch trans err (m)", "batch rot acc"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m, rows in curve["methods"].items():
+        for step, row in rows.items():
+            b = row["batch"]
+            cells = [m, step, *[f"{row['success'][s]:.1f}" for s in splits]]
+            cells += [f"{b['time_s']:.0f}" if "time_s" in b else "-"]
+            cells += [f"{b['trans_err_m']:.3f}" if "trans_err_m" in b else "-"]
+            cells += [f"{b['rot_acc']:.2f}" if "rot_acc" in b else "-"]
+            lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_curve(curve: dict, out: Path) -> Path:
+    """``budget.png``: seen success against steps and against training seconds; batch error against steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    for i, (m, rows) in enumerate(curve["methods"].items()):
+        colour = f"C{i}"  # one colour a method in every panel
+        steps = [int(s) for s in rows]
+        for split, style in zip(curve["splits"], ("-o", "--x")):
+            ys = [rows[str(s)]["success"][split] for s in steps]
+            axes[0].plot(steps, ys, style, color=colour, label=f"{m} {split}")
+            secs = [rows[str(s)]["batch"].get("time_s", math.nan) for s in steps]
+            axes[1].plot(secs, ys, style, color=colour, label=f"{m} {split}")
+        err = [rows[str(s)]["batch"].get("trans_err_m", math.nan) for s in steps]
+        axes[2].plot(steps, err, "-o", color=colour, label=m)
+    for ax, xl in zip(axes, ("training steps", "training seconds", "training steps")):
+        ax.set_xlabel(xl)
+        ax.set_xscale("log")
+    axes[0].set_ylabel("success (%)")
+    axes[1].set_ylabel("success (%)")
+    axes[2].set_ylabel("batch translation error (m)")
+    for ax in axes[:2]:
+        ax.set_ylim(-2, 102)
+    axes[0].legend(fontsize=7)
+    axes[2].legend(fontsize=7)
+    fig.suptitle(curve["env_id"])
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)
+
+
+cli = command(main, "eval.curve")
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,56 @@
+"""``eval.curve``: success against training budget, one run a method."""
+
+import json
+
+import pytest
+
+from eval.curve import budget_preset, main, render_curve
+
+
+def test_budgets_make_one_run_with_a_checkpoint_at_each():
+    p = budget_preset("cpu", "ReachTarget-v1", [250, 500, 1000, 2000])
+    assert (p.iters, p.save_every, p.last_k, p.top_k) == (2000, 250, 1, 1)
+    assert budget_preset("cpu", "ReachTarget-v1", [300, 500]).save_every == 100
+    assert budget_preset("cpu", "OpenDoor-v1", [250]).demos == 100  # the household budget
+    for bad in ([], [0, 10], [10, 10]):
+        with pytest.raises(ValueError, match="distinct positive"):
+            budget_preset("cpu", "ReachTarget-v1", bad)
+
+
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
+    for argv, msg in (
+        (["--task", "ReachTarget", "--steps", "5", "5"], "distinct positive"),
+        (["--task", "ReachTarget", "--methods", "nope"], "unknown method"),
+        (["--task", "Nope"], "unknown task"),
+        (["--task", "ReachTarget", "--preset", "nope"], "--preset 'nope'"),
+    ):
+        assert main([*argv, "--out", str(tmp_path / "c")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0]
+    assert not (tmp_path / "c").exists()
+
+
+def test_the_table_has_a_row_per_method_and_budget():
+    curve = {
+        "env_id": "ReachTarget-v1",
+        "splits": ["seen"],
+        "methods": {"sgrv2": {"250": {"success": {"seen": 12.5}, "batch": {"time_s": 40.0, "trans_err_m": 0.05}}}},
+    }
+    md = render_curve(curve)
+    assert "| sgrv2 | 250 | 12.5 | 40 | 0.050 | - |" in md
+
+
+@pytest.mark.e2e
+def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
+    run = tmp_path / "curve"
+    argv = ["--task", "ReachTarget", "--preset", "smoke", "--methods", "sgr", "--steps", "2", "4", "--out", str(run)]
+    assert main([*argv, "--no-progress"]) == 0
+    curve = json.loads((run / "curve.json").read_text())
+    assert curve["steps"] == [2, 4] and set(curve["methods"]["sgr"]) == {"2", "4"}
+    assert set(curve["methods"]["sgr"]["4"]["success"]) == {"seen", "unseen"}
+    assert curve["methods"]["sgr"]["4"]["batch"]["trans_err_m"] > 0
+    recs = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
+    assert sorted({r["checkpoint"] for r in recs}) == [2, 4] and {r["phase"] for r in recs} == {"final"}
+    assert (run / "budget.png").stat().st_size > 0 and "| sgr | 4 |" in (run / "curve.md").read_text()
+    assert main([*argv, "--no-progress"]) == 0  # a rerun resumes: no episode twice
+    assert len((run / "episodes.jsonl").read_text().splitlines()) == len(recs)

@@ -42,11 +42,49 @@ def load_results(runs: list[str]) -> list[dict]:
     return results
 
 
-def table_file(runs: list[str], out: str, root: Path = Path("."), paper: tuple[str, ...] = ()) -> str:
+def load_episode_records(runs: list[str]) -> list[dict]:
+    """Every episode record of the runs (a multi-task run's ``tasks/*/episodes.jsonl`` too)."""
+    from eval.protocol.records import load_episodes
+
+    recs = []
+    for run in runs:
+        paths = [Path(run) / "episodes.jsonl", *sorted(Path(run).glob("tasks/*/episodes.jsonl"))]
+        for path in paths:
+            if path.is_file():
+                recs += load_episodes(path)
+    return recs
+
+
+def render_failures(records: list[dict]) -> str:
+    """Why the final episodes failed, per task and method (:func:`eval.protocol.records.failure_category`)."""
+    from eval.protocol.records import FAILURE_CATEGORIES, failure_counts
+
+    counts = failure_counts(records)
+    used = [c for c in FAILURE_CATEGORIES if any(c in v for v in counts.values())]
+    head = ["task", "method", "failed", *used]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (task, method), v in sorted(counts.items(), key=lambda kv: (str(kv[0][0]), kv[0][1])):
+        cells = [str(task).removesuffix("-v1"), method, str(sum(v.values())), *[str(v.get(c, 0)) for c in used]]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Failed final episodes by the first decision where the policy's keyframe left the oracle's in the same "
+        "scene (grasp missed: the position, where the oracle closes the gripper); where they never parted, "
+        "by the rollout's reason.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def table_file(
+    runs: list[str], out: str, root: Path = Path("."), paper: tuple[str, ...] = (), failures: bool = False
+) -> str:
     """What ``--out`` writes: the :data:`HEADER` line, then the markdown of ``runs`` (read under ``root``)."""
-    results = load_results([str(root / r) for r in runs])
-    args = " ".join([*runs, *(["--paper", *paper] if paper else [])])
-    return HEADER.format(runs=args, out=out) + "\n" + render_markdown(results, paper)
+    paths = [str(root / r) for r in runs]
+    args = " ".join([*runs, *(["--paper", *paper] if paper else []), *(["--failures"] if failures else [])])
+    text = HEADER.format(runs=args, out=out) + "\n" + render_markdown(load_results(paths), paper)
+    if failures:
+        text += "\n" + render_failures(load_episode_records(paths))
+    return text
 
 
 def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
@@ -57,8 +95,9 @@ def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
     if not first.startswith(prefix) or sep not in first:
         raise ValueError(f"{table}: its first line does not name the command that wrote it")
     args, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
-    runs, _, paper = args.partition(" --paper ")
-    return text, table_file(runs.split(), out, root, tuple(paper.split()))
+    failures = args.endswith(" --failures")
+    runs, _, paper = args.removesuffix(" --failures").partition(" --paper ")
+    return text, table_file(runs.split(), out, root, tuple(paper.split()), failures)
 
 
 def _columns(results: list[dict]) -> list[tuple[str, str]]:
@@ -195,6 +234,9 @@ def main(argv=None) -> int:
         metavar="METHOD",
         help="add a row of the paper's figures for each of these methods (e.g. sgr pointnext-lfs peract)",
     )
+    parser.add_argument(
+        "--failures", action="store_true", help="add why the final episodes failed, per task and method"
+    )
     args = parser.parse_args(argv)
     from sgr.utils.paths import check_out_file
 
@@ -212,9 +254,11 @@ def main(argv=None) -> int:
         return 2
     paper = tuple(args.paper)
     md = render_markdown(results, paper)
+    if args.failures:
+        md += "\n" + render_failures(load_episode_records(args.runs))
     print(md)
     if args.out:
-        Path(args.out).write_text(table_file(args.runs, args.out, paper=paper))
+        Path(args.out).write_text(table_file(args.runs, args.out, paper=paper, failures=args.failures))
     if args.plot:
         plot_success(results, Path(args.plot))
     return 0

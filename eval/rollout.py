@@ -17,7 +17,7 @@ import signal
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -89,6 +89,10 @@ class EpisodeResult:
     error: str | None = None
     """an episode lost to something that is not the policy's doing (``'ObservationError at
     decision 2: ...'``): neither a success nor a failure; the protocol runs it again on resume"""
+    actions: list = field(default_factory=list)
+    """the keyframe of every decision made, ``[x, y, z, qw, qx, qy, qz, open, ignore_collisions]``
+    (world metres; rounded to 0.1 mm; None for a non-finite number): what
+    ``eval.protocol.records.failure_category`` compares with the oracle's keyframes of the same episode"""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -163,7 +167,7 @@ class Evaluator:
     def run(self, policy: Policy, seed: int, video_name: str | None = None) -> EpisodeResult:
         """One episode from ``seed``."""
         t0, c0 = time.perf_counter(), time.process_time()
-        state = {"decisions": 0}
+        state = {"decisions": 0, "actions": []}
         reason = error = None
         success = False
         try:
@@ -184,6 +188,7 @@ class Evaluator:
             round(time.perf_counter() - t0, 3),
             round(time.process_time() - c0, 3),
             error,
+            state["actions"],
         )
 
     def _episode(self, policy: Policy, seed: int, state: dict) -> tuple[bool, str | None]:
@@ -207,6 +212,7 @@ class Evaluator:
                 raise _NotThePolicys() from e
             except (ValueError, RuntimeError, FloatingPointError) as e:  # the policy's own failure (NaN)
                 return False, f"{type(e).__name__} at decision {d + 1}: {e}"
+            state["actions"].append([round(float(v), 4) if np.isfinite(v) else None for v in vec])  # JSON: no NaN
             with _ours():
                 info = self.env.execute(vec)
             if info["plan_failed"] is not None:

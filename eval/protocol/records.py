@@ -52,3 +52,79 @@ def _top_reasons(eps: list[dict], k: int = 3) -> dict:
 
     reasons = Counter((r["failure_reason"] or "").split(":")[0] for r in _scored(eps) if not r["success"])
     return dict(reasons.most_common(k))
+
+
+POSITION_TOLERANCE_M = 0.03
+"""a decision's position this far (metres) from the oracle's keyframe counts as off"""
+ROTATION_TOLERANCE_DEG = 15.0
+"""a decision's orientation this far (degrees) from the oracle's keyframe counts as off"""
+FAILURE_CATEGORIES = (
+    "grasp missed",
+    "position off",
+    "rotation off",
+    "gripper off",
+    "no plan",
+    "ran out of decisions",
+    "time limit",
+    "policy error",
+)
+"""what :func:`failure_category` calls a failed episode, in the order the tables list them"""
+
+
+def _angle_deg(q1, q2) -> float:
+    import math
+
+    dot = abs(sum(a * b for a, b in zip(q1, q2)))
+    return math.degrees(2 * math.acos(min(1.0, dot)))
+
+
+def failure_category(rec: dict, oracle: dict | None = None) -> str | None:
+    """Why a failed episode failed: None for a success or an error (counted apart).
+
+    With the oracle's record of the same episode (``actions`` of both: the planner's keyframes
+    in the same scene), the first decision where the policy's keyframe leaves the oracle's
+    names the failure: ``grasp missed`` (the position is off where the oracle closes the
+    gripper), ``position off`` (more than :data:`POSITION_TOLERANCE_M`), ``rotation off``
+    (more than :data:`ROTATION_TOLERANCE_DEG`), ``gripper off``. Otherwise (no oracle record, no
+    actions recorded, or every decision matched) the rollout's reason: ``no plan``, ``ran out of
+    decisions``, ``time limit`` or ``policy error``."""
+    import math
+
+    if rec.get("success") or rec.get("error"):
+        return None
+    mine, ref = rec.get("actions") or [], (oracle or {}).get("actions") or []
+    for a, b in zip(mine, ref):
+        if None in a or None in b:  # a non-finite keyframe: the rollout's reason says it
+            break
+        if math.dist(a[:3], b[:3]) > POSITION_TOLERANCE_M:
+            return "grasp missed" if b[7] < 0.5 else "position off"
+        if _angle_deg(a[3:7], b[3:7]) > ROTATION_TOLERANCE_DEG:
+            return "rotation off"
+        if (a[7] >= 0.5) != (b[7] >= 0.5):
+            return "gripper off"
+    reason = rec.get("failure_reason") or ""
+    if reason.startswith("no success within"):
+        return "ran out of decisions"
+    if reason.startswith("time limit"):
+        return "time limit"
+    if "plan" in reason.split(":")[0] or "path" in reason:
+        return "no plan"
+    return "policy error"
+
+
+def failure_counts(records: list[dict]) -> dict[tuple[str, str], dict[str, int]]:
+    """``{(task, method): {category: count}}`` over the final episodes of ``records`` (the last
+    record of each episode), each compared with the oracle's record of the same episode."""
+    from collections import Counter
+
+    final = [r for r in latest_episodes(records) if r.get("phase") == "final"]
+    oracle = {(r.get("task"), r["split"], r["episode_seed"]): r for r in final if r["method"] == "oracle"}
+    out: dict[tuple[str, str], Counter] = {}
+    for r in final:
+        if r["method"] == "oracle":
+            continue
+        cat = failure_category(r, oracle.get((r.get("task"), r["split"], r["episode_seed"])))
+        counts = out.setdefault((r.get("task"), r["method"]), Counter())
+        if cat:
+            counts[cat] += 1
+    return {k: dict(v) for k, v in out.items()}

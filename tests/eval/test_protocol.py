@@ -443,3 +443,37 @@ def test_the_cpu_preset_records_100_demos_for_a_household_task(tmp_path, monkeyp
         with pytest.raises(Stop) as stopped:
             main([*argv, "--methods", "sgrv2", "--out", str(tmp_path / "x")])
         assert stopped.value.args[0].demos == demos
+
+
+def _ep(method, seed, success, actions, reason=None, error=None, task="OpenDoor-v1"):
+    return dict(
+        task=task, method=method, seed=0, checkpoint=0, split="seen", episode_seed=seed, phase="final",
+        success=success, actions=actions, failure_reason=reason, error=error,
+    )  # fmt: skip
+
+
+def test_a_failure_is_named_by_where_the_policy_left_the_oracles_keyframes():
+    from eval.protocol.records import failure_category, failure_counts
+
+    up = [0.1, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]
+    oracle = _ep("oracle", 1, True, [[*up, 1.0, 0.0], [0.1, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    far = [0.2, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    turned = [0.1, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0]  # 180 degrees about z
+    cases = {
+        "grasp missed": [[*up, 1.0, 0.0], far],  # off where the oracle closes the gripper
+        "position off": [[0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]],
+        "rotation off": [turned],
+        "gripper off": [[*up, 0.0, 0.0]],
+    }
+    for want, actions in cases.items():
+        assert failure_category(_ep("sgrv2", 1, False, actions, "no success within 2 decisions"), oracle) == want
+    same = oracle["actions"][:1]
+    assert failure_category(_ep("sgrv2", 1, False, same, "no success within 2 decisions"), oracle) == (
+        "ran out of decisions"
+    )
+    assert failure_category(_ep("sgrv2", 1, False, [], "plan failed at decision 1: no screw path")) == "no plan"
+    assert failure_category(_ep("sgrv2", 1, False, [], "time limit at decision 3: 600 s")) == "time limit"
+    assert failure_category(_ep("sgrv2", 1, True, [])) is None
+    assert failure_category(_ep("sgrv2", 1, False, [], error="RuntimeError at decision 1: x")) is None
+    recs = [oracle, _ep("sgrv2", 1, False, [turned], "no success within 2 decisions"), _ep("sgrv2", 2, True, [])]
+    assert failure_counts(recs) == {("OpenDoor-v1", "sgrv2"): {"rotation off": 1}}

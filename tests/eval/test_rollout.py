@@ -43,6 +43,15 @@ def test_observation_matches_dataset_layout(evaluator):
     assert policy.seen[1]["proprio"][3] < 1.0
 
 
+def test_every_decision_s_keyframe_is_recorded(evaluator):
+    res = evaluator.run(Constant([0.0, 0.0, 0.3]), 7)
+    assert len(res.actions) == res.decisions == evaluator.max_decisions
+    assert res.actions[0] == [0.0, 0.0, 0.3, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0]
+    assert res.to_dict()["actions"] == res.actions  # into episodes.jsonl
+    res = evaluator.run(Constant([np.nan, 0.0, 0.2]), 8)
+    assert res.actions[0][:3] == [None, 0.0, 0.2]  # JSON has no NaN
+
+
 def test_unreachable_and_nan_actions_fail_with_reason(evaluator):
     res = evaluator.run(Constant([3.0, 3.0, 3.0]), 8)
     assert not res.success and "plan failed" in res.failure_reason

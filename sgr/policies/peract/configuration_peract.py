@@ -67,13 +67,15 @@ PERACT_PRESETS: dict[str, dict[str, int]] = {
         "depth": 2,
         "heads": 4,
     },
+    # PerAct's 2.5 cm cells over the 1 m box, narrower and fewer latents: 52 GFLOP a step at batch 8
+    # (sgrv2's cpu step: 42), so it trains at the budget the others do (docs/policies/peract.md)
     "cpu": {
         "voxel_size": 40,
         "patch_size": 5,
-        "voxel_dim": 32,
-        "num_latents": 256,
-        "latent_dim": 256,
-        "depth": 4,
+        "voxel_dim": 16,
+        "num_latents": 128,
+        "latent_dim": 128,
+        "depth": 2,
         "heads": 8,
     },
     "paper": {},

@@ -1,7 +1,8 @@
-"""Success against training budget: one run of each method, scored at several step counts.
+"""Success against training budget, or against the number of demos.
 
     python -m eval.curve --task ReachTarget --methods sgrv2 sgr pointnext-lfs peract \\
         --steps 250 500 1000 2000 4000 8000 [--preset cpu] [--out runs/curve-ReachTarget-cpu]
+    python -m eval.curve --task ReachShape --methods sgrv2 pointnext-lfs --demos 5 10 20 100 480
 
 Each method is trained once (one seed) to the largest budget, with a checkpoint at every
 budget (the learning-rate schedule is the largest budget's), on the preset's demos and
@@ -14,6 +15,10 @@ Writes ``RUN/curve.json`` (per method and budget: success per split, training se
 error), ``RUN/curve.md`` (the table) and ``RUN/budget.png`` (success against steps and against
 training seconds, batch error against steps); episodes go to ``RUN/episodes.jsonl`` and a
 rerun resumes as the protocol does.
+
+``--demos N ...`` runs the whole protocol (its training budget, selection and final episodes)
+once per demo count, in ``RUN/demos-<N>/``, and writes the success of each method at each count:
+``RUN/curve.json`` and ``RUN/curve.md`` again, and ``RUN/demos.png``.
 """
 
 from __future__ import annotations
@@ -60,7 +65,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.curve", description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True)
     parser.add_argument("--methods", nargs="+", default=["sgrv2", "pointnext-lfs"])
-    parser.add_argument("--steps", nargs="+", type=int, default=[250, 500, 1000, 2000])
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--steps", nargs="+", type=int, default=None, help="budgets (default 250 500 1000 2000)")
+    which.add_argument("--demos", nargs="+", type=int, default=None, help="demo counts: a protocol run for each")
     parser.add_argument("--preset", default="cpu", help="the protocol preset: demos, sizes, final episodes")
     parser.add_argument("--final-episodes", type=int, default=None, help="episodes per split and budget")
     parser.add_argument("--seed", type=int, default=0, help="the training seed")
@@ -79,10 +86,20 @@ def main(argv=None) -> int:
         unknown = [m for m in args.methods if m not in method_names()]
         if unknown:
             raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
-        preset = budget_preset(args.preset, env_id, args.steps)
+        if args.demos is not None:
+            if not args.demos or any(n < 1 for n in args.demos) or len(set(args.demos)) != len(args.demos):
+                raise ValueError(f"--demos {args.demos}: give distinct positive demo counts")
+            from eval.protocol.presets import task_preset
+
+            preset = task_preset(args.preset, [env_id])
+        else:
+            args.steps = args.steps or [250, 500, 1000, 2000]
+            preset = budget_preset(args.preset, env_id, args.steps)
         preset = replace(preset, seeds=(args.seed,))
         if args.final_episodes is not None:
             preset = replace(preset, final_episodes=args.final_episodes)
+        for n in args.demos or []:
+            replace(preset, demos=n)  # each count's preset validates (the fit preset's episodes <= demos)
         from sgr.utils.paths import check_out_dir
 
         run = Path(args.out or f"runs/curve-{env_id[:-3]}-{args.preset}")
@@ -95,12 +112,18 @@ def main(argv=None) -> int:
 
     try:
         with run_lock(run):
-            curve = run_curve(env_id, args.methods, preset, sorted(args.steps), run, args.device, not args.no_progress)
+            if args.demos is not None:
+                curve = run_demo_curve(env_id, args.methods, preset, sorted(args.demos), run, args.device)
+            else:
+                curve = run_curve(
+                    env_id, args.methods, preset, sorted(args.steps), run, args.device, not args.no_progress
+                )
     except (ProtocolMismatch, RunInUse) as e:
         print(f"eval.curve: {e}", file=sys.stderr)
         return 2
     print((run / "curve.md").read_text())
-    print(f"curve: {run / 'curve.json'}  plot: {run / 'budget.png'}  ({curve['seconds']} s)")
+    plot = run / ("demos.png" if args.demos is not None else "budget.png")
+    print(f"curve: {run / 'curve.json'}  plot: {plot}  ({curve['seconds']} s)")
     return 0
 
 
@@ -153,6 +176,66 @@ def run_curve(
     (run / "curve.md").write_text(render_curve(out))
     plot_curve(out, run / "budget.png")
     return out
+
+
+def run_demo_curve(env_id: str, methods: list[str], preset, demos: list[int], run: Path, device: str) -> dict:
+    """The protocol at each demo count (``RUN/demos-<N>/``); ``curve.json``, ``curve.md``, ``demos.png``."""
+    import time
+
+    from eval.protocol.executor import Runner
+    from eval.protocol.run import Protocol
+
+    t0 = time.perf_counter()
+    out = {"env_id": env_id, "demos": demos, "methods": {m: {} for m in methods}}
+    for n in demos:
+        sub = replace(preset, demos=n, select_episodes=preset.select_episodes, final_episodes=preset.final_episodes)
+        proto = Protocol(
+            env_id, methods, sub, run / f"demos-{n}", Runner("local", 1, None), device=device, oracle=False
+        )
+        results = proto._execute()  # under this curve's lock
+        out["splits"] = results["splits"]
+        for m in methods:
+            splits = results["methods"][m]["splits"]
+            out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    (run / "curve.json").write_text(json.dumps(out, indent=2))
+    (run / "curve.md").write_text(render_demo_curve(out))
+    plot_demo_curve(out, run / "demos.png")
+    return out
+
+
+def render_demo_curve(curve: dict) -> str:
+    splits = curve["splits"]
+    head = ["method", "demos", *[f"{s} (%)" for s in splits]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for m, rows in curve["methods"].items():
+        for n, row in rows.items():
+            lines.append("| " + " | ".join([m, n, *[f"{row['success'][s]:.1f}" for s in splits]]) + " |")
+    lines += ["", f"{curve['env_id']}: the protocol at each demo count, one training seed."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_demo_curve(curve: dict, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for i, (m, rows) in enumerate(curve["methods"].items()):
+        ns = [int(n) for n in rows]
+        for split, style in zip(curve["splits"], ("-o", "--x")):
+            ax.plot(ns, [rows[str(n)]["success"][split] for n in ns], style, color=f"C{i}", label=f"{m} {split}")
+    ax.set_xscale("log")
+    ax.set_xlabel("demos")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(-2, 102)
+    ax.legend(fontsize=7)
+    ax.set_title(curve["env_id"])
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)
 
 
 def render_curve(curve: dict) -> str:

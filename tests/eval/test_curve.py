@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from eval.curve import budget_preset, main, render_curve
+from eval.curve import budget_preset, main, render_curve, render_demo_curve
 
 
 def test_budgets_make_one_run_with_a_checkpoint_at_each():
@@ -23,6 +23,8 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
         (["--task", "ReachTarget", "--methods", "nope"], "unknown method"),
         (["--task", "Nope"], "unknown task"),
         (["--task", "ReachTarget", "--preset", "nope"], "--preset 'nope'"),
+        (["--task", "ReachTarget", "--demos", "0", "5"], "distinct positive demo counts"),
+        (["--task", "ReachTarget", "--preset", "fit", "--demos", "8"], "must not exceed demos=8"),
     ):
         assert main([*argv, "--out", str(tmp_path / "c")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -54,3 +56,25 @@ def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     assert (run / "budget.png").stat().st_size > 0 and "| sgr | 4 |" in (run / "curve.md").read_text()
     assert main([*argv, "--no-progress"]) == 0  # a rerun resumes: no episode twice
     assert len((run / "episodes.jsonl").read_text().splitlines()) == len(recs)
+
+
+def test_the_demo_table_has_a_row_per_method_and_count():
+    curve = {
+        "env_id": "ReachShape-v1",
+        "splits": ["seen", "unseen"],
+        "methods": {"sgrv2": {"5": {"success": {"seen": 25.0, "unseen": 0.0}}}},
+    }
+    assert "| sgrv2 | 5 | 25.0 | 0.0 |" in render_demo_curve(curve)
+
+
+@pytest.mark.e2e
+def test_a_demo_curve_runs_the_protocol_at_each_count(tmp_path):
+    run = tmp_path / "demos"
+    argv = ["--task", "ReachTarget", "--preset", "smoke", "--methods", "sgr", "--demos", "1", "2", "--out", str(run)]
+    assert main(argv) == 0
+    curve = json.loads((run / "curve.json").read_text())
+    assert curve["demos"] == [1, 2] and set(curve["methods"]["sgr"]) == {"1", "2"}
+    for n in (1, 2):
+        summary = json.loads((run / f"demos-{n}" / "demos" / "ReachTarget-v1" / "summary.json").read_text())
+        assert summary["succeeded"] == n
+    assert (run / "demos.png").stat().st_size > 0

@@ -21,7 +21,7 @@ def _key(rec: dict) -> tuple:
 def latest_episodes(records: list[dict]) -> list[dict]:
     """One record per episode, the last one written (an episode that ended in an ``error`` and
     ran again is counted by its rerun)."""
-    return list({_key(r): r for r in records}.values())
+    return list({(r.get("task"), *_key(r)): r for r in records}.values())  # records of several runs too
 
 
 def _scored(records: list[dict]) -> list[dict]:

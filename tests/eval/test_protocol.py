@@ -477,3 +477,15 @@ def test_a_failure_is_named_by_where_the_policy_left_the_oracles_keyframes():
     assert failure_category(_ep("sgrv2", 1, False, [], error="RuntimeError at decision 1: x")) is None
     recs = [oracle, _ep("sgrv2", 1, False, [turned], "no success within 2 decisions"), _ep("sgrv2", 2, True, [])]
     assert failure_counts(recs) == {("OpenDoor-v1", "sgrv2"): {"rotation off": 1}}
+
+
+def test_the_failures_of_several_tasks_runs_stay_apart():
+    from eval.protocol.records import failure_counts
+
+    recs = [
+        _ep("sgrv2", 1, False, [], "no success within 2 decisions", task=t) for t in ("OpenDoor-v1", "OpenFridge-v1")
+    ]
+    assert failure_counts(recs) == {
+        ("OpenDoor-v1", "sgrv2"): {"ran out of decisions": 1},
+        ("OpenFridge-v1", "sgrv2"): {"ran out of decisions": 1},
+    }

@@ -22,7 +22,7 @@ def _pools_after(code: str) -> dict:
     script = (
         "import json, numpy, torch\n"  # numpy's OpenBLAS is loaded before the limit, as in a worker
         "from threadpoolctl import threadpool_info\n"
-        "from sgr import threads\n"
+        "from sgr.utils import threads\n"
         f"{code}\n"
         "import os\n"
         "print(json.dumps(dict(blas=[p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas'],"

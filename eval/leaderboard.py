@@ -100,6 +100,19 @@ def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
     return text, table_file(runs.split(), out, root, tuple(paper.split()), failures)
 
 
+def average_seen(results: list[dict]) -> dict[str, float]:
+    """Each method's mean seen success (%) over the tasks of ``results`` (one figure a task: the last
+    run's, as the table's cells), for the methods scored on all of them: the leaderboard's
+    ``average (seen)`` column and a multi-task run's ``average``."""
+    tasks = list(dict.fromkeys(r["env_id"] for r in results))
+    seen: dict[str, dict[str, float]] = {}
+    for r in results:
+        for m, v in r["methods"].items():
+            if "seen" in v["splits"]:
+                seen.setdefault(m, {})[r["env_id"]] = v["splits"]["seen"]["mean"]
+    return {m: round(sum(t.values()) / len(t), 2) for m, t in seen.items() if len(t) == len(tasks)}
+
+
 def _columns(results: list[dict]) -> list[tuple[str, str]]:
     cols = []
     for r in results:
@@ -125,6 +138,7 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
         f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen" else "") for e, s in cols
     ]
     tasks = list(dict.fromkeys(e for e, _ in cols))
+    averages = average_seen(results)
     if len(tasks) > 1:
         head.append("average (seen)")
     head.append("errors")
@@ -137,8 +151,7 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
             ref_txt = f" [paper {ref:.1f}]" if ref is not None else ""
             row.append(f"{c['mean']:.1f} +- {c['std']:.1f}{ref_txt}" if c else "-")
         if len(tasks) > 1:
-            seen = [cell[(m, e, "seen")]["mean"] for e in tasks if (m, e, "seen") in cell]
-            row.append(f"{sum(seen) / len(seen):.1f}" if len(seen) == len(tasks) else "-")
+            row.append(f"{averages[m]:.1f}" if m in averages else "-")
         errors = [r["methods"][m]["errors"] for r in results if "errors" in r["methods"].get(m, {})]
         row.append(str(sum(errors)) if errors else "-")
         lines.append("| " + " | ".join(row) + " |")

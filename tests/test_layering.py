@@ -55,7 +55,7 @@ def _imports(path: Path, top_level_only: bool, name: str | None = None, type_che
                 out.add(arg.value)
             else:  # a computed name: everything the registry could find
                 named = {c.value for c in ast.walk(tree) if isinstance(c, ast.Constant) and isinstance(c.value, str)}
-                out |= {m for m in _all_modules() if _under(m, pkg) or any(_under(m, x) for x in named)}
+                out |= {m for m in MODULES if _under(m, pkg) or any(_under(m, x) for x in named)}
         if isinstance(n, ast.Import):
             out |= {a.name for a in n.names}
         elif isinstance(n, ast.ImportFrom):
@@ -78,10 +78,6 @@ def _is_import_module(call: ast.Call) -> bool:
 def _under(module: str, package: str) -> bool:
     """Whether ``module`` lies inside ``package`` (not the package itself)."""
     return bool(package) and module.startswith(package + ".")
-
-
-def _all_modules() -> set[str]:
-    return set(MODULES) if "MODULES" in globals() else set()
 
 
 def _under_type_checking(tree: ast.Module, node: ast.AST) -> bool:

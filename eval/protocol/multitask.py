@@ -108,6 +108,9 @@ class MultiTaskProtocol:
             r = t.finish(recs[t.env_id], chosen)
             t.write_results(r, recs[t.env_id], chosen)
             results.append(r)
+        self.runner.close()  # one pool for every task's episodes
+        from eval.leaderboard import average_seen
+
         out = dict(
             env_ids=self.env_ids,
             tasks=results,
@@ -120,14 +123,3 @@ class MultiTaskProtocol:
         (self.run / "leaderboard.md").write_text(render_markdown(results))
         plot_success(results, self.run / "success.png")
         return out
-
-
-def average_seen(results: list[dict]) -> dict[str, float]:
-    """Each method's mean seen success (%) over the tasks, for the methods scored on all of them."""
-    out = {}
-    methods = dict.fromkeys(m for r in results for m in r["methods"])
-    for m in methods:
-        rates = [r["methods"][m]["splits"]["seen"]["mean"] for r in results if m in r["methods"]]
-        if len(rates) == len(results):
-            out[m] = round(statistics.fmean(rates), 2)
-    return out

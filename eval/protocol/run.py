@@ -172,6 +172,7 @@ class Protocol:
         recs = self.select(ckpts)
         chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}
         results = self.finish(recs, chosen)
+        self.runner.close()
         results["seconds"] = round(time.perf_counter() - t0, 1)
         self.write_results(results, recs, chosen)
         return results
@@ -276,7 +277,6 @@ class Protocol:
                 for seed in self.episode_seeds("final")
             ]
         self._record(recs, final, f"{self.env_id} final")
-        self.runner.close()
         return self.aggregate(latest_episodes(recs), chosen)
 
     def write_results(self, results: dict, recs: list[dict], chosen: dict) -> None:

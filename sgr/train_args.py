@@ -176,7 +176,11 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     cfg = preset(a.preset)
     infos = [dataset_info(d) for d in a.dataset]
     multi = len(infos) > 1
-    generalization = any(i.has_target_attributes for i in infos) and not multi and infos[0].distinct_instructions > 1
+    # a generalization dataset names one of several target attributes (ReachTarget's colours): its
+    # colours decide the task and its keyframes' yaw is fixed, so no colour drop and no yaw. A household
+    # task names one object ("phone") in several phrasings and trains as single-task: colour drop 0.2,
+    # yaw +-45 (the official SGR's aug_rpy).
+    generalization = not multi and infos[0].target_attributes > 1
     m, d, aug, t = cfg.model, cfg.data, cfg.augment, cfg.train
     d.datasets = tuple(str(i.path) for i in infos)
     if a.cameras:

@@ -50,7 +50,9 @@ class DatasetInfo:
     camera_size: tuple[int, int]
     env_id: str
     distinct_instructions: int
-    has_target_attributes: bool
+    target_attributes: int
+    """Distinct non-empty target attributes (``target_attribute``): more than one in a generalization
+    dataset (ReachTarget's colours, ReachShape's shapes), one in a household task's (``"phone"``)."""
     workspace_bounds: tuple[float, ...] | None = None
     """``meta.json``'s optional ``workspace_bounds`` (x0, y0, z0, x1, y1, z1)."""
     has_ground_pos: bool = False
@@ -85,7 +87,7 @@ def dataset_info(path: str | os.PathLike) -> DatasetInfo:
         (size[0], size[-1]) if size else (0, 0),
         env_id,
         len(set(instr)),
-        any(a.strip() for a in attrs),
+        len({a.strip() for a in attrs} - {""}),
         tuple(float(v) for v in wb) if wb else None,
         ground,
         bool(meta.get("relational", False)) if isinstance(meta, dict) else False,

@@ -220,6 +220,37 @@ def test_warmup_follows_short_runs(synth_ds, tmp_path):
     assert warmup("--iters", "200", "--warmup", "50") == 50
 
 
+def test_a_household_dataset_trains_with_yaw_and_colour_drop(synth_ds, tmp_path):
+    """A dataset naming one object in several phrasings (a household task's: "phone") is single-task:
+    yaw +-45 and colour drop 0.2. One naming several attributes (the synthetic reach's colours) is a
+    generalization dataset: both off. Household runs before this rule trained with both off."""
+    from sgr.train import build_parser, config_from_args
+
+    house = tmp_path / "house"
+    shutil.copytree(synth_ds, house)
+    with h5py.File(house / keys.SAMPLES_FILE, "r+") as f:
+        n = f[keys.INSTRUCTION].shape[0]
+        phrasings = ["put the phone on the base", "place the phone onto its base"]
+        for k, values in (
+            (keys.TARGET_ATTRIBUTE, ["phone"] * n),
+            (keys.INSTRUCTION, [phrasings[i % 2] for i in range(n)]),
+        ):
+            del f[k]
+            f.create_dataset(k, data=values, dtype=h5py.string_dtype())
+
+    def aug(*ds_and_flags):
+        ds = [str(d) for d in ds_and_flags if isinstance(d, Path)]
+        extra = [a for a in ds_and_flags if not isinstance(a, Path)]
+        a = build_parser().parse_args(["--dataset", *ds, "--out", str(tmp_path / "run"), *extra])
+        cfg = config_from_args(a)
+        return cfg.augment.yaw_deg, cfg.augment.color_drop, cfg.model.language
+
+    assert aug(house) == (45.0, 0.2, True)  # the phrasings vary: language on
+    assert aug(synth_ds) == (0.0, 0.0, True)
+    assert aug(house, "--yaw", "0", "--color-drop", "0") == (0.0, 0.0, True)
+    assert aug(house, Path(synth_ds))[:2] == (45.0, 0.4)  # multi-task
+
+
 def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 

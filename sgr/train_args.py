@@ -9,6 +9,8 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from sgr.config import PRESETS, RunConfig, preset
 from sgr.data.files import dataset_info
 from sgr.nn.encoders import encoder_names
@@ -193,11 +195,10 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     if a.bounds:
         m.bounds = tuple(a.bounds)
     else:
-        metas = {tuple(i.workspace_bounds) for i in infos if i.workspace_bounds}
-        if len(metas) > 1:
-            raise UserError(f"the datasets' meta.json give different workspace_bounds {sorted(metas)}; pass --bounds")
-        if metas:
-            m.bounds = metas.pop()
+        metas = [i.workspace_bounds for i in infos if i.workspace_bounds]
+        if metas:  # several tasks' boxes (multi-task): the smallest box holding every one of them
+            lo, hi = np.min([b[:3] for b in metas], 0), np.max([b[3:] for b in metas], 0)
+            m.bounds = tuple(float(v) for v in (*lo, *hi))
     if a.points is not None:
         if a.points < 1:
             raise UserError(f"--points {a.points}: must be at least 1")

@@ -6,6 +6,7 @@ import numpy as np
 import sapien
 from mani_skill.utils.registration import register_env
 
+from maniskill_tasks.base import TABLE_TOP_Z
 from maniskill_tasks.household.hinged import Box, HingedConfig, HingedModel, HingedTaskEnv, frame_quat
 
 FRAME = (0.35, 0.22, 0.12)
@@ -78,6 +79,8 @@ class OpenDoorEnv(HingedTaskEnv):
     INSTRUCTION_TEMPLATES = ("open the {}", "grip the handle and push the {} open", "push the {} open")
     OBJECT_NAME = "door"
     MAX_DECISIONS = 11
+    WORKSPACE_BOUNDS = (-0.28, -0.47, TABLE_TOP_Z + 0.005, 0.21, 0.17, 0.50)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = HingedConfig(
         spawn_x=(-0.04, 0.02),
         spawn_y=(-0.30, -0.26),

@@ -6,6 +6,7 @@ import numpy as np
 import sapien
 from mani_skill.utils.registration import register_env
 
+from maniskill_tasks.base import TABLE_TOP_Z
 from maniskill_tasks.household.hinged import DOWN_Q, Box, HingedConfig, HingedModel, HingedTaskEnv
 
 BODY = (0.72, 0.76, 0.8)
@@ -72,6 +73,8 @@ class OpenFridgeEnv(HingedTaskEnv):
     INSTRUCTION_TEMPLATES = ("open the {}", "open the {} door", "grip the handle and swing the {} door open")
     OBJECT_NAME = "fridge"
     MAX_DECISIONS = 11
+    WORKSPACE_BOUNDS = (-0.42, -0.63, TABLE_TOP_Z + 0.005, 0.14, 0.17, 0.60)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = HingedConfig(
         spawn_x=(0.10, 0.16),
         spawn_y=(-0.32, -0.27),

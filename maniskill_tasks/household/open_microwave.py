@@ -6,6 +6,7 @@ import numpy as np
 import sapien
 from mani_skill.utils.registration import register_env
 
+from maniskill_tasks.base import TABLE_TOP_Z
 from maniskill_tasks.household.hinged import DOWN_FLIPPED_Q, Box, HingedConfig, HingedModel, HingedTaskEnv
 
 BODY = (0.92, 0.92, 0.9)
@@ -70,6 +71,8 @@ class OpenMicrowaveEnv(HingedTaskEnv):
     INSTRUCTION_TEMPLATES = ("open the {}", "open the {} door", "pull the {} door open")
     OBJECT_NAME = "microwave"
     MAX_DECISIONS = 11
+    WORKSPACE_BOUNDS = (-0.28, -0.27, TABLE_TOP_Z + 0.005, 0.29, 0.55, 0.42)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = HingedConfig(
         spawn_x=(0.30, 0.36),
         spawn_y=(-0.04, 0.08),

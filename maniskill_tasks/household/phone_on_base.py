@@ -8,7 +8,7 @@ import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
-from maniskill_tasks.base import SGRTaskEnv
+from maniskill_tasks.base import TABLE_TOP_Z, SGRTaskEnv
 from maniskill_tasks.household import props
 from maniskill_tasks.placement import sample_separated_xy
 
@@ -71,6 +71,8 @@ class PhoneOnBaseEnv(SGRTaskEnv):
         "put the {} back on its charger",
     )
     MAX_DECISIONS = 10
+    WORKSPACE_BOUNDS = (-0.37, -0.36, TABLE_TOP_Z + 0.005, 0.24, 0.36, 0.27)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = PhoneOnBaseConfig()
 
     def _load_objects(self, options: dict):

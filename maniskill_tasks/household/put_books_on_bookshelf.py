@@ -7,7 +7,7 @@ import sapien
 import torch
 from mani_skill.utils.registration import register_env
 
-from maniskill_tasks.base import SGRTaskEnv
+from maniskill_tasks.base import TABLE_TOP_Z, SGRTaskEnv
 from maniskill_tasks.household import props
 from maniskill_tasks.placement import sample_separated
 
@@ -86,6 +86,8 @@ class PutBooksOnBookshelfEnv(SGRTaskEnv):
         "put the {} on the bookshelf's top shelf",
     )
     MAX_DECISIONS = 10
+    WORKSPACE_BOUNDS = (-0.40, -0.34, TABLE_TOP_Z + 0.005, 0.17, 0.34, 0.50)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = BookshelfConfig()
 
     def _load_objects(self, options: dict):

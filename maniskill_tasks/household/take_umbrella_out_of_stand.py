@@ -9,7 +9,7 @@ import trimesh
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
-from maniskill_tasks.base import SGRTaskEnv
+from maniskill_tasks.base import TABLE_TOP_Z, SGRTaskEnv
 from maniskill_tasks.household import props
 
 
@@ -75,6 +75,8 @@ class TakeUmbrellaOutOfStandEnv(SGRTaskEnv):
         "pull the {} out of its stand",
     )
     MAX_DECISIONS = 6
+    WORKSPACE_BOUNDS = (-0.32, -0.37, TABLE_TOP_Z + 0.005, 0.15, 0.37, 0.66)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = TakeUmbrellaConfig()
 
     def _load_objects(self, options: dict):

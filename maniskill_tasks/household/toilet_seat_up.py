@@ -6,6 +6,7 @@ import numpy as np
 import sapien
 from mani_skill.utils.registration import register_env
 
+from maniskill_tasks.base import TABLE_TOP_Z
 from maniskill_tasks.household.hinged import (
     Box,
     Cylinder,
@@ -82,6 +83,8 @@ class ToiletSeatUpEnv(HingedTaskEnv):
     )
     OBJECT_NAME = "toilet seat"
     MAX_DECISIONS = 11
+    WORKSPACE_BOUNDS = (-0.30, -0.03, TABLE_TOP_Z + 0.005, 0.10, 0.46, 0.51)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = HingedConfig(
         spawn_x=(-0.15, -0.05),
         spawn_y=(0.18, 0.24),

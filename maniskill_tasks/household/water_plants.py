@@ -8,7 +8,7 @@ import torch
 import trimesh
 from mani_skill.utils.registration import register_env
 
-from maniskill_tasks.base import SGRTaskEnv
+from maniskill_tasks.base import TABLE_TOP_Z, SGRTaskEnv
 from maniskill_tasks.household import props
 
 
@@ -83,6 +83,8 @@ class WaterPlantsEnv(SGRTaskEnv):
         "pour water over the {}",
     )
     MAX_DECISIONS = 8
+    WORKSPACE_BOUNDS = (-0.37, -0.37, TABLE_TOP_Z + 0.005, 0.24, 0.37, 0.50)
+    """The crop fitted to this task's keyframes (:mod:`maniskill_tasks.household`)."""
     cfg = WaterPlantsConfig()
 
     def _load_objects(self, options: dict):

@@ -133,6 +133,10 @@ def test_solution_succeeds(env_id):
         SOLUTIONS[env_id](env, solver)
         wins += solver.success()
         assert solver.keyframes and solver.keyframes[-1].step > 0
+        # the crop the datasets record holds every target the policy must reach
+        box = np.asarray(env.unwrapped.WORKSPACE_BOUNDS)
+        outside = [k.pos for k in solver.keyframes if not ((box[:3] <= k.pos) & (k.pos <= box[3:])).all()]
+        assert not outside, f"seed {seed}: keyframes {outside} outside WORKSPACE_BOUNDS {box.tolist()}"
     env.close()
     assert wins >= 4
 

@@ -251,6 +251,28 @@ def test_a_household_dataset_trains_with_yaw_and_colour_drop(synth_ds, tmp_path)
     assert aug(house, Path(synth_ds))[:2] == (45.0, 0.4)  # multi-task
 
 
+def test_several_tasks_boxes_train_in_their_union(synth_ds, tmp_path):
+    from sgr.train import build_parser, config_from_args
+
+    boxes = [(-0.4, -0.3, 0.005, 0.2, 0.3, 0.5), (-0.3, -0.6, 0.005, 0.1, 0.2, 0.6)]
+    dirs = []
+    for i, box in enumerate(boxes):
+        d = tmp_path / f"task{i}"
+        shutil.copytree(synth_ds, d)
+        meta = json.loads((d / keys.META_FILE).read_text())
+        (d / keys.META_FILE).write_text(json.dumps({**meta, "workspace_bounds": list(box)}))
+        dirs.append(str(d))
+
+    def bounds(*ds, extra=()):
+        return config_from_args(
+            build_parser().parse_args(["--dataset", *ds, "--out", str(tmp_path), *extra])
+        ).model.bounds
+
+    assert bounds(dirs[0]) == pytest.approx(boxes[0])
+    assert bounds(*dirs) == pytest.approx((-0.4, -0.6, 0.005, 0.2, 0.3, 0.6))
+    assert bounds(*dirs, extra=("--bounds", "-1", "-1", "0", "1", "1", "1")) == (-1, -1, 0, 1, 1, 1)
+
+
 def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 

@@ -32,6 +32,11 @@ def _train_options() -> dict[str, dict[str, Any]]:
             "where the instruction names what the action is relative to (meta.json's relational, "
             "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
         ),
+        "color-drop": dict(
+            type=finite_float,
+            help="probability that a sample's colours are all zeros "
+            "(default 0.2 single, 0.4 multi, 0 generalization tasks)",
+        ),
         "yaw": dict(
             type=finite_float,
             help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
@@ -42,7 +47,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
 
 def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
     """Add the trainer's flags ``names`` (``"encoder"``, ``"clip-weights"``, ``"weights"``,
-    ``"grounding"``, ``"yaw"``) to ``ap``, as ``sgr.train`` declares them."""
+    ``"grounding"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as ``sgr.train`` declares them."""
     options = _train_options()
     for name in names:
         ap.add_argument(f"--{name}", **options[name])
@@ -93,8 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="sgrv2, at inference: pool the translation votes within M metres of their heaviest mode "
         "(model.sgrv2.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
     )
-    ap.add_argument("--color-drop", type=finite_float, help="default 0.2 single, 0.4 multi, 0 generalization tasks")
-    add_train_options(ap, "yaw")
+    add_train_options(ap, "color-drop", "yaw")
     ap.add_argument("--cameras", nargs="+", help="camera names (default: every camera the datasets record)")
     ap.add_argument(
         "--bounds",

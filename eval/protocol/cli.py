@@ -42,7 +42,9 @@ def main(argv=None) -> int:
         parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None, help="default: the preset's")
     from sgr.train_args import add_train_options
 
-    add_train_options(parser, "encoder", "clip-weights", "weights", "yaw", "grounding")  # as sgr.train has them
+    add_train_options(
+        parser, "encoder", "clip-weights", "weights", "yaw", "color-drop", "grounding"
+    )  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
         "--overwrite",
@@ -100,6 +102,8 @@ def main(argv=None) -> int:
         changes = {k: getattr(args, k) for k in PRESET_OVERRIDES if getattr(args, k) is not None}
         if args.yaw is not None:
             changes["yaw_deg"] = args.yaw
+        if args.color_drop is not None:
+            changes["color_drop"] = args.color_drop
         if changes:
             preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:

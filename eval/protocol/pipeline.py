@@ -82,6 +82,7 @@ def ensure_trained(
             seed=seed,
             cameras=tuple(cameras),
             yaw=preset.yaw_deg,
+            color_drop=preset.color_drop,
             **dict(options or {}),
         )
         try:

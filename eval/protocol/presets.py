@@ -37,6 +37,9 @@ class ProtocolPreset:
     yaw_deg: float | None = None
     """yaw augmentation, +- degrees (``sgr.train --yaw``); None = the trainer's choice (off for
     generalization tasks, 45 otherwise)"""
+    color_drop: float | None = None
+    """probability of a sample's colours all zeroed (``sgr.train --color-drop``); None = the
+    trainer's choice (0.2 single-task, 0.4 multi-task, 0 for generalization tasks)"""
 
     def __post_init__(self):
         if self.scenes not in SCENES:
@@ -50,6 +53,8 @@ class ProtocolPreset:
             raise ValueError(f"every_n={self.every_n}: must be >= 0")
         if self.yaw_deg is not None and not 0 <= self.yaw_deg <= 180:
             raise ValueError(f"yaw_deg={self.yaw_deg}: must be in [0, 180]")
+        if self.color_drop is not None and not 0 <= self.color_drop <= 1:
+            raise ValueError(f"color_drop={self.color_drop}: must be in [0, 1]")
         for name in ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")

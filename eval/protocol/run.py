@@ -123,7 +123,11 @@ class Protocol:
             raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
         old_id = dict(
             env_id=old.get("env_id"),
-            preset={"scenes": "new", **{k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"}},
+            preset={  # fields added since: their defaults
+                "scenes": "new",
+                "color_drop": None,
+                **{k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"},
+            },
             cameras=old.get("cameras"),
             splits=old.get("splits"),
             train_options=_recorded_options(old.get("train_options", {}), old.get("env_id")),

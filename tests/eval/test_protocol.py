@@ -283,7 +283,7 @@ def test_preset_overrides_are_validated(capsys):
     assert len(err) == 1 and "fewer than last_k=2 checkpoints" in err[0]
 
 
-def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys):
+def test_yaw_and_colour_drop_reach_the_trainer_and_are_validated(tmp_path, monkeypatch, capsys):
     from dataclasses import replace
 
     from eval.protocol import ensure_trained, main
@@ -291,10 +291,11 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
 
     seen = []
     monkeypatch.setattr(trainer, "run", lambda args: seen.append(args) or {})
-    for yaw in (None, 30.0):
-        ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, replace(PRESETS["smoke"], yaw_deg=yaw), "cpu", ["front"])
+    for yaw, drop in ((None, None), (30.0, 0.0)):
+        p = replace(PRESETS["smoke"], yaw_deg=yaw, color_drop=drop)
+        ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, p, "cpu", ["front"])
         args = seen.pop()
-        assert isinstance(args, trainer.TrainArgs) and args.yaw == yaw
+        assert isinstance(args, trainer.TrainArgs) and (args.yaw, args.color_drop) == (yaw, drop)
         assert (args.method, args.preset, args.iters, args.cameras) == (
             "sgr",
             "smoke",
@@ -314,6 +315,9 @@ def test_yaw_reaches_the_trainer_and_is_validated(tmp_path, monkeypatch, capsys)
     assert main(["--task", "ReachShape", "--yaw", "200", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "yaw_deg=200.0" in err[0] and not (tmp_path / "x").exists()
+    assert main(["--task", "ReachShape", "--color-drop", "1.5", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "color_drop=1.5" in err[0] and not (tmp_path / "x").exists()
 
 
 def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys):

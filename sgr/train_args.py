@@ -32,6 +32,11 @@ def _train_options() -> dict[str, dict[str, Any]]:
             "where the instruction names what the action is relative to (meta.json's relational, "
             "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
         ),
+        "rotation-pool": dict(
+            choices=("learned", "target"),
+            help="sgrv2: pool rotation, gripper and collision by a learned weight (the official code's, the "
+            "default) or by nearness to the target position (model.sgrv2.rotation_pool); other methods have none",
+        ),
         "color-drop": dict(
             type=finite_float,
             help="probability that a sample's colours are all zeros "
@@ -47,7 +52,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
 
 def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
     """Add the trainer's flags ``names`` (``"encoder"``, ``"clip-weights"``, ``"weights"``,
-    ``"grounding"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as ``sgr.train`` declares them."""
+    ``"grounding"``, ``"rotation-pool"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as ``sgr.train`` declares them."""
     options = _train_options()
     for name in names:
         ap.add_argument(f"--{name}", **options[name])
@@ -90,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="instruction grounding; auto = on for multi-task or varying instructions",
     )
-    add_train_options(ap, "grounding")
+    add_train_options(ap, "grounding", "rotation-pool")
     ap.add_argument(
         "--vote-radius",
         type=finite_float,
@@ -140,6 +145,7 @@ class TrainArgs:
     voxels: int | None = None
     language: str = "auto"
     grounding: str = "auto"
+    rotation_pool: str | None = None
     vote_radius: float | None = None
     color_drop: float | None = None
     yaw: float | None = None
@@ -239,6 +245,8 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         m.sgrv2.grounding = m.method == "sgrv2" and m.language and all(i.has_ground_pos and i.relational for i in infos)
     else:
         m.sgrv2.grounding = a.grounding == "on"
+    if a.rotation_pool is not None:
+        m.sgrv2.rotation_pool = a.rotation_pool
     if a.vote_radius is not None:
         m.sgrv2.vote_radius = a.vote_radius
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)

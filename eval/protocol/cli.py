@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     from sgr.train_args import add_train_options
 
     add_train_options(
-        parser, "encoder", "clip-weights", "weights", "yaw", "color-drop", "grounding"
+        parser, "encoder", "clip-weights", "weights", "yaw", "color-drop", "grounding", "rotation-pool"
     )  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
@@ -128,7 +128,11 @@ def main(argv=None) -> int:
         oracle=args.oracle,
         obstacles=args.obstacles,
         train_options=dict(
-            encoder=args.encoder, clip_weights=args.clip_weights, weights=args.weights, grounding=args.grounding
+            encoder=args.encoder,
+            clip_weights=args.clip_weights,
+            weights=args.weights,
+            grounding=args.grounding,
+            rotation_pool=args.rotation_pool,
         ),
     )
     runner = Runner(args.executor, args.workers, args.ray_address)

@@ -58,7 +58,7 @@ class Protocol:
         given = {k: v for k, v in (train_options or {}).items() if v is not None}
         self.train_options = {"grounding": "auto", **given}
         """``sgr.train`` options beyond the preset: ``encoder``, ``clip_weights``, ``weights``,
-        ``grounding`` (recorded even at its default, ``auto``)"""
+        ``rotation_pool``, ``grounding`` (recorded even at its default, ``auto``)"""
         from maniskill_tasks.keyframe import OBSTACLES
 
         if obstacles not in OBSTACLES:

@@ -309,3 +309,43 @@ def test_overfits_eight_real_samples_under_one_centimetre(real_reach_ds, tmp_pat
     recs = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
     best = min(r["trans_err_m"] for r in recs[-50:])
     assert best < 0.01, (recs[0]["trans_err_m"], best)
+
+
+def test_target_pooling_takes_the_rotation_from_the_points_at_the_target():
+    """``rotation_pool="target"``: the rotation, gripper and collision mixtures weigh each point by
+    ``softmax(-d / temperature_pool)`` around the keyframe (training) or the pooled translation
+    (inference); the learned weight no longer enters them."""
+    import torch.nn.functional as F
+
+    from sgr.policies.sgrv2.modeling_sgrv2 import _split_distributions
+
+    cfg = _cfg(False, rotation_pool="target")
+    pol = build_policy(cfg)
+    batch = _batch(cfg)
+    with torch.no_grad():
+        enc = pol.encode(batch)
+        p = enc["p"] * pol.scale + pol.centre
+        target = p[:, 5] + 0.01  # a centimetre from one of the points
+
+        def mixture(where):
+            w = torch.softmax(-(p - where.unsqueeze(1)).norm(dim=-1) / 0.05, dim=1)
+            rot = _split_distributions(enc["distributions"])[0]
+            return torch.logsumexp(F.log_softmax(rot, -1) + torch.log(w)[..., None, None], dim=1)
+
+        pol.train()
+        out = pol.head_outputs(enc, target=target)
+        assert torch.allclose(out["rot"], mixture(target), atol=1e-5)
+        enc2 = dict(enc, weights=torch.softmax(torch.randn_like(enc["weights"]), 1))  # another learned weight
+        assert torch.allclose(pol.head_outputs(enc2, target=target)["rot"], out["rot"], atol=1e-6)
+        pol.eval()  # no target: around the translation the policy predicts
+        out = pol.head_outputs(enc)
+        assert torch.allclose(out["rot"], mixture(out["trans"]), atol=1e-5)
+        pol.cfg.model.sgrv2.rotation_pool = "learned"
+        assert not torch.allclose(pol.head_outputs(enc)["rot"], out["rot"], atol=1e-3)
+    pol.train()
+    pol.cfg.model.sgrv2.rotation_pool = "target"
+    loss, _ = pol(batch)
+    loss.backward()
+    assert torch.isfinite(loss)
+    with pytest.raises(ValueError, match="rotation_pool must be one of"):
+        _cfg(False, rotation_pool="nearest")

@@ -251,6 +251,18 @@ def test_a_household_dataset_trains_with_yaw_and_colour_drop(synth_ds, tmp_path)
     assert aug(house, Path(synth_ds))[:2] == (45.0, 0.4)  # multi-task
 
 
+def test_rotation_pool_flag_reaches_sgrv2(synth_ds, tmp_path):
+    from sgr.train import build_parser, config_from_args
+
+    def pool(*extra):
+        a = build_parser().parse_args(["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", "sgrv2", *extra])
+        return config_from_args(a).model.sgrv2.rotation_pool
+
+    assert pool() == "learned" and pool("--rotation-pool", "target") == "target"
+    with pytest.raises(SystemExit):  # argparse: one usage line, exit 2
+        pool("--rotation-pool", "nearest")
+
+
 def test_several_tasks_boxes_train_in_their_union(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 

@@ -14,6 +14,9 @@ def _sgrv2_pointnet() -> PointNetConfig:
     return PointNetConfig(strides=(1, 2, 2, 2, 2), blocks=(1, 1, 1, 1, 1), rgb_dim=64)
 
 
+ROTATION_POOLS = ("learned", "target")
+
+
 @dataclass
 class SGRv2Config:
     """SGRv2 (``--method sgrv2``): an encoder-decoder point network and the locality head.
@@ -31,6 +34,15 @@ class SGRv2Config:
     """T (metres) of the per-point translation loss weights."""
     temperature_rot: float = 0.3
     """T (metres) of the per-point rotation / gripper / collision loss weights."""
+    rotation_pool: str = "learned"
+    """How the per-point rotation / gripper / collision distributions are pooled into the action:
+    ``learned``, by the second softmax weight over the points (the official code); ``target``, by
+    ``softmax(-d / temperature_pool)``, d the point's distance to the target position (the
+    keyframe's in training, the pooled translation's at inference), so the points where the
+    gripper goes decide its rotation. Measured on PhoneOnBase (docs/results.md): the learned
+    weight sat on the gripper's own points, 25 cm from the grasp, with none within 3 cm of it."""
+    temperature_pool: float = 0.05
+    """T (metres) of ``rotation_pool="target"``."""
     dense_loss: float = 1.0
     """Weight of the per-point (dense) losses relative to the pooled ones (0 = no dense supervision)."""
     grounding: bool = False
@@ -60,7 +72,11 @@ class SGRv2Config:
             f"sgrv2.pointnet.strides must not end in a global stage (1), got {self.pointnet.strides!r}",
         )
         positive_int("sgrv2.head_dim", self.head_dim)
-        for name in ("temperature_trans", "temperature_rot", "temperature_ground"):
+        check(
+            self.rotation_pool in ROTATION_POOLS,
+            f"sgrv2.rotation_pool must be one of {ROTATION_POOLS}, got {self.rotation_pool!r}",
+        )
+        for name in ("temperature_trans", "temperature_rot", "temperature_ground", "temperature_pool"):
             v = getattr(self, name)
             check(isinstance(v, (int, float)) and v > 0, f"sgrv2.{name} must be > 0, got {v!r}")
         for name in ("dense_loss", "grounding_loss", "vote_radius"):

@@ -10,7 +10,8 @@ every input point (PointNeXt feature propagation), so each point has a feature
   ``w = softmax`` over the points of a weight logit (at inference, with ``vote_radius``, the
   same mean over the votes of the heaviest mode only: :func:`vote_mode`);
 * **rotation (3 x 72 bins), gripper, ignore-collisions**: every point predicts
-  distributions, pooled with a second softmax weight over the points;
+  distributions, pooled with a second softmax weight over the points (or, with
+  ``sgrv2.rotation_pool="target"``, by the points' nearness to the target position);
 * **dense supervision**: besides the pooled losses (L1 x 300, cross-entropy), every point's
   own prediction is supervised with weights ``softmax(-d_i / 0.1 m)`` (translation) and
   ``softmax(-d_i / 0.3 m)`` (the rest), ``d_i`` the point's distance to the target position.
@@ -202,16 +203,24 @@ class SGRv2Policy(SGRPolicy):
             out["grounding"] = attn
         return out
 
-    def head_outputs(self, enc: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def head_outputs(
+        self, enc: Mapping[str, torch.Tensor], target: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         """Pool the per-point predictions: trans (B, 3) world, rot (B, 3, 72), open (B, 2), collide (B, 2)
         as log-probabilities of the weighted mixtures. In eval mode with ``sgrv2.vote_radius > 0`` the
-        translation is :func:`vote_mode`'s (training's pooled loss always takes the mean of every vote)."""
+        translation is :func:`vote_mode`'s (training's pooled loss always takes the mean of every vote).
+        With ``sgrv2.rotation_pool == "target"`` the rest is pooled around ``target`` (B, 3) world
+        (training: the keyframe's position), else around the pooled translation."""
+        conf = self.cfg.model.sgrv2
         w_t, w_r = enc["weights"][..., 0], enc["weights"][..., 1]
-        radius = self.cfg.model.sgrv2.vote_radius
-        if not self.training and radius > 0:
-            trans = vote_mode(enc["point_trans"] * self.scale + self.centre, w_t, radius)
+        if not self.training and conf.vote_radius > 0:
+            trans = vote_mode(enc["point_trans"] * self.scale + self.centre, w_t, conf.vote_radius)
         else:
             trans = (w_t.unsqueeze(-1) * enc["point_trans"]).sum(1) * self.scale + self.centre
+        if conf.rotation_pool == "target":
+            where = (trans.detach() if target is None else target.to(trans)).unsqueeze(1)  # (B, 1, 3)
+            d = (enc["p"] * self.scale + self.centre - where).norm(dim=-1)  # (B, N)
+            w_r = torch.softmax(-d / conf.temperature_pool, dim=1)
         rot, opn, col = _split_distributions(enc["distributions"])
 
         def pool(logits: torch.Tensor) -> torch.Tensor:  # (B, N, ..., C) -> (B, ..., C) log of the mixture
@@ -223,7 +232,7 @@ class SGRv2Policy(SGRPolicy):
     def forward(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
         """Pooled losses (as the v1 head) plus the dense per-point losses."""
         enc = self.encode(batch)
-        out = self.head_outputs(enc)
+        out = self.head_outputs(enc, target=batch[keys.B_ACT_POS])
         loss, logs = self.compute_loss(out, batch)
         conf, m = self.cfg.model.sgrv2, self.cfg.model
         p_world = enc["p"] * self.scale + self.centre  # (B, N, 3)

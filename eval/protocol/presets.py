@@ -126,20 +126,22 @@ PRESETS = {
 }
 
 
-HOUSEHOLD_DEMOS = {"cpu": 100}
-"""Demos a preset records for a household task instead of its ``demos``. ``cpu``: 100, the paper's
-number, with which sgrv2 learned OpenMicrowave to 62.5% seen in 1,000 steps (docs/results.md); the
-480 of the reaching tasks would take five times the rendering and caching for datasets of
-several keyframes an episode."""
+HOUSEHOLD: dict[str, dict] = {"cpu": dict(demos=100, yaw_deg=0.0, color_drop=0.0)}
+"""What a preset changes for household tasks (docs/results.md, "The household tasks"). ``cpu``:
+100 demos, the paper's number (the 480 of the reaching tasks would take five times the rendering
+and caching for datasets of several keyframes an episode), and no yaw augmentation or colour
+drop: at 1,000 steps both cost success (PutBooksOnBookshelf 25% without, 8.3% with, 4.2% with
+them in the fitted crop; PhoneOnBase 0, 8.3, 4.2), while the fitted crop without them took
+OpenMicrowave from 62.5% to 95.8%."""
 
 
 def task_preset(name: str, env_ids: list[str]) -> ProtocolPreset:
-    """Preset ``name`` for these tasks: :data:`HOUSEHOLD_DEMOS` where every task is a household task."""
+    """Preset ``name`` for these tasks, with :data:`HOUSEHOLD`'s changes where every task is a household task."""
     from maniskill_tasks import HOUSEHOLD_TASKS
 
     preset = PRESETS[name]
-    if name in HOUSEHOLD_DEMOS and env_ids and all(e in HOUSEHOLD_TASKS for e in env_ids):
-        preset = replace(preset, demos=HOUSEHOLD_DEMOS[name])
+    if name in HOUSEHOLD and env_ids and all(e in HOUSEHOLD_TASKS for e in env_ids):
+        preset = replace(preset, **HOUSEHOLD[name])
     return preset
 
 

@@ -425,11 +425,14 @@ def test_a_fit_run_scores_exactly_the_demonstrated_scenes(tmp_path):
     assert json.loads((run / "results.json").read_text())["splits"] == ["seen"]
 
 
-def test_the_cpu_preset_records_100_demos_for_a_household_task(tmp_path, monkeypatch):
+def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch):
     from eval.protocol import main
     from eval.protocol.presets import task_preset
 
-    assert task_preset("cpu", ["OpenDoor-v1"]).demos == 100
+    house = task_preset("cpu", ["OpenDoor-v1"])
+    assert (house.demos, house.yaw_deg, house.color_drop) == (100, 0.0, 0.0)
+    reach = task_preset("cpu", ["ReachShape-v1"])
+    assert (reach.yaw_deg, reach.color_drop) == (None, None)  # the trainer's defaults
     assert task_preset("cpu", ["OpenDoor-v1", "OpenFridge-v1"]).demos == 100
     assert (
         task_preset("cpu", ["ReachShape-v1"]).demos == task_preset("cpu", ["OpenDoor-v1", "ReachShape-v1"]).demos == 480
@@ -443,10 +446,13 @@ def test_the_cpu_preset_records_100_demos_for_a_household_task(tmp_path, monkeyp
         raise Stop(self.preset)
 
     monkeypatch.setattr(Protocol, "execute", stop_with_the_preset)  # what the command line hands the run
-    for argv, demos in ((["--task", "OpenDoor"], 100), (["--task", "OpenDoor", "--demos", "7"], 7)):
+    for argv, demos, yaw in (
+        (["--task", "OpenDoor"], 100, 0.0),
+        (["--task", "OpenDoor", "--demos", "7", "--yaw", "45"], 7, 45.0),
+    ):
         with pytest.raises(Stop) as stopped:
             main([*argv, "--methods", "sgrv2", "--out", str(tmp_path / "x")])
-        assert stopped.value.args[0].demos == demos
+        assert (stopped.value.args[0].demos, stopped.value.args[0].yaw_deg) == (demos, yaw)
 
 
 def _ep(method, seed, success, actions, reason=None, error=None, task="OpenDoor-v1"):

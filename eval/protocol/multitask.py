@@ -81,13 +81,15 @@ class MultiTaskProtocol:
                 "new --out, or --overwrite to discard it"
             )
         self.run.mkdir(parents=True, exist_ok=True)
+        for t in self.tasks:  # each task's record of the methods and seeds: those added and those it held
+            t.write_identity(multi_task_run=str(self.run))
+        self.methods, self.preset = first.methods, first.preset
+        p = self.preset
         (self.run / "protocol.json").write_text(
             json.dumps(
                 dict(env_ids=self.env_ids, methods=self.methods, tasks=[t.run.name for t in self.tasks]), indent=2
             )
         )
-        for t in self.tasks:
-            t.write_identity(multi_task_run=str(self.run))
         t0 = time.perf_counter()
         datasets = [
             ensure_dataset(e, self.run, p.demos, self.runner.workers, first.cameras, first.progress, every_n=p.every_n)

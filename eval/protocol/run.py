@@ -195,6 +195,9 @@ class Protocol:
             old = json.loads((self.run / "protocol.json").read_text())
             methods = list(dict.fromkeys([*old.get("methods", []), *self.methods]))
             recorded = replace(p, seeds=tuple(dict.fromkeys([*old["preset"].get("seeds", []), *p.seeds])))
+            # and score them all: what the run already holds (trained, episodes recorded) is read, not
+            # repeated, so results.json covers every method and seed of the run
+            self.methods, self.preset = methods, recorded
         self.run.mkdir(parents=True, exist_ok=True)
         (self.run / "protocol.json").write_text(
             json.dumps(
@@ -281,7 +284,9 @@ class Protocol:
                 for seed in self.episode_seeds("final")
             ]
         self._record(recs, final, f"{self.env_id} final")
-        return self.aggregate(latest_episodes(recs), chosen)
+        # an oracle recorded by an earlier invocation (``--methods oracle``) stays in the results
+        oracle = self.oracle or any(r["method"] == ORACLE and r["phase"] == "final" for r in recs)
+        return self.aggregate(latest_episodes(recs), chosen, oracle)
 
     def write_results(self, results: dict, recs: list[dict], chosen: dict) -> None:
         """``results.json``, ``leaderboard.md``, the plots (and the videos)."""
@@ -294,16 +299,17 @@ class Protocol:
         if self.videos:
             self.record_videos(chosen)
 
-    def aggregate(self, recs: list[dict], chosen: dict) -> dict:
+    def aggregate(self, recs: list[dict], chosen: dict, oracle: bool | None = None) -> dict:
         out = {
             "env_id": self.env_id,
             "preset": asdict(self.preset),
             "splits": list(self.splits),
             "methods": {},
         }
-        if self.oracle:
+        oracle = self.oracle if oracle is None else oracle
+        if oracle:
             chosen = {**chosen, **{(ORACLE, s): [0] for s in self.preset.seeds[:1]}}
-        for m in self.methods + ([ORACLE] if self.oracle else []):
+        for m in self.methods + ([ORACLE] if oracle else []):
             seeds = self.preset.seeds[:1] if m == ORACLE else self.preset.seeds
             per_split = {}
             for split in self.splits:

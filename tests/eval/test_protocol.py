@@ -385,6 +385,26 @@ def test_missing_weights_and_encoders_fail_before_any_demo(tmp_path, capsys):
         assert not out.exists()
 
 
+def test_a_method_added_to_a_run_keeps_the_others_in_its_results(smoke_run, tmp_path):
+    """The oracle added to a run without one (``--methods oracle``, the same ``--out``): results.json
+    holds both, and the trained method's episodes are read, not played again."""
+    from eval.protocol import main
+
+    run, _ = smoke_run
+    dst = _fresh_copy(run, tmp_path / "run", keep=lambda r: r["method"] != "oracle")
+    before = load_episodes(dst / "episodes.jsonl")
+    argv = ["--task", TASK, "--methods", "oracle", "--preset", "smoke", "--out", str(dst)]
+    assert main(argv) == 0
+    results = json.loads((dst / "results.json").read_text())
+    assert sorted(results["methods"]) == ["oracle", "sgr"]
+    after = load_episodes(dst / "episodes.jsonl")
+    assert [r for r in after if r["method"] == "sgr"] == before
+    assert json.loads((dst / "protocol.json").read_text())["methods"] == ["sgr"]
+    assert main([*argv[:-2], "--methods", "sgr", "--no-oracle", "--out", str(dst)]) == 0  # the oracle stays
+    assert sorted(json.loads((dst / "results.json").read_text())["methods"]) == ["oracle", "sgr"]
+    assert load_episodes(dst / "episodes.jsonl") == after
+
+
 def test_the_oracle_alone_records_no_demos_and_no_training(tmp_path, capsys):
     from eval.protocol import main
 

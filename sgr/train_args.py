@@ -15,6 +15,7 @@ from sgr.config import PRESETS, RunConfig, preset
 from sgr.data.files import dataset_info
 from sgr.nn.encoders import encoder_names
 from sgr.policies import get_method, method_names
+from sgr.policies.sgrv2.configuration_sgrv2 import ROTATION_POOLS
 from sgr.utils.cli import UserError, finite_float
 from sgr.utils.identity import differences, flatten
 
@@ -33,7 +34,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
             "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
         ),
         "rotation-pool": dict(
-            choices=("learned", "target"),
+            choices=ROTATION_POOLS,
             help="sgrv2: pool rotation, gripper and collision by a learned weight (the official code's, the "
             "default) or by nearness to the target position (model.sgrv2.rotation_pool); other methods have none",
         ),

@@ -182,7 +182,9 @@ class Protocol:
         return results
 
     def write_identity(self, **extra) -> None:
-        """Refuse a run directory of another protocol; record this one's ``protocol.json``."""
+        """Refuse a run directory of another protocol; record this one's ``protocol.json``. A run that
+        already holds methods or seeds keeps them: ``self.methods`` and ``self.preset.seeds`` become
+        the union, so the rest of the run scores every one of them."""
         p = self.preset
         diff = self.check_identity()
         if diff:
@@ -299,14 +301,13 @@ class Protocol:
         if self.videos:
             self.record_videos(chosen)
 
-    def aggregate(self, recs: list[dict], chosen: dict, oracle: bool | None = None) -> dict:
+    def aggregate(self, recs: list[dict], chosen: dict, oracle: bool) -> dict:
         out = {
             "env_id": self.env_id,
             "preset": asdict(self.preset),
             "splits": list(self.splits),
             "methods": {},
         }
-        oracle = self.oracle if oracle is None else oracle
         if oracle:
             chosen = {**chosen, **{(ORACLE, s): [0] for s in self.preset.seeds[:1]}}
         for m in self.methods + ([ORACLE] if oracle else []):

@@ -38,6 +38,11 @@ def _train_options() -> dict[str, dict[str, Any]]:
             help="sgrv2: pool rotation, gripper and collision by a learned weight (the official code's, the "
             "default) or by nearness to the target position (model.sgrv2.rotation_pool); other methods have none",
         ),
+        "loss-rot": dict(
+            type=finite_float,
+            help="weight of the rotation cross-entropy beside the translation's L1 x 300 (model.loss_rot; "
+            "default 1, the papers')",
+        ),
         "color-drop": dict(
             type=finite_float,
             help="probability that a sample's colours are all zeros "
@@ -53,7 +58,8 @@ def _train_options() -> dict[str, dict[str, Any]]:
 
 def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
     """Add the trainer's flags ``names`` (``"encoder"``, ``"clip-weights"``, ``"weights"``,
-    ``"grounding"``, ``"rotation-pool"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as ``sgr.train`` declares them."""
+    ``"grounding"``, ``"rotation-pool"``, ``"loss-rot"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as
+    ``sgr.train`` declares them."""
     options = _train_options()
     for name in names:
         ap.add_argument(f"--{name}", **options[name])
@@ -96,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="instruction grounding; auto = on for multi-task or varying instructions",
     )
-    add_train_options(ap, "grounding", "rotation-pool")
+    add_train_options(ap, "grounding", "rotation-pool", "loss-rot")
     ap.add_argument(
         "--vote-radius",
         type=finite_float,
@@ -147,6 +153,7 @@ class TrainArgs:
     language: str = "auto"
     grounding: str = "auto"
     rotation_pool: str | None = None
+    loss_rot: float | None = None
     vote_radius: float | None = None
     color_drop: float | None = None
     yaw: float | None = None
@@ -250,6 +257,8 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         m.sgrv2.rotation_pool = a.rotation_pool
     if a.vote_radius is not None:
         m.sgrv2.vote_radius = a.vote_radius
+    if a.loss_rot is not None:
+        m.loss_rot = a.loss_rot
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
     aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
     # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:

@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     from sgr.train_args import add_train_options
 
     add_train_options(
-        parser, "encoder", "clip-weights", "weights", "yaw", "color-drop", "grounding", "rotation-pool"
+        parser, "encoder", "clip-weights", "weights", "yaw", "color-drop", "grounding", "rotation-pool", "loss-rot"
     )  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
@@ -133,6 +133,7 @@ def main(argv=None) -> int:
             weights=args.weights,
             grounding=args.grounding,
             rotation_pool=args.rotation_pool,
+            loss_rot=args.loss_rot,
         ),
     )
     runner = Runner(args.executor, args.workers, args.ray_address)

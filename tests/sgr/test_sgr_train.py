@@ -263,6 +263,19 @@ def test_rotation_pool_flag_reaches_sgrv2(synth_ds, tmp_path):
         pool("--rotation-pool", "nearest")
 
 
+def test_loss_rot_flag_weighs_the_rotation_loss(synth_ds, tmp_path):
+    from sgr.train import build_parser, config_from_args
+    from sgr.train_args import TrainArgs
+
+    def weight(*extra):
+        a = build_parser().parse_args(["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", "sgrv2", *extra])
+        return config_from_args(TrainArgs(**vars(a))).model.loss_rot
+
+    assert weight() == 1.0 and weight("--loss-rot", "10") == 10.0
+    with pytest.raises(ValueError, match="model.loss_rot must be >= 0"):
+        weight("--loss-rot", "-1")
+
+
 def test_several_tasks_boxes_train_in_their_union(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 

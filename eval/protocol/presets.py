@@ -130,9 +130,9 @@ HOUSEHOLD: dict[str, dict] = {"cpu": dict(demos=100, yaw_deg=0.0, color_drop=0.0
 """What a preset changes for household tasks (docs/results.md, "The household tasks"). ``cpu``:
 100 demos, the paper's number (the 480 of the reaching tasks would take five times the rendering
 and caching for datasets of several keyframes an episode), and no yaw augmentation or colour
-drop: at 1,000 steps both cost success (PutBooksOnBookshelf 25% without, 8.3% with, 4.2% with
-them in the fitted crop; PhoneOnBase 0, 8.3, 4.2), while the fitted crop without them took
-OpenMicrowave from 62.5% to 95.8%."""
+drop: at 1,000 steps they moved two hard tasks by a few of 24 episodes either way
+(PutBooksOnBookshelf 25.0% without, 8.3% with them in the default box; PhoneOnBase 0.0 and
+8.3), while the fitted crop without them took OpenMicrowave from 62.5% to 95.8%."""
 
 
 def task_preset(name: str, env_ids: list[str]) -> ProtocolPreset:

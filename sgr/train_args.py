@@ -16,7 +16,7 @@ from sgr.data.files import dataset_info
 from sgr.nn.encoders import encoder_names
 from sgr.policies import get_method, method_names
 from sgr.policies.sgrv2.configuration_sgrv2 import ROTATION_POOLS
-from sgr.utils.cli import UserError, finite_float
+from sgr.utils.cli import UserError, finite_float, nonnegative_float
 from sgr.utils.identity import differences, flatten
 
 
@@ -39,7 +39,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
             "default) or by nearness to the target position (model.sgrv2.rotation_pool); other methods have none",
         ),
         "loss-rot": dict(
-            type=finite_float,
+            type=nonnegative_float,
             help="weight of the rotation cross-entropy beside the translation's L1 x 300 (model.loss_rot; "
             "default 1, the papers')",
         ),

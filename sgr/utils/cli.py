@@ -18,3 +18,14 @@ def finite_float(text: str) -> float:
 
 
 finite_float.__name__ = "finite number"  # argparse names the type in its message: "invalid finite number value"
+
+
+def nonnegative_float(text: str) -> float:
+    """An argparse ``type``: a finite float >= 0 (a loss weight), refused at parsing, before any work."""
+    value = finite_float(text)
+    if value < 0:
+        raise ValueError(text)
+    return value
+
+
+nonnegative_float.__name__ = "non-negative number"  # "invalid non-negative number value: '-1'"

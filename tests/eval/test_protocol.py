@@ -199,6 +199,17 @@ def test_a_second_protocol_on_the_same_out_is_refused(tmp_path, capsys):
     assert [p.name for p in run.iterdir()] == [".lock"]  # nothing written
 
 
+def test_a_negative_loss_weight_is_refused_before_any_demo(tmp_path, capsys):
+    from eval.protocol import main
+
+    run = tmp_path / "run"
+    with pytest.raises(SystemExit) as e:  # argparse: usage and one error line, exit 2
+        main(["--task", "ReachShape", "--preset", "smoke", "--methods", "sgrv2", "--loss-rot", "-1", "--out", str(run)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--loss-rot: invalid non-negative number value: '-1'" in err, err
+    assert not run.exists()  # no demos recorded, nothing written
+
+
 def test_a_torn_episode_record_is_set_aside_and_its_episode_runs_once_more(smoke_run, tmp_path, capsys):
     run, _ = smoke_run
     dst = _fresh_copy(run, tmp_path / "run", keep=lambda r: True)

@@ -271,9 +271,10 @@ def test_loss_rot_flag_weighs_the_rotation_loss(synth_ds, tmp_path):
         a = build_parser().parse_args(["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", "sgrv2", *extra])
         return config_from_args(TrainArgs(**vars(a))).model.loss_rot
 
-    assert weight() == 1.0 and weight("--loss-rot", "10") == 10.0
-    with pytest.raises(ValueError, match="model.loss_rot must be >= 0"):
-        weight("--loss-rot", "-1")
+    assert weight() == 1.0 and weight("--loss-rot", "10") == 10.0 and weight("--loss-rot", "0") == 0.0
+    for bad in ("-1", "nan"):
+        with pytest.raises(SystemExit):  # argparse: one usage line, exit 2, before any work
+            weight("--loss-rot", bad)
 
 
 def test_several_tasks_boxes_train_in_their_union(synth_ds, tmp_path):

@@ -41,7 +41,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
         "loss-rot": dict(
             type=nonnegative_float,
             help="weight of the rotation cross-entropy beside the translation's L1 x 300 (model.loss_rot; "
-            "default 1, the papers')",
+            "default 1, the papers', or in eval.protocol the preset's)",
         ),
         "color-drop": dict(
             type=finite_float,

@@ -104,6 +104,8 @@ def main(argv=None) -> int:
             changes["yaw_deg"] = args.yaw
         if args.color_drop is not None:
             changes["color_drop"] = args.color_drop
+        if args.loss_rot is not None:
+            changes["loss_rot"] = args.loss_rot
         if changes:
             preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:
@@ -133,7 +135,6 @@ def main(argv=None) -> int:
             weights=args.weights,
             grounding=args.grounding,
             rotation_pool=args.rotation_pool,
-            loss_rot=args.loss_rot,
         ),
     )
     runner = Runner(args.executor, args.workers, args.ray_address)

@@ -83,6 +83,7 @@ def ensure_trained(
             cameras=tuple(cameras),
             yaw=preset.yaw_deg,
             color_drop=preset.color_drop,
+            loss_rot=preset.loss_rot,
             **dict(options or {}),
         )
         try:

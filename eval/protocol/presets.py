@@ -40,6 +40,9 @@ class ProtocolPreset:
     color_drop: float | None = None
     """probability of a sample's colours all zeroed (``sgr.train --color-drop``); None = the
     trainer's choice (0.2 single-task, 0.4 multi-task, 0 for generalization tasks)"""
+    loss_rot: float | None = None
+    """weight of the rotation cross-entropy beside the translation's L1 x 300 (``sgr.train
+    --loss-rot``); None = the trainer's (1, the papers')"""
 
     def __post_init__(self):
         if self.scenes not in SCENES:
@@ -55,6 +58,8 @@ class ProtocolPreset:
             raise ValueError(f"yaw_deg={self.yaw_deg}: must be in [0, 180]")
         if self.color_drop is not None and not 0 <= self.color_drop <= 1:
             raise ValueError(f"color_drop={self.color_drop}: must be in [0, 1]")
+        if self.loss_rot is not None and not self.loss_rot >= 0:
+            raise ValueError(f"loss_rot={self.loss_rot}: must be >= 0")
         for name in ("demos", "iters", "save_every", "last_k", "select_episodes", "top_k", "final_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
@@ -135,13 +140,25 @@ drop: at 1,000 steps they moved two hard tasks by a few of 24 episodes either wa
 8.3), while the fitted crop without them took OpenMicrowave from 62.5% to 95.8%."""
 
 
+HOUSEHOLD_TASK: dict[str, dict[str, dict]] = {
+    "cpu": {"PhoneOnBase-v1": dict(iters=3000, loss_rot=10.0)},
+}
+"""What a preset changes further for one household task trained by itself (docs/results.md, "The
+household tasks"). ``cpu``: PhoneOnBase's grasp yaw, which the rotation loss never learned at the
+papers' weight (it sat at the yaw labels' marginal entropy at 1,000 and 3,000 steps: 0.0% and
+12.5%), takes a rotation weight of 10 and 3,000 steps: 79.2%, in 293 reference steps."""
+
+
 def task_preset(name: str, env_ids: list[str]) -> ProtocolPreset:
-    """Preset ``name`` for these tasks, with :data:`HOUSEHOLD`'s changes where every task is a household task."""
+    """Preset ``name`` for these tasks, with :data:`HOUSEHOLD`'s changes where every task is a household
+    task, and :data:`HOUSEHOLD_TASK`'s where it is one such task alone."""
     from maniskill_tasks import HOUSEHOLD_TASKS
 
     preset = PRESETS[name]
     if name in HOUSEHOLD and env_ids and all(e in HOUSEHOLD_TASKS for e in env_ids):
         preset = replace(preset, **HOUSEHOLD[name])
+        if len(env_ids) == 1:
+            preset = replace(preset, **HOUSEHOLD_TASK.get(name, {}).get(env_ids[0], {}))
     return preset
 
 

@@ -121,16 +121,18 @@ class Protocol:
             old = json.loads(path.read_text())
         except ValueError as e:
             raise ProtocolMismatch(f"{path} is not readable JSON ({e}); pass a new --out, or --overwrite") from e
+        options = dict(old.get("train_options", {}))
         old_id = dict(
             env_id=old.get("env_id"),
-            preset={  # fields added since: their defaults
+            preset={  # fields added since: their defaults (the rotation weight was a training option)
                 "scenes": "new",
                 "color_drop": None,
+                "loss_rot": options.pop("loss_rot", None),
                 **{k: v for k, v in (old.get("preset") or {}).items() if k != "seeds"},
             },
             cameras=old.get("cameras"),
             splits=old.get("splits"),
-            train_options=_recorded_options(old.get("train_options", {}), old.get("env_id")),
+            train_options=_recorded_options(options, old.get("env_id")),
             obstacles=old.get("obstacles", "robot"),  # runs before the option planned around the robot only
         )
         new_id = self.identity()

@@ -368,6 +368,13 @@ def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys
     )
     on = dict(progress=False, train_options={"grounding": "on"})
     assert Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None), **on).check_identity()
+    # one recorded when the rotation weight was a training option resumes as the preset's field
+    meta["train_options"]["loss_rot"] = 10.0
+    meta["preset"].pop("loss_rot")
+    (run / "protocol.json").write_text(json.dumps(meta))
+    heavy = replace(PRESETS["smoke"], loss_rot=10.0)
+    assert Protocol(TASK, ["sgr"], heavy, run, Runner("local", 1, None), progress=False).check_identity() == []
+    assert Protocol(TASK, ["sgr"], PRESETS["smoke"], run, Runner("local", 1, None)).check_identity()
     assert _recorded_options({}, "SlideBlockToColorTarget-v1") == {"grounding": "off"}
     assert _recorded_options({"grounding": "on"}, "SlideBlockToColorTarget-v1") == {"grounding": "on"}
     assert all(r["task"] == TASK for r in load_episodes(smoke_run[0] / "episodes.jsonl"))
@@ -469,6 +476,11 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
         task_preset("cpu", ["ReachShape-v1"]).demos == task_preset("cpu", ["OpenDoor-v1", "ReachShape-v1"]).demos == 480
     )
     assert task_preset("paper", ["OpenDoor-v1"]).demos == 100 and task_preset("smoke", ["OpenDoor-v1"]).demos == 2
+    phone = task_preset("cpu", ["PhoneOnBase-v1"])  # its own budget: the yaw needs the rotation weight and steps
+    assert (phone.demos, phone.iters, phone.loss_rot) == (100, 3000, 10.0) and house.loss_rot is None
+    together = task_preset("cpu", ["OpenDoor-v1", "PhoneOnBase-v1"])  # one agent: the household budget alone
+    assert (together.iters, together.loss_rot) == (PRESETS["cpu"].iters, None)
+    assert task_preset("smoke", ["PhoneOnBase-v1"]) == PRESETS["smoke"]
 
     class Stop(Exception):
         pass
@@ -477,13 +489,16 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
         raise Stop(self.preset)
 
     monkeypatch.setattr(Protocol, "execute", stop_with_the_preset)  # what the command line hands the run
-    for argv, demos, yaw in (
-        (["--task", "OpenDoor"], 100, 0.0),
-        (["--task", "OpenDoor", "--demos", "7", "--yaw", "45"], 7, 45.0),
+    for argv, demos, yaw, loss_rot in (
+        (["--task", "OpenDoor"], 100, 0.0, None),
+        (["--task", "OpenDoor", "--demos", "7", "--yaw", "45"], 7, 45.0, None),
+        (["--task", "PhoneOnBase"], 100, 0.0, 10.0),
+        (["--task", "PhoneOnBase", "--loss-rot", "1"], 100, 0.0, 1.0),
     ):
         with pytest.raises(Stop) as stopped:
             main([*argv, "--methods", "sgrv2", "--out", str(tmp_path / "x")])
-        assert (stopped.value.args[0].demos, stopped.value.args[0].yaw_deg) == (demos, yaw)
+        got = stopped.value.args[0]
+        assert (got.demos, got.yaw_deg, got.loss_rot) == (demos, yaw, loss_rot)
 
 
 def _ep(method, seed, success, actions, reason=None, error=None, task="OpenDoor-v1"):

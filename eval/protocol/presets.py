@@ -149,9 +149,15 @@ papers' weight (it sat at the yaw labels' marginal entropy at 1,000 and 3,000 st
 12.5%), takes a rotation weight of 10 and 3,000 steps: 79.2%, in 293 reference steps."""
 
 
+HOUSEHOLD_STEPS_PER_TASK: dict[str, int] = {"cpu": 500}
+"""A multi-task agent of household tasks trains at least this many steps a task (``cpu``: 4,000
+for the eight, which scored 66.7% on average; docs/results.md, "One agent for the eight")."""
+
+
 def task_preset(name: str, env_ids: list[str]) -> ProtocolPreset:
     """Preset ``name`` for these tasks, with :data:`HOUSEHOLD`'s changes where every task is a household
-    task, and :data:`HOUSEHOLD_TASK`'s where it is one such task alone."""
+    task, :data:`HOUSEHOLD_TASK`'s where it is one such task alone, and
+    :data:`HOUSEHOLD_STEPS_PER_TASK` where they are several."""
     from maniskill_tasks import HOUSEHOLD_TASKS
 
     preset = PRESETS[name]
@@ -159,6 +165,8 @@ def task_preset(name: str, env_ids: list[str]) -> ProtocolPreset:
         preset = replace(preset, **HOUSEHOLD[name])
         if len(env_ids) == 1:
             preset = replace(preset, **HOUSEHOLD_TASK.get(name, {}).get(env_ids[0], {}))
+        elif name in HOUSEHOLD_STEPS_PER_TASK:
+            preset = replace(preset, iters=max(preset.iters, HOUSEHOLD_STEPS_PER_TASK[name] * len(env_ids)))
     return preset
 
 

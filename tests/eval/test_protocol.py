@@ -480,6 +480,10 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
     assert (phone.demos, phone.iters, phone.loss_rot) == (100, 3000, 10.0) and house.loss_rot is None
     together = task_preset("cpu", ["OpenDoor-v1", "PhoneOnBase-v1"])  # one agent: the household budget alone
     assert (together.iters, together.loss_rot) == (PRESETS["cpu"].iters, None)
+    from maniskill_tasks import HOUSEHOLD_TASKS
+
+    eight = task_preset("cpu", list(HOUSEHOLD_TASKS))  # 500 steps a task: the eight's measured budget
+    assert (eight.demos, eight.iters, eight.loss_rot) == (100, 4000, None)
     assert task_preset("smoke", ["PhoneOnBase-v1"]) == PRESETS["smoke"]
 
     class Stop(Exception):

@@ -130,10 +130,13 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
     for r in results:
         methods += [m for m in r["methods"] if m not in methods]
     cell = {}
+    fitted = set()  # tasks scored on their training demos' own scenes (``--preset fit``): no paper figure
     for r in results:
         for m, v in r["methods"].items():
             for split, s in v["splits"].items():
                 cell[(m, r["env_id"], split)] = s
+        if r["preset"].get("scenes") == "demos":
+            fitted.add(r["env_id"])
     head = ["method"] + [
         f"{e[:-3]}" + (f" ({s})" if any(x[0] == e and x[1] != s for x in cols) or s != "seen" else "") for e, s in cols
     ]
@@ -147,7 +150,7 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
         row = [m]
         for e, s in cols:
             c = cell.get((m, e, s))
-            ref = paper_figure(e, m, s)
+            ref = None if e in fitted else paper_figure(e, m, s)
             ref_txt = f" [paper {ref:.1f}]" if ref is not None else ""
             row.append(f"{c['mean']:.1f} +- {c['std']:.1f}{ref_txt}" if c else "-")
         if len(tasks) > 1:
@@ -164,8 +167,14 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
         lines.append("| " + " | ".join([*row, "-"]) + " |")
     presets = sorted({r["preset"]["train_preset"] for r in results})
     lines.append("")
+    scenes = (
+        f" {', '.join(e[:-3] for e in sorted(fitted))}: scored on the training demos' own scenes (a fit,"
+        " `--preset fit`; not generalization, so no paper figure beside it)."
+        if fitted
+        else ""
+    )
     lines.append(
-        f"Success rate (%), mean +- std over training seeds; preset(s): {', '.join(presets)}. "
+        f"Success rate (%), mean +- std over training seeds; training preset(s): {', '.join(presets)}.{scenes} "
         "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4). errors: episodes lost "
         "to the simulator or the observation path, counted in no rate (rerun with the same command)."
     )

@@ -11,6 +11,9 @@ same by hand). A
 - prints ``<prog>: interrupted; rerun the same command to resume`` on stderr, and
 - returns :data:`EXIT_INTERRUPTED` (130, the shell's status for SIGINT).
 
+A closed output pipe (``python -m eval.leaderboard ... | head``) ends the command quietly with
+:data:`EXIT_BROKEN_PIPE` (141), as a shell tool killed by SIGPIPE would.
+
 Worker processes do not answer Ctrl-C themselves (a terminal sends SIGINT to the
 whole process group, and a worker's traceback would be a second message): they are
 started inside :func:`sigint_ignored` (a spawned interpreter keeps an ignored SIGINT
@@ -32,6 +35,8 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+"""the shell's status for a command killed by SIGPIPE (128 + 13): its output's reader closed the pipe"""
 MESSAGE = "interrupted; rerun the same command to resume"
 
 _SCRATCH: set[Path] = set()
@@ -128,6 +133,13 @@ def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Seque
         _close_progress_bars()
         print(f"{prog}: {MESSAGE}", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader of stdout went away (``... | head``): what it wanted was printed; no traceback,
+        # and stdout pointed at /dev/null so that the interpreter's final flush stays quiet too
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
     finally:
         remove_scratch()
         if previous is not None and threading.current_thread() is threading.main_thread():

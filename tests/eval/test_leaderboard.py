@@ -37,6 +37,16 @@ def test_markdown_has_a_row_per_method_and_paper_reference():
     assert lfs.rstrip().endswith("| - |")  # not run on the second task
 
 
+def test_a_fit_run_is_labelled_as_scored_on_training_scenes_without_the_papers_figure():
+    fit = _results("ReachTarget-v1", ["seen"], ["sgr"])
+    fit["preset"]["scenes"] = "demos"
+    md = render_markdown([fit])
+    assert "| sgr | 50.0 +- 2.5 | - |" in md  # the paper's 94.0 is generalization, not a fit
+    assert "ReachTarget: scored on the training demos' own scenes" in md
+    new = render_markdown([_results("ReachTarget-v1", ["seen"], ["sgr"])])
+    assert "[paper 94.0]" in new and "training demos' own scenes" not in new
+
+
 def test_paper_figures():
     assert paper_figure("OpenMicrowave-v1", "sgr") == 52.6
     assert paper_figure("SlideBlockToColorTarget-v1", "sgr", "unseen") == 43.0

@@ -119,3 +119,19 @@ def test_ctrl_c_while_a_cache_is_built_leaves_no_temporary_file(synth_ds, tmp_pa
     signal.signal(signal.SIGINT, signal.default_int_handler)
     assert len(calls) == 2, "the cache was built before the interruption"
     assert sorted(p.name for p in ds.iterdir()) == before, "a temporary cache file was left behind"
+
+
+def test_a_closed_output_pipe_ends_a_command_quietly_with_141(tmp_path, monkeypatch, capsys):
+    # what `python -m eval.leaderboard ... | head` meets: the reader left, so a print raises
+    out = open(tmp_path / "stdout", "w")
+    monkeypatch.setattr(sys, "stdout", out)
+
+    def main(argv):
+        print("the first line")
+        raise BrokenPipeError(32, "Broken pipe")
+
+    assert interrupt.run_main(main, "prog", []) == interrupt.EXIT_BROKEN_PIPE == 141
+    assert capsys.readouterr().err == ""  # no traceback, no message
+    out.write("the interpreter's last flush") and out.flush()  # goes to /dev/null now, quietly
+    out.close()
+    assert (tmp_path / "stdout").read_text() == ""  # the buffered line never reached the closed reader

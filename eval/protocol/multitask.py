@@ -15,6 +15,7 @@ the tasks (one agent, one choice), and the final episodes of each task score the
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import time
 from pathlib import Path
@@ -82,7 +83,8 @@ class MultiTaskProtocol:
             )
         self.run.mkdir(parents=True, exist_ok=True)
         for t in self.tasks:  # each task's record of the methods and seeds: those added and those it held
-            t.write_identity(multi_task_run=str(self.run))
+            # the agent's run, relative to the task's directory (``tasks/<Task>``): true wherever it is copied
+            t.write_identity(multi_task_run=os.path.relpath(self.run, t.run))
         self.methods, self.preset = first.methods, first.preset
         p = self.preset
         (self.run / "protocol.json").write_text(

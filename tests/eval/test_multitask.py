@@ -81,6 +81,8 @@ def test_a_multi_task_agent_end_to_end_on_the_smoke_preset(tmp_path, capsys):
         recs = load_episodes(run / "tasks" / task / "episodes.jsonl")
         counts[task] = len(recs)
         assert {r["task"] for r in recs} == {f"{task}-v1"}
+        # the agent's run as seen from the task's directory: still true once the run is copied elsewhere
+        assert json.loads((run / "tasks" / task / "protocol.json").read_text())["multi_task_run"] == "../.."
         assert {(r["method"], r["phase"]) for r in recs} == {
             ("sgrv2", "select"),
             ("sgrv2", "final"),

@@ -463,6 +463,20 @@ def test_a_fit_run_scores_exactly_the_demonstrated_scenes(tmp_path):
     assert json.loads((run / "results.json").read_text())["splits"] == ["seen"]
 
 
+@pytest.mark.slow  # 4 demos, 400 steps of sgr at its cpu size, 4 closed-loop episodes: minutes on two cores
+def test_a_baseline_fits_its_training_scenes_closed_loop_at_a_tiny_size(tmp_path):
+    """#30's check that a baseline's observation path, action encoding and head work end to end,
+    apart from generalization: ``--preset fit`` at a tiny size, every training scene solved
+    through the protocol's rollout (docs/results.md: each method fitted at 16 demos)."""
+    from eval.protocol import main
+
+    run = tmp_path / "fit"
+    argv = ["--task", "ReachTarget", "--preset", "fit", "--methods", "sgr", "--demos", "4", "--final-episodes", "4"]
+    assert main([*argv, "--iters", "400", "--save-every", "400", "--no-oracle", "--out", str(run)]) == 0
+    seen = json.loads((run / "results.json").read_text())["methods"]["sgr"]["splits"]["seen"]
+    assert seen["mean"] >= 90.0, seen  # 4 of 4 training scenes
+
+
 def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch):
     from eval.protocol import main
     from eval.protocol.presets import task_preset
@@ -478,6 +492,8 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
     assert task_preset("paper", ["OpenDoor-v1"]).demos == 100 and task_preset("smoke", ["OpenDoor-v1"]).demos == 2
     phone = task_preset("cpu", ["PhoneOnBase-v1"])  # its own budget: the yaw needs the rotation weight and steps
     assert (phone.demos, phone.iters, phone.loss_rot) == (100, 3000, 10.0) and house.loss_rot is None
+    books = task_preset("cpu", ["PutBooksOnBookshelf-v1"])  # and the yaw augmentation: the new scenes' yaws
+    assert (books.iters, books.loss_rot, books.yaw_deg, books.color_drop) == (3000, 10.0, 45.0, 0.0)
     together = task_preset("cpu", ["OpenDoor-v1", "PhoneOnBase-v1"])  # one agent: the household budget alone
     assert (together.iters, together.loss_rot) == (PRESETS["cpu"].iters, None)
     from maniskill_tasks import HOUSEHOLD_TASKS
@@ -498,6 +514,8 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
         (["--task", "OpenDoor", "--demos", "7", "--yaw", "45"], 7, 45.0, None),
         (["--task", "PhoneOnBase"], 100, 0.0, 10.0),
         (["--task", "PhoneOnBase", "--loss-rot", "1"], 100, 0.0, 1.0),
+        (["--task", "PutBooksOnBookshelf"], 100, 45.0, 10.0),
+        (["--task", "PutBooksOnBookshelf", "--yaw", "0"], 100, 0.0, 10.0),
     ):
         with pytest.raises(Stop) as stopped:
             main([*argv, "--methods", "sgrv2", "--out", str(tmp_path / "x")])

@@ -47,6 +47,16 @@ def test_run_main_removes_temporaries_on_errors_and_passes_the_status(tmp_path):
 
 
 def test_deferred_sigint_holds_the_signal_until_the_block_ends():
+    # Python's own Ctrl-C handler, whatever this process inherited: a shell's background job starts
+    # with SIGINT ignored, and an ignored SIGINT rightly stays ignored (the workers rely on it)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _deferred_sigint_holds_the_signal()
+    finally:
+        signal.signal(signal.SIGINT, inherited)
+
+
+def _deferred_sigint_holds_the_signal():
     steps = []
     with pytest.raises(KeyboardInterrupt):
         with interrupt.deferred_sigint():

@@ -151,8 +151,9 @@ household tasks"). ``cpu``: PhoneOnBase's grasp yaw, which the rotation loss nev
 papers' weight (it sat at the yaw labels' marginal entropy at 1,000 and 3,000 steps: 0.0% and
 12.5%), takes a rotation weight of 10 and 3,000 steps: 79.2%, in 293 reference steps.
 PutBooksOnBookshelf at that budget learned its training scenes' yaws (rotation loss 0.1 nats)
-and not the new scenes' (16.7%); the official yaw augmentation (+-45 degrees) beside it makes
-the yaw a function of the book's points rather than of the scene: 54.2%, in 259 reference steps."""
+and not the new scenes' (16.7%; 33.3% with 200 demos); the official yaw augmentation (+-45
+degrees) beside it keeps the loss from being met by remembering each scene: 54.2%, in 259
+reference steps."""
 
 
 HOUSEHOLD_STEPS_PER_TASK: dict[str, int] = {"cpu": 500}

@@ -121,6 +121,19 @@ def _close_progress_bars() -> None:
             bar.close()
 
 
+def _stdout_reader_gone() -> bool:
+    """Whether stdout is a pipe whose reading end is closed (``poll`` reports an error on it)."""
+    import select
+
+    try:
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no descriptor (a captured stream), or no poll
+        return False
+
+
 def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Sequence[str] | None = None) -> int:
     """``main(argv)``; Ctrl-C becomes one line and :data:`EXIT_INTERRUPTED`. Temporary files
     registered with :func:`scratch` are deleted however the command ends."""
@@ -134,6 +147,8 @@ def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Seque
         print(f"{prog}: {MESSAGE}", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
+        if not _stdout_reader_gone():
+            raise  # another pipe broke (a worker's): a real error
         # the reader of stdout went away (``... | head``): what it wanted was printed; no traceback,
         # and stdout pointed at /dev/null so that the interpreter's final flush stays quiet too
         devnull = os.open(os.devnull, os.O_WRONLY)

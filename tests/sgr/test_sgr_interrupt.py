@@ -131,10 +131,12 @@ def test_ctrl_c_while_a_cache_is_built_leaves_no_temporary_file(synth_ds, tmp_pa
     assert sorted(p.name for p in ds.iterdir()) == before, "a temporary cache file was left behind"
 
 
-def test_a_closed_output_pipe_ends_a_command_quietly_with_141(tmp_path, monkeypatch, capsys):
-    # what `python -m eval.leaderboard ... | head` meets: the reader left, so a print raises
-    out = open(tmp_path / "stdout", "w")
+def test_a_closed_output_pipe_ends_a_command_quietly_with_141(monkeypatch, capsys):
+    # what `python -m eval.leaderboard ... | head` meets: stdout is a pipe whose reader left
+    r, w = os.pipe()
+    out = os.fdopen(w, "w")
     monkeypatch.setattr(sys, "stdout", out)
+    os.close(r)
 
     def main(argv):
         print("the first line")
@@ -142,6 +144,17 @@ def test_a_closed_output_pipe_ends_a_command_quietly_with_141(tmp_path, monkeypa
 
     assert interrupt.run_main(main, "prog", []) == interrupt.EXIT_BROKEN_PIPE == 141
     assert capsys.readouterr().err == ""  # no traceback, no message
-    out.write("the interpreter's last flush") and out.flush()  # goes to /dev/null now, quietly
-    out.close()
-    assert (tmp_path / "stdout").read_text() == ""  # the buffered line never reached the closed reader
+    out.write("the interpreter's last flush")
+    out.close()  # goes to /dev/null now: no second BrokenPipeError
+
+
+def test_a_broken_pipe_that_is_not_stdout_stays_an_error(tmp_path, monkeypatch):
+    # stdout is fine (a file): the broken pipe was another one, a worker's, and must not pass as `| head`
+    monkeypatch.setattr(sys, "stdout", open(tmp_path / "stdout", "w"))
+
+    def main(argv):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    with pytest.raises(BrokenPipeError):
+        interrupt.run_main(main, "prog", [])
+    sys.stdout.close()

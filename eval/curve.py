@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 from dataclasses import replace
 from functools import reduce
@@ -75,6 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    command = shlex.join(["python", "-m", "eval.curve", *(sys.argv[1:] if argv is None else argv)])
     from eval.protocol.presets import PRESETS
 
     try:
@@ -113,10 +115,19 @@ def main(argv=None) -> int:
     try:
         with run_lock(run):
             if args.demos is not None:
-                curve = run_demo_curve(env_id, args.methods, preset, sorted(args.demos), run, args.device)
+                curve = run_demo_curve(
+                    env_id, args.methods, preset, sorted(args.demos), run, args.device, command=command
+                )
             else:
                 curve = run_curve(
-                    env_id, args.methods, preset, sorted(args.steps), run, args.device, not args.no_progress
+                    env_id,
+                    args.methods,
+                    preset,
+                    sorted(args.steps),
+                    run,
+                    args.device,
+                    not args.no_progress,
+                    command=command,
                 )
     except (ProtocolMismatch, RunInUse) as e:
         print(f"eval.curve: {e}", file=sys.stderr)
@@ -128,7 +139,14 @@ def main(argv=None) -> int:
 
 
 def run_curve(
-    env_id: str, methods: list[str], preset, steps: list[int], run: Path, device: str, progress: bool
+    env_id: str,
+    methods: list[str],
+    preset,
+    steps: list[int],
+    run: Path,
+    device: str,
+    progress: bool,
+    command: str | None = None,
 ) -> dict:
     """Train, score every budget, write ``curve.json``, ``curve.md`` and ``budget.png``; the curve."""
     import time
@@ -172,13 +190,17 @@ def run_curve(
             )
         out["methods"][m] = rows
     out["seconds"] = round(time.perf_counter() - t0, 1)
+    if command:
+        out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))
     (run / "curve.md").write_text(render_curve(out))
     plot_curve(out, run / "budget.png")
     return out
 
 
-def run_demo_curve(env_id: str, methods: list[str], preset, demos: list[int], run: Path, device: str) -> dict:
+def run_demo_curve(
+    env_id: str, methods: list[str], preset, demos: list[int], run: Path, device: str, command: str | None = None
+) -> dict:
     """The protocol at each demo count (``RUN/demos-<N>/``); ``curve.json``, ``curve.md``, ``demos.png``."""
     import time
 
@@ -198,10 +220,27 @@ def run_demo_curve(env_id: str, methods: list[str], preset, demos: list[int], ru
             splits = results["methods"][m]["splits"]
             out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
     out["seconds"] = round(time.perf_counter() - t0, 1)
+    if command:
+        out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))
     (run / "curve.md").write_text(render_demo_curve(out))
     plot_demo_curve(out, run / "demos.png")
     return out
+
+
+def _provenance(curve: dict) -> str:
+    """The command that made ``curve`` and its seconds, as the tables' last sentence (where recorded)."""
+    parts = []
+    if curve.get("command"):
+        parts.append(f" Written by `{curve['command']}`")
+    if "seconds" in curve:
+        parts.append(f"{' in' if parts else ' In'} {curve['seconds']:,.0f} s, demos and episodes included")
+    return "".join(parts) + ("." if parts else "")
+
+
+def render(curve: dict) -> str:
+    """``curve.md`` of ``curve.json``: the demo table where the curve is over demo counts, else the budget table."""
+    return render_demo_curve(curve) if "demos" in curve else render_curve(curve)
 
 
 def render_demo_curve(curve: dict) -> str:
@@ -211,7 +250,7 @@ def render_demo_curve(curve: dict) -> str:
     for m, rows in curve["methods"].items():
         for n, row in rows.items():
             lines.append("| " + " | ".join([m, n, *[f"{row['success'][s]:.1f}" for s in splits]]) + " |")
-    lines += ["", f"{curve['env_id']}: the protocol at each demo count, one training seed."]
+    lines += ["", f"{curve['env_id']}: the protocol at each demo count, one training seed.{_provenance(curve)}"]
     return "\n".join(lines) + "\n"
 
 
@@ -251,7 +290,11 @@ def render_curve(curve: dict) -> str:
             cells += [f"{b['trans_err_m']:.3f}" if "trans_err_m" in b else "-"]
             cells += [f"{b['rot_acc']:.2f}" if "rot_acc" in b else "-"]
             lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."]
+    lines += [
+        "",
+        f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."
+        f"{_provenance(curve)}",
+    ]
     return "\n".join(lines) + "\n"
 
 

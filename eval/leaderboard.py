@@ -3,7 +3,7 @@
     python -m eval.leaderboard RUN [RUN ...] [--out leaderboard.md] [--plot success.png]
 
 One row per method, one column per task (seen and unseen for generalization tasks):
-our success rate, mean +- std over training seeds, with the paper's figure for the
+our success rate, mean +- std over training seeds (the note says how many), with the paper's figure for the
 RLBench counterpart in brackets; with several tasks, each method's mean seen success over
 them; then the episodes lost to errors (the simulator, the observation path: counted in no
 rate). A multi-task run (``eval.protocol --tasks``) gives one column per task.
@@ -122,6 +122,26 @@ def _columns(results: list[dict]) -> list[tuple[str, str]]:
     return cols
 
 
+def _seed_counts(results: list[dict]) -> str:
+    """How many training seeds the trained methods' cells average: "3 training seeds", "1 to 3 ..."."""
+    from eval.protocol.pipeline import ORACLE
+
+    counts = sorted(
+        {
+            len(s["per_seed"])
+            for r in results
+            for m, v in r["methods"].items()
+            if m != ORACLE
+            for s in v["splits"].values()
+            if s.get("per_seed")
+        }
+    )
+    if not counts:
+        return "training seeds"
+    n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]} to {counts[-1]}"
+    return f"{n} training seed{'s' if counts[-1] > 1 else ''}"
+
+
 def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
     """The leaderboard table; ``paper``: methods whose figures in the paper get a row of their own
     (``<method> (paper)``), beside ours, for every column the paper reports."""
@@ -174,7 +194,8 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
         else ""
     )
     lines.append(
-        f"Success rate (%), mean +- std over training seeds; training preset(s): {', '.join(presets)}.{scenes} "
+        f"Success rate (%), mean +- std over {_seed_counts(results)} a cell (the population std; 0.0 for one "
+        f"seed); training preset(s): {', '.join(presets)}.{scenes} "
         "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4). errors: episodes lost "
         "to the simulator or the observation path, counted in no rate (rerun with the same command)."
     )

@@ -1,10 +1,14 @@
 """``eval.curve``: success against training budget, one run a method."""
 
 import json
+from pathlib import Path
 
 import pytest
 
-from eval.curve import budget_preset, main, render_curve, render_demo_curve
+from eval.curve import budget_preset, main, render, render_curve, render_demo_curve
+
+REPO = Path(__file__).resolve().parents[2]
+CURVES = sorted((REPO / "results").glob("**/curve.json"))
 
 
 def test_budgets_make_one_run_with_a_checkpoint_at_each():
@@ -40,6 +44,19 @@ def test_the_table_has_a_row_per_method_and_budget():
     }
     md = render_curve(curve)
     assert "| sgrv2 | 250 | 12.5 | 40 | 0.050 | - |" in md
+    assert "Written by" not in md
+    curve.update(command="python -m eval.curve --task ReachTarget --steps 250", seconds=1234.5)
+    tail = "episodes. Written by `python -m eval.curve --task ReachTarget --steps 250` in 1,234 s, demos and episodes"
+    assert tail in render(curve) and render(curve).startswith(md.split("ReachTarget-v1:")[0])
+
+
+@pytest.mark.parametrize("path", CURVES, ids=lambda p: str(p.parent.relative_to(REPO)))
+def test_a_committed_curve_table_is_what_its_curve_json_renders(path):
+    curve = json.loads(path.read_text())
+    assert curve.get("command", "").startswith("python -m eval.curve "), f"{path}: the command that made it"
+    assert (path.parent / "curve.md").read_text() == render(curve), f"{path.parent}/curve.md is stale"
+    plot = path.parent / ("demos.png" if "demos" in curve else "budget.png")
+    assert plot.stat().st_size > 0
 
 
 @pytest.mark.e2e
@@ -54,6 +71,7 @@ def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     recs = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
     assert sorted({r["checkpoint"] for r in recs}) == [2, 4] and {r["phase"] for r in recs} == {"final"}
     assert (run / "budget.png").stat().st_size > 0 and "| sgr | 4 |" in (run / "curve.md").read_text()
+    assert curve["command"] == "python -m eval.curve " + " ".join([*argv, "--no-progress"])
     assert main([*argv, "--no-progress"]) == 0  # a rerun resumes: no episode twice
     assert len((run / "episodes.jsonl").read_text().splitlines()) == len(recs)
 

@@ -47,6 +47,16 @@ def test_a_fit_run_is_labelled_as_scored_on_training_scenes_without_the_papers_f
     assert "[paper 94.0]" in new and "training demos' own scenes" not in new
 
 
+def test_the_note_says_how_many_training_seeds_a_cell_averages():
+    one = _results("ReachTarget-v1", ["seen"], ["sgrv2", "oracle"])
+    assert "mean +- std over 1 training seed a cell" in render_markdown([one])
+    three = _results("ReachShape-v1", ["seen"], ["sgrv2"])
+    three["methods"]["sgrv2"]["splits"]["seen"]["per_seed"] = [50.0, 52.0, 48.0]
+    assert "over 1 to 3 training seeds a cell" in render_markdown([one, three])
+    one["methods"]["sgrv2"]["splits"]["seen"]["per_seed"] = [1.0, 2.0, 3.0]  # the oracle trains no seed
+    assert "over 3 training seeds a cell" in render_markdown([one, three])
+
+
 def test_paper_figures():
     assert paper_figure("OpenMicrowave-v1", "sgr") == 52.6
     assert paper_figure("SlideBlockToColorTarget-v1", "sgr", "unseen") == 43.0

@@ -8,8 +8,9 @@ Each method is trained once (one seed) to the largest budget, with a checkpoint 
 budget (the learning-rate schedule is the largest budget's), on the preset's demos and
 dataset; each budget's checkpoint is scored on the preset's final episodes of every split,
 with no selection (the budget is the variable). Training-batch error at each budget (the
-translation error in metres and the rotation-bin accuracy the trainer logs) sits beside it,
-so a method that stays low shows whether it was still descending.
+translation error in metres and the rotation-bin accuracy the trainer logs, averaged over the
+last 100 steps) sits beside it, with the error of predicting one constant position, so a method
+that stays low shows whether it was still descending, and whether it had learned anything.
 
 Writes ``RUN/curve.json`` (per method and budget: success per split, training seconds, batch
 error), ``RUN/curve.md`` (the table) and ``RUN/budget.png`` (success against steps and against
@@ -45,10 +46,16 @@ def budget_preset(name: str, env_id: str, steps: list[int]):
     return replace(task_preset(name, [env_id]), iters=max(steps), save_every=every, last_k=1, top_k=1)
 
 
+BATCH_WINDOW = 100
+"""Training steps the batch error of a budget averages: the logs in ``(step - 100, step]``."""
+
+
 def _batch_error(train_dir: Path, step: int) -> dict:
-    """The trainer's last logged batch metrics at or before ``step`` (``metrics.jsonl``)."""
+    """The trainer's batch metrics at ``step`` (``metrics.jsonl``): translation error, rotation-bin
+    accuracy and loss averaged over the logs of the last :data:`BATCH_WINDOW` steps (one batch of 8 is
+    noisy), and the training seconds of the last log at or before ``step``."""
     path = train_dir / "metrics.jsonl"
-    best = {}
+    window = []
     if path.exists():
         for line in path.read_text().splitlines():
             try:
@@ -56,8 +63,44 @@ def _batch_error(train_dir: Path, step: int) -> dict:
             except ValueError:
                 continue
             if rec.get("step", math.inf) <= step:
-                best = rec
-    return {k: best[k] for k in ("trans_err_m", "rot_acc", "loss", "time_s") if k in best}
+                window.append(rec)
+    if not window:
+        return {}
+    out = {"time_s": window[-1]["time_s"]} if "time_s" in window[-1] else {}
+    window = [r for r in window if r["step"] > step - BATCH_WINDOW] or window[-1:]
+    for k in ("trans_err_m", "rot_acc", "loss"):
+        vals = [r[k] for r in window if k in r]
+        if vals:
+            out[k] = round(sum(vals) / len(vals), 6)
+    return out
+
+
+def constant_error(samples: Path, train_config: dict, draws: int = 20_000, seed: int = 0) -> float:
+    """Mean batch translation error (m) of a policy that predicts one constant position, the training
+    targets' per-axis median (what an L1 loss converges to without the observation): the level of a
+    batch error that has learned nothing of where the target is.
+
+    The targets are drawn as training draws them (:mod:`sgr.data.dataset`): a random sample of
+    ``samples`` (a dataset's ``samples.h5``), shifted by the SE(3) augmentation's translation when it
+    is on (up to 10 tries to stay inside the workspace, else unshifted; the yaw turns about the
+    target itself, so it does not move it). ``train_config``: the run's ``config.json``."""
+    import h5py
+    import numpy as np
+
+    with h5py.File(samples, "r") as f:
+        pos = np.asarray(f["action/pos"][:], np.float64)  # (S, 3)
+    rng = np.random.default_rng(seed)
+    targets = pos[rng.integers(0, len(pos), draws)]
+    aug = train_config.get("augment", {})
+    if aug.get("se3") and aug.get("translation", 0) > 0:
+        lo, hi = np.split(np.asarray(train_config["model"]["bounds"], np.float64), 2)
+        shifts = rng.uniform(-aug["translation"], aug["translation"], (10, draws, 3))
+        moved = targets[None] + shifts
+        inside = np.all((moved >= lo) & (moved <= hi), axis=-1)  # (10, draws)
+        first = np.argmax(inside, axis=0)
+        ok = inside.any(axis=0)
+        targets = np.where(ok[:, None], moved[first, np.arange(draws)], targets)
+    return float(np.linalg.norm(targets - np.median(targets, axis=0), axis=1).mean())
 
 
 def main(argv=None) -> int:
@@ -189,6 +232,10 @@ def run_curve(
                 batch=_batch_error(train_dir(run, m, seed), step),
             )
         out["methods"][m] = rows
+        config = train_dir(run, m, seed) / "config.json"
+        if config.exists():
+            constant = constant_error(ds / "samples.h5", json.loads(config.read_text()))
+            out.setdefault("constant_trans_err_m", {})[m] = round(constant, 4)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     if command:
         out["command"] = command
@@ -236,6 +283,20 @@ def _provenance(curve: dict) -> str:
     if "seconds" in curve:
         parts.append(f"{' in' if parts else ' In'} {curve['seconds']:,.0f} s, demos and episodes included")
     return "".join(parts) + ("." if parts else "")
+
+
+def _constant_note(curve: dict) -> str:
+    """The constant predictor's batch error (:func:`constant_error`), where the curve records it."""
+    errs = curve.get("constant_trans_err_m") or {}
+    if not errs:
+        return ""
+    vals = sorted(set(errs.values()))
+    level = f"{vals[0]:.3f} m" if len(vals) == 1 else ", ".join(f"{m} {e:.3f} m" for m, e in errs.items())
+    return (
+        f" Predicting one constant position (the training targets' median, their augmentation included) "
+        f"gives a batch translation error of {level}: a batch error at that level has learned nothing of "
+        "where the target is."
+    )
 
 
 def render(curve: dict) -> str:
@@ -293,7 +354,7 @@ def render_curve(curve: dict) -> str:
     lines += [
         "",
         f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."
-        f"{_provenance(curve)}",
+        f"{_constant_note(curve)}{_provenance(curve)}",
     ]
     return "\n".join(lines) + "\n"
 
@@ -316,6 +377,9 @@ def plot_curve(curve: dict, out: Path) -> Path:
             axes[1].plot(secs, ys, style, color=colour, label=f"{m} {split}")
         err = [rows[str(s)]["batch"].get("trans_err_m", math.nan) for s in steps]
         axes[2].plot(steps, err, "-o", color=colour, label=m)
+        constant = (curve.get("constant_trans_err_m") or {}).get(m)
+        if constant is not None:
+            axes[2].axhline(constant, color=colour, ls=":", lw=1, label=f"{m}: one constant position")
     for ax, xl in zip(axes, ("training steps", "training seconds", "training steps")):
         ax.set_xlabel(xl)
         ax.set_xscale("log")

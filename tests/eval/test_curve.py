@@ -96,3 +96,48 @@ def test_a_demo_curve_runs_the_protocol_at_each_count(tmp_path):
         summary = json.loads((run / f"demos-{n}" / "demos" / "ReachTarget-v1" / "summary.json").read_text())
         assert summary["succeeded"] == n
     assert (run / "demos.png").stat().st_size > 0
+
+
+def _samples(path, pos):
+    import h5py
+    import numpy as np
+
+    with h5py.File(path, "w") as f:
+        f["action/pos"] = np.asarray(pos, np.float32)
+    return path
+
+
+def test_the_constant_predictors_error_is_the_targets_spread_with_the_augmentations_shifts(tmp_path):
+    from eval.curve import constant_error
+
+    plain = {"augment": {"se3": False, "translation": 0.125}, "model": {"bounds": [-1, -1, -1, 1, 1, 1]}}
+    assert constant_error(_samples(tmp_path / "one.h5", [[0.1, 0.2, 0.3]] * 4), plain) == pytest.approx(0, abs=1e-6)
+    two = _samples(tmp_path / "two.h5", [[-0.1, 0, 0.2], [0.1, 0, 0.2]])
+    assert constant_error(two, plain) == pytest.approx(0.1, abs=2e-3)  # the median sits between them
+    shifted = {**plain, "augment": {"se3": True, "translation": 0.125}}
+    assert constant_error(two, shifted) > constant_error(two, plain) + 0.05
+    # a workspace too tight for any shift keeps the targets where they are, as the dataset does
+    tight = {**shifted, "model": {"bounds": [-0.1, 0, 0.2, 0.1, 0, 0.2]}}
+    assert constant_error(two, tight) == pytest.approx(constant_error(two, plain))
+
+
+def test_a_budgets_batch_error_averages_the_last_100_steps(tmp_path):
+    from eval.curve import _batch_error
+
+    logs = [
+        {"step": s, "trans_err_m": s / 1000, "rot_acc": 1.0, "loss": 1.0, "time_s": s / 10} for s in range(10, 301, 10)
+    ]
+    (tmp_path / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in logs) + "\n{broken")
+    b = _batch_error(tmp_path, 200)
+    assert b["time_s"] == 20.0 and b["trans_err_m"] == pytest.approx(0.155)  # steps 110..200
+    assert _batch_error(tmp_path, 5) == {} and _batch_error(tmp_path / "none", 100) == {}
+
+
+def test_the_budget_table_names_the_constant_predictors_level():
+    curve = {
+        "env_id": "ReachTarget-v1",
+        "splits": ["seen"],
+        "methods": {"pointnext-lfs": {"250": {"success": {"seen": 0.0}, "batch": {"trans_err_m": 0.21}}}},
+        "constant_trans_err_m": {"pointnext-lfs": 0.2266},
+    }
+    assert "gives a batch translation error of 0.227 m: a batch error at that level" in render(curve)

@@ -236,7 +236,7 @@ def run_curve(
         if config.exists():
             constant = constant_error(ds / "samples.h5", json.loads(config.read_text()))
             out.setdefault("constant_trans_err_m", {})[m] = round(constant, 4)
-    out["seconds"] = round(time.perf_counter() - t0, 1)
+    out["seconds"] = round(_seconds_before(run) + time.perf_counter() - t0, 1)
     if command:
         out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))
@@ -266,7 +266,7 @@ def run_demo_curve(
         for m in methods:
             splits = results["methods"][m]["splits"]
             out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
-    out["seconds"] = round(time.perf_counter() - t0, 1)
+    out["seconds"] = round(_seconds_before(run) + time.perf_counter() - t0, 1)
     if command:
         out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))
@@ -281,8 +281,19 @@ def _provenance(curve: dict) -> str:
     if curve.get("command"):
         parts.append(f" Written by `{curve['command']}`")
     if "seconds" in curve:
-        parts.append(f"{' in' if parts else ' In'} {curve['seconds']:,.0f} s, demos and episodes included")
+        parts.append(
+            f"{' in' if parts else ' In'} {curve['seconds']:,.0f} s over its invocations, demos and episodes included"
+        )
     return "".join(parts) + ("." if parts else "")
+
+
+def _seconds_before(run: Path) -> float:
+    """The seconds a run's earlier invocations spent (its ``curve.json``), so that ``seconds`` is the
+    run's whole cost, not that of the last rerun (which may only have read what was recorded)."""
+    try:
+        return float(json.loads((run / "curve.json").read_text()).get("seconds", 0.0))
+    except (OSError, ValueError):
+        return 0.0
 
 
 def _constant_note(curve: dict) -> str:
@@ -315,6 +326,15 @@ def render_demo_curve(curve: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _label_ticks(ax, values: list[int]) -> None:
+    """A log axis ticked and labelled at ``values`` (the budgets or demo counts), without minor labels."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.set_xticks(values)
+    ax.set_xticklabels([f"{v:,}" for v in values], fontsize=7)
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
 def plot_demo_curve(curve: dict, out: Path) -> Path:
     import matplotlib
 
@@ -327,6 +347,7 @@ def plot_demo_curve(curve: dict, out: Path) -> Path:
         for split, style in zip(curve["splits"], ("-o", "--x")):
             ax.plot(ns, [rows[str(n)]["success"][split] for n in ns], style, color=f"C{i}", label=f"{m} {split}")
     ax.set_xscale("log")
+    _label_ticks(ax, sorted({int(n) for rows in curve["methods"].values() for n in rows}))
     ax.set_xlabel("demos")
     ax.set_ylabel("success (%)")
     ax.set_ylim(-2, 102)
@@ -365,6 +386,7 @@ def plot_curve(curve: dict, out: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for i, (m, rows) in enumerate(curve["methods"].items()):
@@ -380,9 +402,13 @@ def plot_curve(curve: dict, out: Path) -> Path:
         constant = (curve.get("constant_trans_err_m") or {}).get(m)
         if constant is not None:
             axes[2].axhline(constant, color=colour, ls=":", lw=1, label=f"{m}: one constant position")
+    budgets = sorted({int(s) for rows in curve["methods"].values() for s in rows})
     for ax, xl in zip(axes, ("training steps", "training seconds", "training steps")):
         ax.set_xlabel(xl)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # the log axis's minor labels overlap
+    for ax in (axes[0], axes[2]):
+        _label_ticks(ax, budgets)
     axes[0].set_ylabel("success (%)")
     axes[1].set_ylabel("success (%)")
     axes[2].set_ylabel("batch translation error (m)")

@@ -46,7 +46,10 @@ def test_the_table_has_a_row_per_method_and_budget():
     assert "| sgrv2 | 250 | 12.5 | 40 | 0.050 | - |" in md
     assert "Written by" not in md
     curve.update(command="python -m eval.curve --task ReachTarget --steps 250", seconds=1234.5)
-    tail = "episodes. Written by `python -m eval.curve --task ReachTarget --steps 250` in 1,234 s, demos and episodes"
+    tail = (
+        "episodes. Written by `python -m eval.curve --task ReachTarget --steps 250` in 1,234 s over its "
+        "invocations, demos and episodes"
+    )
     assert tail in render(curve) and render(curve).startswith(md.split("ReachTarget-v1:")[0])
 
 
@@ -74,6 +77,7 @@ def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     assert curve["command"] == "python -m eval.curve " + " ".join([*argv, "--no-progress"])
     assert main([*argv, "--no-progress"]) == 0  # a rerun resumes: no episode twice
     assert len((run / "episodes.jsonl").read_text().splitlines()) == len(recs)
+    assert json.loads((run / "curve.json").read_text())["seconds"] >= curve["seconds"]  # the run's whole cost
 
 
 def test_the_demo_table_has_a_row_per_method_and_count():

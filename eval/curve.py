@@ -197,7 +197,7 @@ def run_curve(
     from eval.protocol.executor import Runner
     from eval.protocol.pipeline import ensure_dataset, ensure_trained, train_dir
     from eval.protocol.presets import Unit
-    from eval.protocol.records import _rate, latest_episodes, load_episodes
+    from eval.protocol.records import _rate, latest_episodes, load_episodes, seconds_before
     from eval.protocol.run import Protocol
 
     t0 = time.perf_counter()
@@ -236,7 +236,7 @@ def run_curve(
         if config.exists():
             constant = constant_error(ds / "samples.h5", json.loads(config.read_text()))
             out.setdefault("constant_trans_err_m", {})[m] = round(constant, 4)
-    out["seconds"] = round(_seconds_before(run) + time.perf_counter() - t0, 1)
+    out["seconds"] = round(seconds_before(run / "curve.json") + time.perf_counter() - t0, 1)
     if command:
         out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))
@@ -252,6 +252,7 @@ def run_demo_curve(
     import time
 
     from eval.protocol.executor import Runner
+    from eval.protocol.records import seconds_before
     from eval.protocol.run import Protocol
 
     t0 = time.perf_counter()
@@ -266,7 +267,7 @@ def run_demo_curve(
         for m in methods:
             splits = results["methods"][m]["splits"]
             out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
-    out["seconds"] = round(_seconds_before(run) + time.perf_counter() - t0, 1)
+    out["seconds"] = round(seconds_before(run / "curve.json") + time.perf_counter() - t0, 1)
     if command:
         out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))
@@ -285,15 +286,6 @@ def _provenance(curve: dict) -> str:
             f"{' in' if parts else ' In'} {curve['seconds']:,.0f} s over its invocations, demos and episodes included"
         )
     return "".join(parts) + ("." if parts else "")
-
-
-def _seconds_before(run: Path) -> float:
-    """The seconds a run's earlier invocations spent (its ``curve.json``), so that ``seconds`` is the
-    run's whole cost, not that of the last rerun (which may only have read what was recorded)."""
-    try:
-        return float(json.loads((run / "curve.json").read_text()).get("seconds", 0.0))
-    except (OSError, ValueError):
-        return 0.0
 
 
 def _constant_note(curve: dict) -> str:

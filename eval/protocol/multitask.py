@@ -23,6 +23,7 @@ from pathlib import Path
 from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ensure_dataset, ensure_trained
 from eval.protocol.presets import ProtocolPreset
+from eval.protocol.records import seconds_before
 from eval.protocol.run import Protocol, ProtocolMismatch, choose
 
 TASK_GROUPS = ("household", "generalization")
@@ -119,7 +120,7 @@ class MultiTaskProtocol:
             env_ids=self.env_ids,
             tasks=results,
             average=average_seen(results),
-            seconds=round(time.perf_counter() - t0, 1),
+            seconds=round(seconds_before(self.run / "results.json") + time.perf_counter() - t0, 1),
         )
         (self.run / "results.json").write_text(json.dumps(out, indent=2))
         from eval.leaderboard import plot_success, render_markdown

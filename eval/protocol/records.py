@@ -14,6 +14,18 @@ def load_episodes(path: Path) -> list[dict]:
     return read_jsonl(path)
 
 
+def seconds_before(path: Path) -> float:
+    """The ``seconds`` a run's summary (``results.json``, ``curve.json``) recorded, 0.0 without one: what
+    the run's earlier invocations spent, so that a rerun, which may only read what was recorded or add
+    a method, writes the run's whole cost rather than its own."""
+    import json
+
+    try:
+        return float(json.loads(Path(path).read_text()).get("seconds", 0.0))
+    except (OSError, ValueError, AttributeError):
+        return 0.0
+
+
 def _key(rec: dict) -> tuple:
     return (rec["method"], rec["seed"], rec["checkpoint"], rec["split"], rec["episode_seed"], rec["phase"])
 

@@ -14,7 +14,15 @@ from tqdm import tqdm
 from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ORACLE, ensure_dataset, ensure_trained, train_dir
 from eval.protocol.presets import DEMO_SEED_START, FINAL_SEED_START, SELECT_SEED_START, ProtocolPreset, Unit
-from eval.protocol.records import _key, _rate, _recorded_options, _top_reasons, latest_episodes, load_episodes
+from eval.protocol.records import (
+    _key,
+    _rate,
+    _recorded_options,
+    _top_reasons,
+    latest_episodes,
+    load_episodes,
+    seconds_before,
+)
 from sgr.utils.identity import differences
 
 
@@ -179,7 +187,7 @@ class Protocol:
         chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}
         results = self.finish(recs, chosen)
         self.runner.close()
-        results["seconds"] = round(time.perf_counter() - t0, 1)
+        results["seconds"] = round(seconds_before(self.run / "results.json") + time.perf_counter() - t0, 1)
         self.write_results(results, recs, chosen)
         return results
 

@@ -567,3 +567,15 @@ def test_the_failures_of_several_tasks_runs_stay_apart():
         ("OpenDoor-v1", "sgrv2"): {"ran out of decisions": 1},
         ("OpenFridge-v1", "sgrv2"): {"ran out of decisions": 1},
     }
+
+
+def test_a_runs_seconds_add_up_over_its_invocations(tmp_path):
+    from eval.protocol.records import seconds_before
+
+    assert seconds_before(tmp_path / "results.json") == 0.0  # a new run
+    (tmp_path / "results.json").write_text(json.dumps({"seconds": 4434.6}))
+    assert seconds_before(tmp_path / "results.json") == 4434.6
+    (tmp_path / "results.json").write_text("{cut short")
+    assert seconds_before(tmp_path / "results.json") == 0.0
+    (tmp_path / "results.json").write_text("[1, 2]")
+    assert seconds_before(tmp_path / "results.json") == 0.0

@@ -159,7 +159,14 @@ def main(argv=None) -> int:
         with run_lock(run):
             if args.demos is not None:
                 curve = run_demo_curve(
-                    env_id, args.methods, preset, sorted(args.demos), run, args.device, command=command
+                    env_id,
+                    args.methods,
+                    preset,
+                    sorted(args.demos),
+                    run,
+                    args.device,
+                    command=command,
+                    progress=not args.no_progress,
                 )
             else:
                 curve = run_curve(
@@ -208,7 +215,7 @@ def run_curve(
     ds = ensure_dataset(env_id, run, preset.demos, 1, proto.cameras, progress, every_n=preset.every_n)
     seed = preset.seeds[0]
     for m in methods:
-        ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options)
+        ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options, progress)
     recs = latest_episodes(load_episodes(proto.episodes_path))
     units = [
         Unit(m, seed, step, split, e, "final")
@@ -246,7 +253,14 @@ def run_curve(
 
 
 def run_demo_curve(
-    env_id: str, methods: list[str], preset, demos: list[int], run: Path, device: str, command: str | None = None
+    env_id: str,
+    methods: list[str],
+    preset,
+    demos: list[int],
+    run: Path,
+    device: str,
+    command: str | None = None,
+    progress: bool = True,
 ) -> dict:
     """The protocol at each demo count (``RUN/demos-<N>/``); ``curve.json``, ``curve.md``, ``demos.png``."""
     import time
@@ -260,7 +274,14 @@ def run_demo_curve(
     for n in demos:
         sub = replace(preset, demos=n, select_episodes=preset.select_episodes, final_episodes=preset.final_episodes)
         proto = Protocol(
-            env_id, methods, sub, run / f"demos-{n}", Runner("local", 1, None), device=device, oracle=False
+            env_id,
+            methods,
+            sub,
+            run / f"demos-{n}",
+            Runner("local", 1, None),
+            device=device,
+            progress=progress,
+            oracle=False,
         )
         results = proto._execute()  # under this curve's lock
         out["splits"] = results["splits"]

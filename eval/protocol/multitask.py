@@ -99,7 +99,9 @@ class MultiTaskProtocol:
             for e in self.env_ids
         ]
         ckpts = {
-            (m, s): ensure_trained(self.run, datasets, m, s, p, first.device, first.cameras, first.train_options)
+            (m, s): ensure_trained(
+                self.run, datasets, m, s, p, first.device, first.cameras, first.train_options, first.progress
+            )
             for m in self.methods
             for s in p.seeds
         }

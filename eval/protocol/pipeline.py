@@ -61,10 +61,12 @@ def ensure_trained(
     device: str,
     cameras,
     options: Mapping[str, Any] | None = None,
+    progress: bool = True,
 ) -> list[tuple[int, Path]]:
     """Train (or resume) one method/seed on ``datasets`` (several: one multi-task agent); returns its
     checkpoints ``[(step, path)]`` by step.
-    ``options``: more :class:`sgr.train.TrainArgs` fields (encoder, weights, grounding)."""
+    ``options``: more :class:`sgr.train.TrainArgs` fields (encoder, weights, grounding);
+    ``progress``: the trainer's progress bars (its caches' and its steps')."""
     from sgr import train as trainer
     from sgr.checkpoint import checkpoint_paths
 
@@ -84,6 +86,7 @@ def ensure_trained(
             yaw=preset.yaw_deg,
             color_drop=preset.color_drop,
             loss_rot=preset.loss_rot,
+            no_progress=not progress,
             **dict(options or {}),
         )
         try:

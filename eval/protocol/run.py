@@ -179,7 +179,9 @@ class Protocol:
             )
         )
         ckpts = {
-            (m, s): ensure_trained(self.run, [ds], m, s, p, self.device, self.cameras, self.train_options)
+            (m, s): ensure_trained(
+                self.run, [ds], m, s, p, self.device, self.cameras, self.train_options, self.progress
+            )
             for m in self.methods
             for s in p.seeds
         }

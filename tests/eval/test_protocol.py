@@ -316,6 +316,10 @@ def test_yaw_and_colour_drop_reach_the_trainer_and_are_validated(tmp_path, monke
     # options beyond the preset reach the trainer as fields; a trainer error names the run
     ensure_trained(tmp_path, [tmp_path / "ds"], "sgrv2", 0, PRESETS["smoke"], "cpu", ["front"], {"grounding": "on"})
     assert seen.pop().grounding == "on"
+    # --no-progress silences the trainer's bars too
+    for progress in (True, False):
+        ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, PRESETS["smoke"], "cpu", ["front"], progress=progress)
+        assert seen.pop().no_progress is (not progress)
 
     def refuse(args):
         raise trainer.UserError("the dataset has no samples")

@@ -20,6 +20,10 @@ rerun resumes as the protocol does.
 ``--demos N ...`` runs the whole protocol (its training budget, selection and final episodes)
 once per demo count, in ``RUN/demos-<N>/``, and writes the success of each method at each count:
 ``RUN/curve.json`` and ``RUN/curve.md`` again, and ``RUN/demos.png``.
+
+``--merge RUN ... --out TABLE.md`` puts the curves of several runs of one task (one run a method,
+budget or demo curves alike) into one table, ``TABLE.md``, and one plot beside it, ``TABLE.png``;
+the table's first line is its command, so a test can check it against the runs.
 """
 
 from __future__ import annotations
@@ -107,11 +111,12 @@ def main(argv=None) -> int:
     import maniskill_tasks
 
     parser = argparse.ArgumentParser(prog="python -m eval.curve", description=__doc__.splitlines()[0])
-    parser.add_argument("--task", required=True)
+    parser.add_argument("--task", default=None, help="the task (with --steps or --demos)")
     parser.add_argument("--methods", nargs="+", default=["sgrv2", "pointnext-lfs"])
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--steps", nargs="+", type=int, default=None, help="budgets (default 250 500 1000 2000)")
     which.add_argument("--demos", nargs="+", type=int, default=None, help="demo counts: a protocol run for each")
+    which.add_argument("--merge", nargs="+", default=None, metavar="RUN", help="runs' curves into one --out TABLE.md")
     parser.add_argument("--preset", default="cpu", help="the protocol preset: demos, sizes, final episodes")
     parser.add_argument("--final-episodes", type=int, default=None, help="episodes per split and budget")
     parser.add_argument("--seed", type=int, default=0, help="the training seed")
@@ -120,9 +125,13 @@ def main(argv=None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "eval.curve", *(sys.argv[1:] if argv is None else argv)])
+    if args.merge is not None:
+        return _merge_main(args.merge, args.out)
     from eval.protocol.presets import PRESETS
 
     try:
+        if args.task is None:
+            raise ValueError("give --task T (to run a curve) or --merge RUN ... --out TABLE.md (to merge curves)")
         env_id = maniskill_tasks.resolve_task(args.task)
         if args.preset not in PRESETS:
             raise ValueError(f"--preset {args.preset!r}: choose from {', '.join(PRESETS)}")
@@ -298,7 +307,10 @@ def run_demo_curve(
 
 
 def _provenance(curve: dict) -> str:
-    """The command that made ``curve`` and its seconds, as the tables' last sentence (where recorded)."""
+    """The command that made ``curve`` and its seconds, as the tables' last sentence (where recorded);
+    for a merged curve, each run's."""
+    if curve.get("sources"):
+        return _sources_note(curve)
     parts = []
     if curve.get("command"):
         parts.append(f" Written by `{curve['command']}`")
@@ -323,9 +335,109 @@ def _constant_note(curve: dict) -> str:
     )
 
 
+MERGE_HEADER = "<!-- written by: python -m eval.curve --merge {runs} --out {out} -->"
+
+
+def merge_curves(runs: list[str], root: Path = Path(".")) -> dict:
+    """One curve of the ``curve.json`` of ``runs`` (directories under ``root``): one task, all budget
+    or all demo curves, each method in one run. Its ``sources`` name each run, its methods, the
+    command that made it and its seconds. Raises ``ValueError`` naming the run at fault."""
+    if not runs:
+        raise ValueError("--merge: name the runs whose curves to merge")
+    curves = []
+    for r in runs:
+        path = root / r / "curve.json"
+        try:
+            curves.append(json.loads(path.read_text()))
+        except (OSError, ValueError):
+            raise ValueError(f"--merge {r}: no readable curve.json there; run eval.curve --out {r} first") from None
+    envs = sorted({c["env_id"] for c in curves})
+    if len(envs) > 1:
+        raise ValueError(f"--merge: the runs are of different tasks ({', '.join(envs)}); merge one task's curves")
+    kinds = {"demos" in c for c in curves}
+    if len(kinds) > 1:
+        raise ValueError("--merge: budget and demo curves cannot share a table; merge one kind")
+    axis = "demos" if kinds == {True} else "steps"
+    out: dict = {"env_id": envs[0], "splits": [], axis: [], "methods": {}, "sources": []}
+    owner: dict[str, str] = {}
+    for r, c in zip(runs, curves):
+        for m, rows in c["methods"].items():
+            if m in owner:
+                raise ValueError(f"--merge: {m} is in both {owner[m]} and {r}; merge one run a method")
+            owner[m] = r
+            out["methods"][m] = rows
+        out["splits"] += [s for s in c["splits"] if s not in out["splits"]]
+        out[axis] = sorted(set(out[axis]) | {int(v) for rows in c["methods"].values() for v in rows})
+        for m, e in (c.get("constant_trans_err_m") or {}).items():
+            out.setdefault("constant_trans_err_m", {})[m] = e
+        src = {"run": r, "methods": list(c["methods"])}
+        src.update({k: c[k] for k in ("command", "seconds") if k in c})
+        out["sources"].append(src)
+    return out
+
+
+def merged_table(runs: list[str], out: str, root: Path = Path(".")) -> tuple[str, dict]:
+    """What ``--merge runs --out out`` writes to ``out``: the :data:`MERGE_HEADER` line, then the
+    merged curve's table; and the merged curve (for its plot)."""
+    curve = merge_curves(runs, root)
+    return MERGE_HEADER.format(runs=" ".join(runs), out=out) + "\n" + render(curve), curve
+
+
+def regenerate_merged(table: Path, root: Path = Path(".")) -> tuple[str, str]:
+    """(what ``table`` holds, what its header's ``--merge`` command writes today), runs under ``root``."""
+    text = table.read_text()
+    first = text.splitlines()[0] if text else ""
+    prefix, sep = MERGE_HEADER.split("{runs}")[0], " --out "
+    if not first.startswith(prefix) or sep not in first:
+        raise ValueError(f"{table}: its first line does not name the command that wrote it")
+    runs, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
+    return text, merged_table(runs.split(), out, root)[0]
+
+
+def _merge_main(runs: list[str], out: str | None) -> int:
+    from sgr.utils.paths import check_out_file
+
+    try:
+        if out is None:
+            raise ValueError("--merge needs --out TABLE.md (the plot goes beside it, TABLE.png)")
+        table = check_out_file(out, suffix=".md")
+        text, curve = merged_table(runs, out)
+    except ValueError as e:
+        print(f"eval.curve: {e}", file=sys.stderr)
+        return 2
+    plot = table.with_suffix(".png")
+    (plot_demo_curve if "demos" in curve else plot_curve)(curve, plot)
+    table.write_text(text)
+    print(text)
+    print(f"table: {table}  plot: {plot}")
+    return 0
+
+
+def _sources_note(curve: dict) -> str:
+    """A merged curve's runs, each with its command and seconds (:func:`merge_curves`)."""
+    if not curve.get("sources"):
+        return ""
+    parts = []
+    for src in curve["sources"]:
+        extra = [f"`{src['command']}`"] if src.get("command") else []
+        extra += [f"{src['seconds']:,.0f} s"] if "seconds" in src else []
+        parts.append(f"`{src['run']}` ({', '.join(src['methods'])}{': ' + ', '.join(extra) if extra else ''})")
+    return (
+        " Each method comes from its own run, its training seconds measured under that run's load: "
+        + "; ".join(parts)
+        + "."
+    )
+
+
 def render(curve: dict) -> str:
     """``curve.md`` of ``curve.json``: the demo table where the curve is over demo counts, else the budget table."""
     return render_demo_curve(curve) if "demos" in curve else render_curve(curve)
+
+
+def _pct(row: dict, split: str) -> str:
+    """A row's success on ``split`` (%), ``-`` where its run had no such split (a merged curve)."""
+    v = row["success"].get(split)
+    return "-" if v is None else f"{v:.1f}"
 
 
 def render_demo_curve(curve: dict) -> str:
@@ -334,7 +446,7 @@ def render_demo_curve(curve: dict) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m, rows in curve["methods"].items():
         for n, row in rows.items():
-            lines.append("| " + " | ".join([m, n, *[f"{row['success'][s]:.1f}" for s in splits]]) + " |")
+            lines.append("| " + " | ".join([m, n, *[_pct(row, s) for s in splits]]) + " |")
     lines += ["", f"{curve['env_id']}: the protocol at each demo count, one training seed.{_provenance(curve)}"]
     return "\n".join(lines) + "\n"
 
@@ -358,7 +470,8 @@ def plot_demo_curve(curve: dict, out: Path) -> Path:
     for i, (m, rows) in enumerate(curve["methods"].items()):
         ns = [int(n) for n in rows]
         for split, style in zip(curve["splits"], ("-o", "--x")):
-            ax.plot(ns, [rows[str(n)]["success"][split] for n in ns], style, color=f"C{i}", label=f"{m} {split}")
+            ys = [rows[str(n)]["success"].get(split, math.nan) for n in ns]
+            ax.plot(ns, ys, style, color=f"C{i}", label=f"{m} {split}")
     ax.set_xscale("log")
     _label_ticks(ax, sorted({int(n) for rows in curve["methods"].values() for n in rows}))
     ax.set_xlabel("demos")
@@ -380,7 +493,7 @@ def render_curve(curve: dict) -> str:
     for m, rows in curve["methods"].items():
         for step, row in rows.items():
             b = row["batch"]
-            cells = [m, step, *[f"{row['success'][s]:.1f}" for s in splits]]
+            cells = [m, step, *[_pct(row, s) for s in splits]]
             cells += [f"{b['time_s']:.0f}" if "time_s" in b else "-"]
             cells += [f"{b['trans_err_m']:.3f}" if "trans_err_m" in b else "-"]
             cells += [f"{b['rot_acc']:.2f}" if "rot_acc" in b else "-"]
@@ -402,19 +515,22 @@ def plot_curve(curve: dict, out: Path) -> Path:
     from matplotlib.ticker import NullFormatter
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    constants = curve.get("constant_trans_err_m") or {}
     for i, (m, rows) in enumerate(curve["methods"].items()):
         colour = f"C{i}"  # one colour a method in every panel
         steps = [int(s) for s in rows]
         for split, style in zip(curve["splits"], ("-o", "--x")):
-            ys = [rows[str(s)]["success"][split] for s in steps]
+            ys = [rows[str(s)]["success"].get(split, math.nan) for s in steps]
             axes[0].plot(steps, ys, style, color=colour, label=f"{m} {split}")
             secs = [rows[str(s)]["batch"].get("time_s", math.nan) for s in steps]
             axes[1].plot(secs, ys, style, color=colour, label=f"{m} {split}")
         err = [rows[str(s)]["batch"].get("trans_err_m", math.nan) for s in steps]
         axes[2].plot(steps, err, "-o", color=colour, label=m)
-        constant = (curve.get("constant_trans_err_m") or {}).get(m)
-        if constant is not None:
+        constant = constants.get(m)
+        if constant is not None and len(set(constants.values())) > 1:
             axes[2].axhline(constant, color=colour, ls=":", lw=1, label=f"{m}: one constant position")
+    if len(set(constants.values())) == 1:  # one level for every method: one line
+        axes[2].axhline(next(iter(constants.values())), color="grey", ls=":", lw=1, label="one constant position")
     budgets = sorted({int(s) for rows in curve["methods"].values() for s in rows})
     for ax, xl in zip(axes, ("training steps", "training seconds", "training steps")):
         ax.set_xlabel(xl)

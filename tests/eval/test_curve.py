@@ -145,3 +145,78 @@ def test_the_budget_table_names_the_constant_predictors_level():
         "constant_trans_err_m": {"pointnext-lfs": 0.2266},
     }
     assert "gives a batch translation error of 0.227 m: a batch error at that level" in render(curve)
+
+
+def _write_curve(run: Path, method: str, steps: dict, **extra) -> None:
+    run.mkdir(parents=True, exist_ok=True)
+    rows = {
+        str(k): {"success": {"seen": v}, "batch": {"time_s": k * 1.0, "trans_err_m": 0.1}} for k, v in steps.items()
+    }
+    curve = {"env_id": "ReachTarget-v1", "steps": sorted(steps), "splits": ["seen"], "methods": {method: rows}}
+    (run / "curve.json").write_text(json.dumps({**curve, **extra}))
+
+
+def test_merged_curves_are_one_table_with_each_runs_command_and_a_plot(tmp_path, capsys, monkeypatch):
+    from eval.curve import merge_curves, regenerate_merged
+
+    monkeypatch.chdir(tmp_path)
+    _write_curve(
+        Path("a"), "sgr", {500: 0.0, 2000: 12.5}, command="python -m eval.curve --task ReachTarget", seconds=99.0
+    )
+    _write_curve(Path("b"), "peract", {500: 4.2, 4000: 50.0}, constant_trans_err_m={"peract": 0.219})
+    merged = merge_curves(["a", "b"])
+    assert merged["steps"] == [500, 2000, 4000] and list(merged["methods"]) == ["sgr", "peract"]
+    assert main(["--merge", "a", "b", "--out", "t.md"]) == 0
+    text = Path("t.md").read_text()
+    assert text.splitlines()[0] == "<!-- written by: python -m eval.curve --merge a b --out t.md -->"
+    assert "| sgr | 2000 | 12.5 |" in text and "| peract | 4000 | 50.0 |" in text
+    assert "`a` (sgr: `python -m eval.curve --task ReachTarget`, 99 s); `b` (peract)." in text
+    assert "peract 0.219 m" not in text and "0.219 m" in text  # the one constant level, said once
+    assert Path("t.png").stat().st_size > 0
+    held, written = regenerate_merged(Path("t.md"), tmp_path)
+    assert held == written
+    _write_curve(Path("b"), "peract", {500: 8.3, 4000: 50.0})
+    assert regenerate_merged(Path("t.md"), tmp_path)[1] != held  # a changed run is a stale table
+
+
+def test_merge_refuses_mixed_runs_in_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _write_curve(Path("a"), "sgr", {500: 0.0})
+    _write_curve(Path("b"), "sgr", {1000: 0.0})
+    _write_curve(Path("c"), "peract", {500: 0.0})
+    curve = json.loads(Path("c/curve.json").read_text())
+    (Path("c") / "curve.json").write_text(json.dumps({**curve, "env_id": "ReachShape-v1"}))
+    Path("d").mkdir()
+    Path("e").mkdir()
+    (Path("e") / "curve.json").write_text(json.dumps({**curve, "demos": [5], "methods": {"x": {}}}))
+    for argv, msg in (
+        (["a", "b", "--out", "t.md"], "sgr is in both a and b"),
+        (["a", "c", "--out", "t.md"], "different tasks (ReachShape-v1, ReachTarget-v1)"),
+        (["a", "d", "--out", "t.md"], "--merge d: no readable curve.json"),
+        (["a", "--out", "t.txt"], "expected a .md file"),
+        (["a"], "--merge needs --out TABLE.md"),
+    ):
+        assert main(["--merge", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], (argv, err)
+    (Path("e") / "curve.json").write_text(json.dumps({**curve, "env_id": "ReachTarget-v1", "demos": [5]}))
+    assert main(["--merge", "a", "e", "--out", "t.md"]) == 2
+    assert "budget and demo curves" in capsys.readouterr().err
+    assert main([]) == 2 and "give --task T" in capsys.readouterr().err
+    assert not Path("t.md").exists() and not Path("t.png").exists()
+
+
+MERGED = sorted((REPO / "docs" / "curves").glob("*.md"))
+
+
+def test_there_are_committed_merged_curves():
+    assert MERGED, "docs/curves/ holds the tables eval.curve --merge writes from results/"
+
+
+@pytest.mark.parametrize("table", MERGED, ids=lambda p: p.name)
+def test_a_committed_merged_curve_is_what_its_command_writes(table):
+    from eval.curve import regenerate_merged
+
+    held, written = regenerate_merged(table, REPO)
+    assert held == written, f"{table.relative_to(REPO)} is stale: run the command on its first line"
+    assert table.with_suffix(".png").exists(), f"{table.with_suffix('.png')}: its plot"

@@ -385,12 +385,9 @@ def merged_table(runs: list[str], out: str, root: Path = Path(".")) -> tuple[str
 
 def regenerate_merged(table: Path, root: Path = Path(".")) -> tuple[str, str]:
     """(what ``table`` holds, what its header's ``--merge`` command writes today), runs under ``root``."""
-    text = table.read_text()
-    first = text.splitlines()[0] if text else ""
-    prefix, sep = MERGE_HEADER.split("{runs}")[0], " --out "
-    if not first.startswith(prefix) or sep not in first:
-        raise ValueError(f"{table}: its first line does not name the command that wrote it")
-    runs, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
+    from eval.leaderboard import header_command
+
+    text, runs, out = header_command(table, MERGE_HEADER)
     return text, merged_table(runs.split(), out, root)[0]
 
 

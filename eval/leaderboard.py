@@ -87,14 +87,21 @@ def table_file(
     return text
 
 
-def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
-    """(what ``table`` holds, what its header's command writes today), the runs read under ``root``."""
+def header_command(table: Path, header: str = HEADER) -> tuple[str, str, str]:
+    """(``table``'s text, the arguments before ``--out``, the ``--out`` path) of the command its first
+    line names, a generated table's ``header`` (``{runs}`` and ``{out}`` its fields)."""
     text = table.read_text()
     first = text.splitlines()[0] if text else ""
-    prefix, sep = HEADER.split("{runs}")[0], " --out "
+    prefix, sep = header.split("{runs}")[0], " --out "
     if not first.startswith(prefix) or sep not in first:
         raise ValueError(f"{table}: its first line does not name the command that wrote it")
     args, out = first[len(prefix) :].removesuffix(" -->").split(sep, 1)
+    return text, args, out
+
+
+def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
+    """(what ``table`` holds, what its header's command writes today), the runs read under ``root``."""
+    text, args, out = header_command(table)
     failures = args.endswith(" --failures")
     runs, _, paper = args.removesuffix(" --failures").partition(" --paper ")
     return text, table_file(runs.split(), out, root, tuple(paper.split()), failures)

@@ -177,6 +177,9 @@ def test_merged_curves_are_one_table_with_each_runs_command_and_a_plot(tmp_path,
     assert held == written
     _write_curve(Path("b"), "peract", {500: 8.3, 4000: 50.0})
     assert regenerate_merged(Path("t.md"), tmp_path)[1] != held  # a changed run is a stale table
+    Path("bare.md").write_text("\n".join(held.splitlines()[1:]))
+    with pytest.raises(ValueError, match="does not name the command"):
+        regenerate_merged(Path("bare.md"), tmp_path)
 
 
 def test_merge_refuses_mixed_runs_in_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):

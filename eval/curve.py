@@ -50,6 +50,17 @@ def budget_preset(name: str, env_id: str, steps: list[int]):
     return replace(task_preset(name, [env_id]), iters=max(steps), save_every=every, last_k=1, top_k=1)
 
 
+def _failures(recs: list[dict]) -> dict[str, int]:
+    """``{category: count}`` of the failed episodes of ``recs`` (:func:`eval.protocol.records.failure_category`,
+    without the oracle: a curve has none), in the tables' order."""
+    from collections import Counter
+
+    from eval.protocol.records import FAILURE_CATEGORIES, failure_category
+
+    counts = Counter(c for c in map(failure_category, recs) if c)
+    return {c: counts[c] for c in FAILURE_CATEGORIES if counts[c]}
+
+
 BATCH_WINDOW = 100
 """Training steps the batch error of a budget averages: the logs in ``(step - 100, step]``."""
 
@@ -246,6 +257,7 @@ def run_curve(
             rows[str(step)] = dict(
                 success={s: round(_rate([r for r in mine if r["split"] == s]), 2) for s in proto.splits},
                 batch=_batch_error(train_dir(run, m, seed), step),
+                failures=_failures(mine),
             )
         out["methods"][m] = rows
         config = train_dir(run, m, seed) / "config.json"
@@ -426,6 +438,14 @@ def _sources_note(curve: dict) -> str:
     )
 
 
+def _failures_note(curve: dict) -> str:
+    return (
+        " Failed episodes by why, over every split (`eval.protocol.records.failure_category`; a curve has no"
+        " oracle to compare with): `wrong object`, a keyframe at one of the task's other objects, is a failure"
+        " to ground the instruction, not to locate."
+    )
+
+
 def render(curve: dict) -> str:
     """``curve.md`` of ``curve.json``: the demo table where the curve is over demo counts, else the budget table."""
     return render_demo_curve(curve) if "demos" in curve else render_curve(curve)
@@ -486,6 +506,8 @@ def render_curve(curve: dict) -> str:
     """The curve as a markdown table: a row per method and budget."""
     splits = curve["splits"]
     head = ["method", "steps", *[f"{s} (%)" for s in splits], "train s", "batch trans err (m)", "batch rot acc"]
+    why = any("failures" in row for rows in curve["methods"].values() for row in rows.values())
+    head += ["failed episodes"] if why else []
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m, rows in curve["methods"].items():
         for step, row in rows.items():
@@ -494,11 +516,13 @@ def render_curve(curve: dict) -> str:
             cells += [f"{b['time_s']:.0f}" if "time_s" in b else "-"]
             cells += [f"{b['trans_err_m']:.3f}" if "trans_err_m" in b else "-"]
             cells += [f"{b['rot_acc']:.2f}" if "rot_acc" in b else "-"]
+            if why:
+                cells += [", ".join(f"{c} {n}" for c, n in (row.get("failures") or {}).items()) or "-"]
             lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."
-        f"{_constant_note(curve)}{_provenance(curve)}",
+        f"{_constant_note(curve)}{_failures_note(curve) if why else ''}{_provenance(curve)}",
     ]
     return "\n".join(lines) + "\n"
 

@@ -93,6 +93,9 @@ class EpisodeResult:
     """the keyframe of every decision made, ``[x, y, z, qw, qx, qy, qz, open, ignore_collisions]``
     (world metres; rounded to 0.1 mm; None for a non-finite number): what
     ``eval.protocol.records.failure_category`` compares with the oracle's keyframes of the same episode"""
+    distractors: list | None = None
+    """where the task's other objects are (``distractor_positions``, world metres, rounded to 0.1 mm),
+    for tasks that have them: a keyframe there is a ``wrong object`` failure"""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -189,6 +192,7 @@ class Evaluator:
             round(time.process_time() - c0, 3),
             error,
             state["actions"],
+            state.get("distractors"),
         )
 
     def _episode(self, policy: Policy, seed: int, state: dict) -> tuple[bool, str | None]:
@@ -200,6 +204,9 @@ class Evaluator:
             obs, _ = self.env.reset(seed=seed)
         if hasattr(policy, "reset"):
             policy.reset(seed)
+        others = base.distractor_positions() if hasattr(base, "distractor_positions") else None
+        if others is not None:
+            state["distractors"] = [[round(float(v), 4) for v in p] for p in others[0].cpu().numpy()]
         for d in range(self.max_decisions):
             state["decisions"] = d + 1  # the decision being made, counted when it fails too
             with _ours():

@@ -200,6 +200,14 @@ class SGRViews:
         see it at evaluation."""
         return None
 
+    def distractor_positions(self) -> torch.Tensor | None:
+        """``(B, K, 3)`` where a policy that took another object for the instructed one would go:
+        for each of the K other objects, the point the task's solution reaches for its target
+        (the ball's centre, the point above the shape). None where the task has no such objects.
+        For failure analysis only (``eval.protocol.records.failure_category``: ``wrong object``);
+        policies never see it."""
+        return None
+
 
 class SGRTaskEnv(SGRViews, BaseEnv):
     """Base for the SGR tasks (see the module docstring for the frame, :class:`SGRViews` for

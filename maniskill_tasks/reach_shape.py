@@ -141,6 +141,18 @@ class ReachShapeEnv(SGRTaskEnv):
         p[:, 2] += self.cfg.hover
         return p
 
+    def distractor_positions(self) -> torch.Tensor:
+        """The point ``cfg.hover`` above each other shape's top face (as :meth:`target_hover_point`)."""
+        raw = torch.stack([s.pose.raw_pose for s in self.shapes], 1)  # (B, 5, 7)
+        points = []
+        for j in range(len(self.shapes)):
+            p = _transform(Pose.create(raw[:, j]), self._top_point[j].expand(self.num_envs, 1, 3))[:, 0]
+            p[:, 2] += self.cfg.hover
+            points.append(p)
+        points = torch.stack(points, 1)  # (B, 5, 3)
+        keep = torch.arange(len(self.shapes), device=self.device)[None] != self.target_index[:, None]
+        return points[keep].view(self.num_envs, len(self.shapes) - 1, 3)
+
     def evaluate(self):
         tcp = self.agent.tcp.pose.p
         dist = torch.linalg.norm(self.target_surface_points() - tcp[:, None], dim=-1).min(1).values

@@ -86,6 +86,9 @@ class ReachTargetEnv(SGRTaskEnv):
     def instructed_position(self) -> torch.Tensor:
         return self.target.pose.p
 
+    def distractor_positions(self) -> torch.Tensor:
+        return torch.stack([b.pose.p for b in self.balls[1:]], 1)  # (B, 2, 3)
+
     def evaluate(self):
         dist = torch.linalg.norm(self.agent.tcp.pose.p - self.target.pose.p, dim=1)
         return dict(success=dist <= self.cfg.radius, tcp_to_target=dist)

@@ -70,7 +70,11 @@ POSITION_TOLERANCE_M = 0.03
 """a decision's position this far (metres) from the oracle's keyframe counts as off"""
 ROTATION_TOLERANCE_DEG = 15.0
 """a decision's orientation this far (degrees) from the oracle's keyframe counts as off"""
+WRONG_OBJECT_TOLERANCE_M = 0.05
+"""a decision's position this close (metres) to another object's (``distractors``) went for that
+object; the reach tasks keep their objects at least 0.11 m apart"""
 FAILURE_CATEGORIES = (
+    "wrong object",
     "grasp missed",
     "position off",
     "rotation off",
@@ -93,6 +97,10 @@ def _angle_deg(q1, q2) -> float:
 def failure_category(rec: dict, oracle: dict | None = None) -> str | None:
     """Why a failed episode failed: None for a success or an error (counted apart).
 
+    A keyframe within :data:`WRONG_OBJECT_TOLERANCE_M` of one of the task's other objects (the
+    episode's ``distractors``, where the task records them) is a ``wrong object``: the policy
+    found an object but not the instructed one, a failure of grounding, not of localisation.
+
     With the oracle's record of the same episode (``actions`` of both: the planner's keyframes
     in the same scene), the first decision where the policy's keyframe leaves the oracle's
     names the failure: ``grasp missed`` (the position is off where the oracle closes the
@@ -105,8 +113,16 @@ def failure_category(rec: dict, oracle: dict | None = None) -> str | None:
     if rec.get("success") or rec.get("error"):
         return None
     mine, ref = rec.get("actions") or [], (oracle or {}).get("actions") or []
-    for a, b in zip(mine, ref):
-        if None in a or None in b:  # a non-finite keyframe: the rollout's reason says it
+    others = rec.get("distractors") or []
+    for i, a in enumerate(mine):
+        if None in a:  # a non-finite keyframe: the rollout's reason says it
+            break
+        if any(math.dist(a[:3], o) <= WRONG_OBJECT_TOLERANCE_M for o in others):
+            return "wrong object"
+        if i >= len(ref):
+            continue
+        b = ref[i]
+        if None in b:
             break
         if math.dist(a[:3], b[:3]) > POSITION_TOLERANCE_M:
             return "grasp missed" if b[7] < 0.5 else "position off"

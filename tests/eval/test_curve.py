@@ -51,6 +51,24 @@ def test_the_table_has_a_row_per_method_and_budget():
         "invocations, demos and episodes"
     )
     assert tail in render(curve) and render(curve).startswith(md.split("ReachTarget-v1:")[0])
+    assert "failed episodes" not in md  # a curve recorded before the failure counts renders as it did
+    curve["methods"]["sgrv2"]["250"]["failures"] = {"wrong object": 15, "ran out of decisions": 1}
+    md = render_curve(curve)
+    assert "| sgrv2 | 250 | 12.5 | 40 | 0.050 | - | wrong object 15, ran out of decisions 1 |" in md
+    assert "`wrong object`, a keyframe at one of the task's other objects" in md
+
+
+def test_a_budgets_failures_are_counted_by_why():
+    from eval.curve import _failures
+
+    recs = [
+        {"success": False, "actions": [[0.0, 0.0, 0.2] + [0.0] * 6], "distractors": [[0.0, 0.0, 0.22]]},
+        {"success": False, "actions": [], "failure_reason": "no success within 3 decisions"},
+        {"success": False, "actions": [], "failure_reason": "plan failed at decision 1: no path"},
+        {"success": True, "actions": []},
+        {"success": False, "error": "RuntimeError at decision 1: x"},
+    ]
+    assert _failures(recs) == {"wrong object": 1, "no plan": 1, "ran out of decisions": 1}
 
 
 @pytest.mark.parametrize("path", CURVES, ids=lambda p: str(p.parent.relative_to(REPO)))

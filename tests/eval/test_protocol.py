@@ -561,6 +561,26 @@ def test_a_failure_is_named_by_where_the_policy_left_the_oracles_keyframes():
     assert failure_counts(recs) == {("OpenDoor-v1", "sgrv2"): {"rotation off": 1}}
 
 
+def test_a_keyframe_at_another_object_is_a_wrong_object():
+    from eval.protocol.records import failure_category
+
+    oracle = _ep("oracle", 1, True, [[0.1, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]], task="ReachTarget-v1")
+    at_other = [[-0.1, 0.2, 0.2, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]]
+    ep = _ep("peract", 1, False, at_other, "no success within 3 decisions", task="ReachTarget-v1")
+    assert failure_category(ep, oracle) == "position off"  # no distractors recorded: as before
+    ep["distractors"] = [[-0.1, 0.23, 0.22], [0.0, -0.2, 0.1]]  # 0.036 m from the first
+    assert failure_category(ep, oracle) == "wrong object"
+    assert failure_category(ep) == "wrong object"  # the oracle is not needed (a budget curve has none)
+    ep["distractors"] = [[-0.1, 0.26, 0.2]]  # 0.06 m: not at it
+    assert failure_category(ep, oracle) == "position off"
+    assert failure_category(ep) == "ran out of decisions"
+    # the first decision that parts from the oracle names the failure
+    ep.update(actions=[[0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], *at_other], distractors=[[-0.1, 0.2, 0.2]])
+    assert failure_category(ep, oracle) == "position off"
+    ep["success"] = True
+    assert failure_category(ep, oracle) is None
+
+
 def test_the_failures_of_several_tasks_runs_stay_apart():
     from eval.protocol.records import failure_counts
 

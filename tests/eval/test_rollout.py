@@ -50,6 +50,9 @@ def test_every_decision_s_keyframe_is_recorded(evaluator):
     assert res.to_dict()["actions"] == res.actions  # into episodes.jsonl
     res = evaluator.run(Constant([np.nan, 0.0, 0.2]), 8)
     assert res.actions[0][:3] == [None, 0.0, 0.2]  # JSON has no NaN
+    # the other shapes' positions, for the wrong-object count
+    assert len(res.distractors) == 4 and all(len(p) == 3 for p in res.distractors)
+    assert res.to_dict()["distractors"] == res.distractors
 
 
 def test_unreachable_and_nan_actions_fail_with_reason(evaluator):

@@ -7,7 +7,7 @@ import torch
 
 import maniskill_tasks
 from maniskill_tasks.attributes import SEEN_COLORS, SEEN_SHAPES, UNSEEN_COLORS, UNSEEN_SHAPES
-from maniskill_tasks.base import CAMERAS
+from maniskill_tasks.base import CAMERAS, SGRViews
 
 pytestmark = pytest.mark.render
 
@@ -74,6 +74,29 @@ def test_splits_draw_disjoint_targets(env_id):
         assert drawn <= set(pool), (split, drawn)
         assert len(drawn) > 1
         env.close()
+
+
+@pytest.mark.parametrize("env_id", ["ReachTarget-v1", "ReachShape-v1"])
+def test_distractor_positions_are_where_the_solution_would_reach_each_other_object(env_id):
+    env = _make(env_id)
+    u = env.unwrapped
+    for seed in range(3):
+        env.reset(seed=seed)
+        others = u.distractor_positions()
+        if env_id == "ReachTarget-v1":
+            assert others.shape == (1, 2, 3)
+            assert torch.allclose(others[0], torch.stack([b.pose.p[0] for b in u.balls[1:]]))
+            target = u.target.pose.p[0]
+        else:
+            assert others.shape == (1, 4, 3)
+            target = u.target_hover_point()[0]
+            centres = torch.stack([s.pose.p[0] for k, s in enumerate(u.shapes) if k != int(u.target_index[0])])
+            assert float((others[0, :, :2] - centres[:, :2]).norm(dim=-1).max()) < 0.06  # over each other shape
+            assert torch.all(others[0, :, 2] > centres[:, 2])
+        # never the target, and far beyond the 0.05 m that names a wrong object
+        assert float((others[0] - target).norm(dim=-1).min()) > 0.08
+    env.close()
+    assert SGRViews.distractor_positions(u) is None  # the default: no such objects
 
 
 @pytest.mark.parametrize("env_id", maniskill_tasks.GENERALIZATION_TASKS)

@@ -150,6 +150,39 @@ def test_peract_translation_is_the_argmax_cell():
     assert torch.allclose(out["trans"], centres)
 
 
+def test_peract_training_shifts_scene_and_target_together():
+    from sgr.data import pointcloud
+
+    cfg = _tiny("peract")
+    pol = build_policy(cfg)
+    torch.manual_seed(0)
+    b, k, h, w = 3, 2, 4, 5
+    rot = torch.linalg.qr(torch.randn(b, k, 3, 3))[0]
+    extr = torch.cat([rot, torch.randn(b, k, 3, 1)], -1)
+    lo, hi = pol.bounds[:3], pol.bounds[3:]
+    pos = torch.stack([(lo + hi) / 2, (lo + hi) / 2, hi])  # the last one at the box's corner
+    batch = {
+        keys.EXTRINSIC: extr,
+        keys.B_ACT_POS: pos,
+        keys.DEPTH: torch.rand(b, k, h, w) + 0.5,
+        keys.INTRINSIC: torch.eye(3).expand(b, k, 3, 3),
+    }
+    pol.train()
+    out = pol.shift_batch(batch)
+    s = out[keys.B_ACT_POS] - pos
+    assert torch.all(s.abs() <= cfg.augment.translation) and float(s[:2].abs().sum()) > 0
+    assert torch.all((out[keys.B_ACT_POS] >= lo) & (out[keys.B_ACT_POS] <= hi))  # the target stays in the box
+    for i in range(b):  # every camera's points moved by the sample's shift
+        before = pointcloud.multiview_points(batch[keys.DEPTH][i], batch[keys.INTRINSIC][i], extr[i])[0]
+        after = pointcloud.multiview_points(batch[keys.DEPTH][i], batch[keys.INTRINSIC][i], out[keys.EXTRINSIC][i])[0]
+        assert torch.allclose(after - before, s[i].expand_as(before), atol=1e-4)
+    pol.eval()
+    assert pol.shift_batch(batch) is batch  # evaluation sees the scene as it is
+    pol.train()
+    cfg.augment.se3 = False
+    assert pol.shift_batch(batch) is batch
+
+
 @pytest.mark.parametrize("method", NEEDS_WEIGHTS)
 def test_weights_methods_refuse_without_weights(method, synth_ds, tmp_path, capsys):
     from sgr.train import main

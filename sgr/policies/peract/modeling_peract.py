@@ -24,8 +24,14 @@ from every camera's back-projected depth. The network follows PerAct's
 
 Losses: cross-entropy of the Q-map against the cell holding the target position
 (weight ``peract.loss_trans_ce``, 1 as PerAct) plus the shared rotation, gripper and
-collision cross-entropies. Batches carry the raw views; no point or feature cache,
-and no 3D augmentation.
+collision cross-entropies. Batches carry the raw views; no point or feature cache.
+
+Training shifts each sample's scene and target together by a random translation (``augment``:
+``se3`` and ``translation``, +-0.125 m as PerAct's ``apply_se3_augmentation``), drawn so the
+target stays in the workspace, by moving the cameras' extrinsics (the yaw of the point methods'
+augmentation is not applied here). Without it the policy learned the 480 ReachTarget scenes
+by heart: a batch error of 0.007 m at 2,000 steps while the instruction no longer steered it
+(every colour named gave the same ball in 11 of 12 new scenes).
 """
 
 from __future__ import annotations
@@ -184,6 +190,32 @@ class PerActPolicy(KeyframePolicy):
         weighted = (uf * torch.softmax(q, -1).unsqueeze(1)).sum(-1)
         feat = torch.cat([uf.max(-1).values, weighted, lat.max(1).values], -1)
         return torch.cat([feat, q], -1)
+
+    def forward(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training step, on the batch shifted by :meth:`shift_batch`."""
+        return super().forward(self.shift_batch(batch))
+
+    def shift_batch(self, batch: Mapping[str, Any], tries: int = 10) -> Mapping[str, Any]:
+        """``batch`` with each sample's world moved by ``s ~ U(-t, t)^3`` (``augment.translation`` t,
+        when ``augment.se3``): the target position plus ``s`` and every camera's extrinsic
+        ``[R | c]`` made ``[R | c - R s]``, so its back-projected points move by ``s`` too. A sample
+        keeps the first of ``tries`` draws whose target stays inside the workspace box, else no shift."""
+        aug = self.cfg.augment
+        if not (self.training and aug.se3 and aug.translation > 0):
+            return batch
+        pos = batch[keys.B_ACT_POS].to(self.centre.device, torch.float32)  # (B, 3)
+        shifts = (torch.rand(tries, *pos.shape, device=pos.device) * 2 - 1) * aug.translation  # (T, B, 3)
+        moved = pos[None] + shifts
+        lo, hi = self.bounds[:3], self.bounds[3:]
+        inside = ((moved >= lo) & (moved <= hi)).all(-1)  # (T, B)
+        first = inside.float().argmax(0)
+        s = shifts[first, torch.arange(pos.shape[0], device=pos.device)] * inside.any(0)[:, None]  # (B, 3)
+        extr = batch[keys.EXTRINSIC].to(pos.device, torch.float32)  # (B, K, 3, 4)
+        t = extr[..., 3] - torch.einsum("bkij,bj->bki", extr[..., :3], s)
+        out = dict(batch)
+        out[keys.EXTRINSIC] = torch.cat([extr[..., :3], t[..., None]], -1)
+        out[keys.B_ACT_POS] = pos + s
+        return out
 
     # ------------------------------------------------------------------ head and loss
     def cell_centres(self, index: torch.Tensor) -> torch.Tensor:

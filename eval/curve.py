@@ -424,8 +424,6 @@ def _merge_main(runs: list[str], out: str | None) -> int:
 
 def _sources_note(curve: dict) -> str:
     """A merged curve's runs, each with its command and seconds (:func:`merge_curves`)."""
-    if not curve.get("sources"):
-        return ""
     parts = []
     for src in curve["sources"]:
         extra = [f"`{src['command']}`"] if src.get("command") else []

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from sgr.utils.interrupt import command
@@ -104,11 +105,11 @@ def paths(policy, dataset: Path, samples: int) -> dict:
     from sgr.data import keys
     from sgr.data.caches import ensure_caches
     from sgr.data.dataset import SGRDataset, collate
+    from sgr.data.files import read_strings
     from sgr.nn.encoders import build_encoder
     from sgr.policies import get_method
 
-    cfg = policy.cfg
-    cfg.data.datasets = (str(dataset),)
+    cfg = replace(policy.cfg, data=replace(policy.cfg.data, datasets=(str(dataset),)))
     spec = get_method(cfg.model.method)
     enc = cfg.model.encoder
     caches = ensure_caches(
@@ -123,10 +124,11 @@ def paths(policy, dataset: Path, samples: int) -> dict:
     truth = batch[keys.B_ACT_POS].numpy()
     rolled = []
     with h5py.File(dataset / keys.SAMPLES_FILE, "r") as f:
+        instructions = read_strings(f[keys.INSTRUCTION])
         for i in idx:
             obs = {keys.obs_key(c, k): f[keys.obs_key(c, k)][i] for c in cfg.data.cameras for k in keys.CAMERA_FIELDS}
             obs[keys.PROPRIO] = f[keys.PROPRIO][i]
-            obs[keys.INSTRUCTION] = f[keys.INSTRUCTION][i].decode()
+            obs[keys.INSTRUCTION] = instructions[i]
             rolled.append(np.asarray(policy.predict_action(obs).pos, np.float64))
     rolled = np.stack(rolled)
 

@@ -135,23 +135,26 @@ class ReachShapeEnv(SGRTaskEnv):
         local = self._surface[self.target_index]  # (B, S, 3)
         return _transform(pose, local)
 
+    def _hover_points(self) -> torch.Tensor:
+        """``(B, 5, 3)`` the point ``cfg.hover`` above each shape's top face."""
+        p = torch.stack(
+            [
+                _transform(s.pose, self._top_point[j].expand(self.num_envs, 1, 3))[:, 0]
+                for j, s in enumerate(self.shapes)
+            ],
+            1,
+        )
+        p[..., 2] += self.cfg.hover
+        return p
+
     def target_hover_point(self) -> torch.Tensor:
         """``(B, 3)`` a point ``cfg.hover`` above the target's top face."""
-        p = _transform(self._target_pose(), self._top_point[self.target_index][:, None])[:, 0]
-        p[:, 2] += self.cfg.hover
-        return p
+        return self._hover_points()[torch.arange(self.num_envs, device=self.device), self.target_index]
 
     def distractor_positions(self) -> torch.Tensor:
         """The point ``cfg.hover`` above each other shape's top face (as :meth:`target_hover_point`)."""
-        raw = torch.stack([s.pose.raw_pose for s in self.shapes], 1)  # (B, 5, 7)
-        points = []
-        for j in range(len(self.shapes)):
-            p = _transform(Pose.create(raw[:, j]), self._top_point[j].expand(self.num_envs, 1, 3))[:, 0]
-            p[:, 2] += self.cfg.hover
-            points.append(p)
-        points = torch.stack(points, 1)  # (B, 5, 3)
         keep = torch.arange(len(self.shapes), device=self.device)[None] != self.target_index[:, None]
-        return points[keep].view(self.num_envs, len(self.shapes) - 1, 3)
+        return self._hover_points()[keep].view(self.num_envs, len(self.shapes) - 1, 3)
 
     def evaluate(self):
         tcp = self.agent.tcp.pose.p

@@ -183,6 +183,27 @@ def test_peract_training_shifts_scene_and_target_together():
     assert pol.shift_batch(batch) is batch
 
 
+def test_peract_film_starts_as_peract_and_conditions_every_voxel_on_the_sentence():
+    cfg = _tiny("peract", language=True)
+    assert cfg.model.peract.lang_film  # the smoke and cpu presets turn it on
+    off = RunConfig.from_dict(cfg.to_dict())
+    off.model.peract.lang_film = False
+    film, plain = build_policy(cfg), build_policy(off)
+    assert plain.film is None
+    plain.load_state_dict({k: v for k, v in film.state_dict().items() if not k.startswith("film.")})
+    film.eval(), plain.eval()
+    batch = dict(synthetic_batch(cfg, get_method("peract"), 2, image_hw=(64, 64)))
+    dim = film.film.in_features
+    batch[keys.B_TEXT_EMB] = torch.nn.functional.normalize(torch.randn(2, dim), dim=-1)
+    with torch.no_grad():
+        assert torch.equal(film.encode(batch), plain.encode(batch))  # zero-initialised: PerAct's network
+        torch.nn.init.normal_(film.film.weight)
+        moved = film.encode(batch)
+        other = dict(batch, **{keys.B_TEXT_EMB: -batch[keys.B_TEXT_EMB]})
+        assert not torch.allclose(moved, plain.encode(batch))
+        assert not torch.allclose(moved, film.encode(other))  # another sentence, another Q-map
+
+
 @pytest.mark.parametrize("method", NEEDS_WEIGHTS)
 def test_weights_methods_refuse_without_weights(method, synth_ds, tmp_path, capsys):
     from sgr.train import main

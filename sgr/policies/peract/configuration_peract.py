@@ -27,6 +27,10 @@ class PerActConfig:
     """Heads of the latent self-attention (cross-attention uses one, as PerAct)."""
     lang_tokens: int = 8
     """Language tokens made from the frozen sentence embedding (with ``model.language``)."""
+    lang_film: bool = False
+    """Also FiLM every voxel's features by the sentence embedding (``x * (1 + g) + b``, g and b a
+    linear map of it; with ``model.language``). Not PerAct's: at the ``cpu`` budget the Perceiver
+    alone never read the instruction (docs/policies/peract.md), so ``cpu`` and ``smoke`` turn it on."""
     loss_trans_ce: float = 1.0
     """Weight of the translation Q-map cross-entropy (PerAct: 1)."""
 
@@ -42,6 +46,7 @@ class PerActConfig:
             "lang_tokens",
         ):
             positive_int(f"peract.{name}", getattr(self, name))
+        check(isinstance(self.lang_film, bool), f"peract.lang_film must be true or false, got {self.lang_film!r}")
         check(
             self.voxel_size % self.patch_size == 0,
             f"peract.patch_size={self.patch_size!r} must divide peract.voxel_size={self.voxel_size!r}",
@@ -57,7 +62,7 @@ class PerActConfig:
 
 
 #: PerAct sizes of the presets: a grid a CPU step can take (smoke, cpu) and PerAct's own (paper).
-PERACT_PRESETS: dict[str, dict[str, int]] = {
+PERACT_PRESETS: dict[str, dict[str, int | bool]] = {
     "smoke": {
         "voxel_size": 16,
         "patch_size": 4,
@@ -66,6 +71,7 @@ PERACT_PRESETS: dict[str, dict[str, int]] = {
         "latent_dim": 64,
         "depth": 2,
         "heads": 4,
+        "lang_film": True,
     },
     # PerAct's 2.5 cm cells over the 1 m box, narrower and fewer latents: 52 GFLOP a step at batch 8
     # (sgrv2's cpu step: 42), so it trains at the budget the others do (docs/policies/peract.md)
@@ -77,6 +83,7 @@ PERACT_PRESETS: dict[str, dict[str, int]] = {
         "latent_dim": 128,
         "depth": 2,
         "heads": 8,
+        "lang_film": True,
     },
     "paper": {},
 }

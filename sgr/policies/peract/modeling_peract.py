@@ -12,7 +12,9 @@ from every camera's back-projected depth. The network follows PerAct's
    onto each, learned position embeddings;
 3. with ``model.language``: ``lang_tokens`` language tokens (a linear map of the frozen
    encoder's sentence embedding) prepended to the voxel tokens (PerAct uses CLIP's
-   per-token features; the registry's text encoders give one sentence vector);
+   per-token features; the registry's text encoders give one sentence vector); with
+   ``peract.lang_film`` (on at ``cpu`` and ``smoke``, not PerAct's), step 2's voxel features are
+   also FiLMed by that vector, ``x * (1 + g) + b`` per channel, before the patchify;
 4. a Perceiver: ``num_latents`` latents (``latent_dim``) cross-attend to the tokens
    (one head), ``depth`` self-attention layers (``heads``), the tokens cross-attend back;
 5. a transposed 3D conv upsamples the tokens to ``V^3``, concatenated with step 2's
@@ -132,6 +134,11 @@ class PerActPolicy(KeyframePolicy):
             text_dim = encoder_class(cfg.model.encoder.name).text_dim
             self.lang = nn.Linear(text_dim, conf.lang_tokens * tok)
             self.lang_pos = nn.Parameter(torch.randn(1, conf.lang_tokens, tok) * 0.02)
+        self.film = None
+        if cfg.model.language and conf.lang_film:
+            self.film = nn.Linear(text_dim, 2 * c)  # zero-initialised: training starts from PerAct's network
+            nn.init.zeros_(self.film.weight)
+            nn.init.zeros_(self.film.bias)
         self.latents = nn.Parameter(torch.randn(conf.num_latents, conf.latent_dim) * 0.02)
         self.cross = _Attention(conf.latent_dim, tok, 1)
         self.layers = nn.ModuleList(
@@ -169,6 +176,10 @@ class PerActPolicy(KeyframePolicy):
         )
         b = grid.shape[0]
         d0 = self.pre(grid)  # (B, C, V, V, V)
+        text = self._text(batch) if self.lang is not None else None  # (B, text_dim)
+        if self.film is not None:
+            gain, shift = self.film(text).view(b, 2, -1, 1, 1, 1).unbind(1)  # (B, C, 1, 1, 1) each
+            d0 = d0 * (1 + gain) + shift
         x = self.patchify(d0)  # (B, C, G, G, G)
         gs = x.shape[2:]
         z = self.proprio_emb(self.normalize_proprio(batch[keys.B_PROPRIO].to(dev, torch.float32)))
@@ -176,7 +187,7 @@ class PerActPolicy(KeyframePolicy):
         tokens = tokens + self.pos_emb  # (B, G^3, 2C)
         n_lang = 0
         if self.lang is not None:
-            lt = self.lang(self._text(batch)).view(b, conf.lang_tokens, -1) + self.lang_pos
+            lt = self.lang(text).view(b, conf.lang_tokens, -1) + self.lang_pos
             tokens = torch.cat([lt, tokens], 1)
             n_lang = conf.lang_tokens
         lat = self.cross(self.latents.unsqueeze(0).expand(b, -1, -1), tokens)

@@ -2,6 +2,7 @@
 
     python -m eval.probe steer --checkpoint CKPT --task ReachTarget [--scenes 12] [--split seen]
     python -m eval.probe paths --checkpoint CKPT --dataset runs/X/data/ReachTarget-v1 [--samples 24]
+    python -m eval.probe attributes --dataset runs/X/data/ReachTarget-v1 [--encoder effnet-lite0]
 
 ``steer``: does the instruction steer the policy? In each new scene (the final episodes' seeds) the
 policy's first keyframe is asked for once per name of the split's vocabulary ("reach the red ball",
@@ -14,6 +15,14 @@ whatever it is told. The reach tasks only (they say where their objects are).
 path predicts (the batch the trainer builds, its caches, no augmentation) against the one the
 rollout path predicts from the raw views (``predict_action``): apart, the observation path is
 broken; together but far from the new scenes' targets, the policy learned its training scenes.
+
+``attributes``: can a policy tell the target's attribute (its colour, its shape) from what it is
+given? Per sample, the frozen encoder's dense features lifted to the target's points (those within
+``--radius`` of the grounding position, as the semantic branch lifts them) and, beside them, the
+points' mean RGB; a linear classifier of the target attribute for each, trained on the first
+three quarters of the episodes and scored on the rest. Features that cannot name the colour of
+the ball they sit on cannot ground "the red ball" in a new scene, however well a policy fits.
+No checkpoint: it probes the inputs, not a policy.
 """
 
 from __future__ import annotations
@@ -143,6 +152,82 @@ def paths(policy, dataset: Path, samples: int) -> dict:
     }
 
 
+def attributes(dataset: Path, encoder: str = "effnet-lite0", radius: float = 0.04, steps: int = 500) -> dict:
+    """Held-out accuracy of a linear probe of the target attribute from the lifted frozen features
+    at the target's points, and from their mean RGB. Returns ``{"samples", "classes", "chance",
+    "held_out", "features": {"train", "held_out"}, "rgb": {...}, "points_median"}``."""
+    import h5py
+    import numpy as np
+    import torch
+    import torch.nn.functional as F
+
+    from sgr.data import keys
+    from sgr.data.caches import ensure_caches
+    from sgr.data.dataset import SGRDataset
+    from sgr.data.files import DatasetError, dataset_info, read_strings
+    from sgr.nn.encoders import build_encoder
+    from sgr.nn.semantic import bilinear_lift
+    from sgr.policies import get_method
+    from sgr.train_args import TrainArgs, config_from_args
+
+    # the trainer's configuration of an ``sgr`` run on this dataset: its cameras, points and caches
+    cfg = config_from_args(TrainArgs(dataset=(str(dataset),), out="", encoder=encoder))
+    image_hw = tuple(dataset_info(dataset).camera_size)
+    spec = get_method("sgr")
+    with h5py.File(dataset / keys.SAMPLES_FILE, "r") as f:
+        names = read_strings(f[keys.TARGET_ATTRIBUTE]) if keys.TARGET_ATTRIBUTE in f else []
+        episodes = f[keys.EPISODE_ID][:]
+    classes = sorted(set(names) - {""})
+    if len(classes) < 2:
+        raise DatasetError(
+            f"{dataset} names fewer than two target attributes: a generalization task's dataset is needed"
+        )
+    e = cfg.model.encoder
+    caches = ensure_caches(cfg.data.datasets, cfg, spec, lambda: build_encoder(e.name, e.image_size, e.clip_weights))
+    data = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=False)
+    feats, rgbs, counts = [], [], []
+    for i in range(len(data)):
+        s = data[(i, 0)]
+        near = (s[keys.B_POINTS] - s[keys.B_GROUND_POS]).norm(dim=-1) < radius  # (M,)
+        counts.append(int(near.sum()))
+        pix = s[keys.B_PIXELS][near]
+        lifted = bilinear_lift(s[keys.B_IMAGE_FEATS][None].float(), pix[None], image_hw)[0]
+        feats.append(lifted.mean(1) if len(pix) else torch.zeros(lifted.shape[0]))
+        rgbs.append(s[keys.B_COLORS][near].mean(0) if len(pix) else torch.zeros(3))
+    y = torch.tensor([classes.index(n) if n in classes else -1 for n in names])
+    order = sorted(set(episodes.tolist()))
+    train = torch.from_numpy(np.isin(episodes, order[: max(1, int(0.75 * len(order)))])) & (y >= 0)
+    test = ~train & (y >= 0)
+    if not test.any():
+        raise DatasetError(f"{dataset}: too few episodes to hold a quarter out")
+
+    def probe(x: torch.Tensor) -> dict:
+        x = (x - x[train].mean(0)) / (x[train].std(0) + 1e-6)
+        torch.manual_seed(0)
+        lin = torch.nn.Linear(x.shape[1], len(classes))
+        opt = torch.optim.Adam(lin.parameters(), 1e-2, weight_decay=1e-3)
+        for _ in range(steps):
+            opt.zero_grad()
+            F.cross_entropy(lin(x[train]), y[train]).backward()
+            opt.step()
+        with torch.no_grad():
+            hit = lin(x).argmax(-1) == y
+        return {
+            "train": round(float(hit[train].float().mean()), 3),
+            "held_out": round(float(hit[test].float().mean()), 3),
+        }
+
+    return {
+        "samples": len(names),
+        "classes": classes,
+        "chance": round(1 / len(classes), 3),
+        "held_out": int(test.sum()),
+        "points_median": float(np.median(counts)),
+        "features": probe(torch.stack(feats)),
+        "rgb": probe(torch.stack(rgbs)),
+    }
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m eval.probe", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="probe", required=True)
@@ -155,6 +240,10 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", required=True)
     p.add_argument("--dataset", required=True)
     p.add_argument("--samples", type=int, default=24)
+    a = sub.add_parser("attributes", help="do the frozen features tell the target's attribute")
+    a.add_argument("--dataset", required=True)
+    a.add_argument("--encoder", default="effnet-lite0")
+    a.add_argument("--radius", type=float, default=0.04, help="metres around the grounding position")
     args = parser.parse_args(argv)
     import maniskill_tasks
     from sgr.checkpoint import CheckpointError, load_policy
@@ -170,6 +259,21 @@ def main(argv=None) -> int:
             from sgr.data.files import check_dataset_dir
 
             check_dataset_dir(args.dataset)
+        if args.probe == "attributes":
+            from sgr.nn.encoders import encoder_names
+
+            if args.encoder not in encoder_names():
+                raise ValueError(f"unknown --encoder {args.encoder!r}; choose from {encoder_names()}")
+            if not args.radius > 0:
+                raise ValueError(f"--radius must be > 0 metres, got {args.radius}")
+            out = attributes(Path(args.dataset), args.encoder, args.radius)
+            print(
+                f"{args.dataset}: the target's attribute ({len(out['classes'])} classes, chance {out['chance']}) "
+                f"from {args.encoder}'s features at its points: {out['features']['held_out']:.3f} held out "
+                f"({out['held_out']} samples; {out['features']['train']:.3f} train); from their mean RGB: "
+                f"{out['rgb']['held_out']:.3f} ({out['rgb']['train']:.3f}); {json.dumps(out)}"
+            )
+            return 0
         policy = load_policy(args.checkpoint)
     except (ValueError, CheckpointError, DatasetError) as e:
         print(f"eval.probe: {e}", file=sys.stderr)

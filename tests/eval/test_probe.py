@@ -63,3 +63,26 @@ def test_paths_compares_the_training_and_rollout_predictions_on_the_same_samples
     assert all(np.isfinite(out[k]) for k in ("training_path_error_m", "rollout_path_error_m", "paths_apart_m"))
     # one observation path: the raw views give what the trainer's batch gives (0.0002 m apart when written)
     assert out["paths_apart_m"] < 0.01
+
+
+def test_attributes_probes_the_target_attribute_from_features_and_from_colours(tmp_path, capsys):
+    from eval.probe import attributes
+    from sgr.data.synthetic import write_synthetic_dataset
+
+    ds = write_synthetic_dataset(tmp_path / "synth", 48, image_size=(64, 64), seed=3, keyframes_per_episode=1)
+    out = attributes(ds, encoder="random", radius=0.065, steps=200)  # spheres of up to 6 cm
+    assert out["samples"] == 48 and out["held_out"] == 12 and len(out["classes"]) == 6
+    assert out["points_median"] > 0
+    # the synthetic target's colour is its attribute: its points' mean RGB names it in new episodes
+    # (11 of 12 when written; chance is 2)
+    assert out["rgb"]["held_out"] >= 0.75 > 3 * out["chance"]
+    assert 0.0 <= out["features"]["held_out"] <= 1.0
+    assert main(["attributes", "--dataset", str(ds), "--encoder", "random", "--radius", "0.065"]) == 0
+    assert f"from their mean RGB: {out['rgb']['held_out']:.3f}" in capsys.readouterr().out
+    for argv, msg in (
+        (["attributes", "--dataset", str(ds), "--encoder", "nope"], "unknown --encoder"),
+        (["attributes", "--dataset", str(ds), "--radius", "0"], "--radius"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], (argv, err)

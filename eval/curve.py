@@ -436,12 +436,12 @@ def _sources_note(curve: dict) -> str:
     )
 
 
-def _failures_note(curve: dict) -> str:
-    return (
-        " Failed episodes by why, over every split (`eval.protocol.records.failure_category`; a curve has no"
-        " oracle to compare with): `wrong object`, a keyframe at one of the task's other objects, is a failure"
-        " to ground the instruction, not to locate."
-    )
+FAILURES_NOTE = (
+    " Failed episodes by why, over every split (`eval.protocol.records.failure_category`; a curve has no"
+    " oracle to compare with): `wrong object`, a keyframe at one of the task's other objects, is a failure"
+    " to ground the instruction, not to locate."
+)
+"""What a budget table's ``failed episodes`` column counts (written under tables that have it)."""
 
 
 def render(curve: dict) -> str:
@@ -520,7 +520,7 @@ def render_curve(curve: dict) -> str:
     lines += [
         "",
         f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."
-        f"{_constant_note(curve)}{_failures_note(curve) if why else ''}{_provenance(curve)}",
+        f"{_constant_note(curve)}{FAILURES_NOTE if why else ''}{_provenance(curve)}",
     ]
     return "\n".join(lines) + "\n"
 

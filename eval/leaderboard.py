@@ -29,6 +29,11 @@ HEADER = "<!-- written by: python -m eval.leaderboard {runs} --out {out} -->"
 
 def load_results(runs: list[str]) -> list[dict]:
     """Every run's ``results.json``; ``ValueError`` (one line) for a missing or unreadable one."""
+    return [r for _, r in load_runs(runs)]
+
+
+def load_runs(runs: list[str]) -> list[tuple[str, dict]]:
+    """(run, results) for every task of every run, in order (a multi-task run gives one per task)."""
     results = []
     for run in runs:
         path = Path(run) / "results.json"
@@ -38,12 +43,31 @@ def load_results(runs: list[str]) -> list[dict]:
             loaded = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: not valid JSON ({e})") from e
-        results += loaded["tasks"] if "tasks" in loaded else [loaded]  # a multi-task run: each task's
+        results += [(run, r) for r in (loaded["tasks"] if "tasks" in loaded else [loaded])]  # multi-task: each
     return results
 
 
-def load_episode_records(runs: list[str]) -> list[dict]:
-    """Every episode record of the runs (a multi-task run's ``tasks/*/episodes.jsonl`` too)."""
+def replaced_cells(runs: list[tuple[str, dict]]) -> list[tuple[str, str, str, str]]:
+    """(method, task, run shown, run hidden) wherever two runs score one method on one task with
+    other figures: the table shows the later run's, and says so (:func:`render_markdown`)."""
+
+    def figures(v: dict) -> dict:
+        return {s: (c["mean"], c["std"]) for s, c in v["splits"].items()}
+
+    last: dict[tuple[str, str], tuple[str, dict]] = {}
+    out = []
+    for run, r in runs:
+        for m, v in r["methods"].items():
+            key = (m, r["env_id"])
+            if key in last and last[key][0] != run and last[key][1] != figures(v):
+                out.append((m, r["env_id"], run, last[key][0]))
+            last[key] = (run, figures(v))
+    return out
+
+
+def load_episode_records(runs: list[str], shown: dict[tuple[str, str], str] | None = None) -> list[dict]:
+    """Every episode record of the runs (a multi-task run's ``tasks/*/episodes.jsonl`` too);
+    ``shown`` (:func:`shown_runs`): only a (method, task)'s records from the run its cells show."""
     from eval.protocol.records import load_episodes
 
     recs = []
@@ -51,8 +75,17 @@ def load_episode_records(runs: list[str]) -> list[dict]:
         paths = [Path(run) / "episodes.jsonl", *sorted(Path(run).glob("tasks/*/episodes.jsonl"))]
         for path in paths:
             if path.is_file():
-                recs += load_episodes(path)
+                recs += [
+                    r
+                    for r in load_episodes(path)
+                    if shown is None or shown.get((r["method"], r.get("task")), run) == run
+                ]
     return recs
+
+
+def shown_runs(runs: list[tuple[str, dict]]) -> dict[tuple[str, str], str]:
+    """``{(method, task): run}``: the run whose figures the table shows, the last to score them."""
+    return {(m, r["env_id"]): run for run, r in runs for m in r["methods"]}
 
 
 def render_failures(records: list[dict]) -> str:
@@ -81,9 +114,12 @@ def table_file(
     """What ``--out`` writes: the :data:`HEADER` line, then the markdown of ``runs`` (read under ``root``)."""
     paths = [str(root / r) for r in runs]
     args = " ".join([*runs, *(["--paper", *paper] if paper else []), *(["--failures"] if failures else [])])
-    text = HEADER.format(runs=args, out=out) + "\n" + render_markdown(load_results(paths), paper)
+    loaded = load_runs(paths)
+    names = dict(zip(paths, runs))  # as the header names them, wherever ``root`` is
+    sources = [names[run] for run, _ in loaded]
+    text = HEADER.format(runs=args, out=out) + "\n" + render_markdown([r for _, r in loaded], paper, sources)
     if failures:
-        text += "\n" + render_failures(load_episode_records(paths))
+        text += "\n" + render_failures(load_episode_records(paths, shown_runs(loaded)))
     return text
 
 
@@ -149,9 +185,11 @@ def _seed_counts(results: list[dict]) -> str:
     return f"{n} training seed{'s' if counts[-1] > 1 else ''}"
 
 
-def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
+def render_markdown(results: list[dict], paper: tuple[str, ...] = (), sources: list[str] | None = None) -> str:
     """The leaderboard table; ``paper``: methods whose figures in the paper get a row of their own
-    (``<method> (paper)``), beside ours, for every column the paper reports."""
+    (``<method> (paper)``), beside ours, for every column the paper reports. ``sources``: the run of
+    each of ``results``; where two runs score one method on one task, the later run's figures are
+    shown and the note names both runs."""
     cols = _columns(results)
     methods = []
     for r in results:
@@ -206,6 +244,14 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = ()) -> str:
         "[paper X]: the paper's figure on the RLBench task (Table 1 / Fig. 4). errors: episodes lost "
         "to the simulator or the observation path, counted in no rate (rerun with the same command)."
     )
+    replaced = replaced_cells(list(zip(sources, results))) if sources else []
+    if replaced:
+        lines.append("")
+        lines.append(
+            "Scored twice, the later run shown: "
+            + "; ".join(f"{m} on {e[:-3]} from `{shown}` (not `{hidden}`)" for m, e, shown, hidden in replaced)
+            + "."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -298,14 +344,17 @@ def main(argv=None) -> int:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
     try:
-        results = load_results(args.runs)
+        loaded = load_runs(args.runs)
     except ValueError as e:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
     paper = tuple(args.paper)
-    md = render_markdown(results, paper)
+    for m, e, shown, hidden in replaced_cells(loaded):
+        print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shown}", file=sys.stderr)
+    results = [r for _, r in loaded]
+    md = render_markdown(results, paper, [run for run, _ in loaded])
     if args.failures:
-        md += "\n" + render_failures(load_episode_records(args.runs))
+        md += "\n" + render_failures(load_episode_records(args.runs, shown_runs(loaded)))
     print(md)
     if args.out:
         Path(args.out).write_text(table_file(args.runs, args.out, paper=paper, failures=args.failures))

@@ -57,6 +57,28 @@ def test_the_note_says_how_many_training_seeds_a_cell_averages():
     assert "over 3 training seeds a cell" in render_markdown([one, three])
 
 
+def test_a_method_scored_by_two_runs_shows_the_later_run_and_says_so(tmp_path):
+    from eval.leaderboard import table_file
+
+    def final(method, seed, success, ckpt):
+        rec = dict(task="ReachTarget-v1", method=method, seed=0, checkpoint=ckpt, split="seen")
+        return dict(rec, episode_seed=seed, phase="final", success=success, decisions=1, failure_reason="timeout")
+
+    for run, mean, ckpt in (("old", 10.0, 750), ("new", 90.0, 1000)):
+        r = _results("ReachTarget-v1", ["seen"], ["peract"])
+        r["methods"]["peract"]["splits"]["seen"].update(mean=mean, std=0.0)
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "results.json").write_text(json.dumps(r))
+        recs = [final("peract", s, run == "new" and s > 0, ckpt) for s in range(4)]
+        (tmp_path / run / "episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in recs))
+    text = table_file(["old", "new"], "t.md", tmp_path, failures=True)
+    assert "| peract | 90.0 +- 0.0 | - |" in text and "10.0" not in text.split("Scored twice")[0]
+    assert "peract on ReachTarget from `new` (not `old`)" in text
+    # its failures come from the run shown, not from both (the old run's other checkpoint too)
+    assert "| ReachTarget | peract | 1 |" in text
+    assert "Scored twice" not in table_file(["new"], "t.md", tmp_path)
+
+
 def test_paper_figures():
     assert paper_figure("OpenMicrowave-v1", "sgr") == 52.6
     assert paper_figure("SlideBlockToColorTarget-v1", "sgr", "unseen") == 43.0

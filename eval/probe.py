@@ -152,9 +152,16 @@ def paths(policy, dataset: Path, samples: int) -> dict:
     }
 
 
-def attributes(dataset: Path, encoder: str = "effnet-lite0", radius: float = 0.04, steps: int = 500) -> dict:
+def attributes(
+    dataset: Path,
+    encoder: str = "effnet-lite0",
+    radius: float = 0.04,
+    steps: int = 500,
+    encoder_size: int | None = None,
+) -> dict:
     """Held-out accuracy of a linear probe of the target attribute from the lifted frozen features
-    at the target's points, and from their mean RGB. Returns ``{"samples", "classes", "chance",
+    at the target's points, and from their mean RGB; ``encoder_size``: the encoder's input side
+    (``sgr.train --encoder-size``, default 256). Returns ``{"samples", "classes", "chance",
     "held_out", "features": {"train", "held_out"}, "rgb": {...}, "points_median"}``."""
     import h5py
     import numpy as np
@@ -171,7 +178,7 @@ def attributes(dataset: Path, encoder: str = "effnet-lite0", radius: float = 0.0
     from sgr.train_args import TrainArgs, config_from_args
 
     # the trainer's configuration of an ``sgr`` run on this dataset: its cameras, points and caches
-    cfg = config_from_args(TrainArgs(dataset=(str(dataset),), out="", encoder=encoder))
+    cfg = config_from_args(TrainArgs(dataset=(str(dataset),), out="", encoder=encoder, encoder_size=encoder_size))
     image_hw = tuple(dataset_info(dataset).camera_size)
     spec = get_method("sgr")
     with h5py.File(dataset / keys.SAMPLES_FILE, "r") as f:
@@ -223,6 +230,7 @@ def attributes(dataset: Path, encoder: str = "effnet-lite0", radius: float = 0.0
         "chance": round(1 / len(classes), 3),
         "held_out": int(test.sum()),
         "points_median": float(np.median(counts)),
+        "feature_hw": list(s[keys.B_IMAGE_FEATS].shape[-2:]),
         "features": probe(torch.stack(feats)),
         "rgb": probe(torch.stack(rgbs)),
     }
@@ -244,6 +252,7 @@ def main(argv=None) -> int:
     a.add_argument("--dataset", required=True)
     a.add_argument("--encoder", default="effnet-lite0")
     a.add_argument("--radius", type=float, default=0.04, help="metres around the grounding position")
+    a.add_argument("--encoder-size", type=int, default=None, help="the encoder's input side (default 256)")
     args = parser.parse_args(argv)
     import maniskill_tasks
     from sgr.checkpoint import CheckpointError, load_policy
@@ -266,10 +275,13 @@ def main(argv=None) -> int:
                 raise ValueError(f"unknown --encoder {args.encoder!r}; choose from {encoder_names()}")
             if not args.radius > 0:
                 raise ValueError(f"--radius must be > 0 metres, got {args.radius}")
-            out = attributes(Path(args.dataset), args.encoder, args.radius)
+            if args.encoder_size is not None and args.encoder_size < 32:
+                raise ValueError(f"--encoder-size must be at least 32 pixels, got {args.encoder_size}")
+            out = attributes(Path(args.dataset), args.encoder, args.radius, encoder_size=args.encoder_size)
             print(
                 f"{args.dataset}: the target's attribute ({len(out['classes'])} classes, chance {out['chance']}) "
-                f"from {args.encoder}'s features at its points: {out['features']['held_out']:.3f} held out "
+                f"from {args.encoder}'s features ({out['feature_hw'][0]} x {out['feature_hw'][1]}) at its points: "
+                f"{out['features']['held_out']:.3f} held out "
                 f"({out['held_out']} samples; {out['features']['train']:.3f} train); from their mean RGB: "
                 f"{out['rgb']['held_out']:.3f} ({out['rgb']['train']:.3f}); {json.dumps(out)}"
             )

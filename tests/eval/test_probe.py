@@ -79,9 +79,13 @@ def test_attributes_probes_the_target_attribute_from_features_and_from_colours(t
     assert 0.0 <= out["features"]["held_out"] <= 1.0
     assert main(["attributes", "--dataset", str(ds), "--encoder", "random", "--radius", "0.065"]) == 0
     assert f"from their mean RGB: {out['rgb']['held_out']:.3f}" in capsys.readouterr().out
+    # the encoder's input side sets the dense map's: 256 (the default) / 8 (the random encoder's stride)
+    assert out["feature_hw"] == [32, 32]
+    assert attributes(ds, encoder="random", radius=0.065, steps=2, encoder_size=128)["feature_hw"] == [16, 16]
     for argv, msg in (
         (["attributes", "--dataset", str(ds), "--encoder", "nope"], "unknown --encoder"),
         (["attributes", "--dataset", str(ds), "--radius", "0"], "--radius"),
+        (["attributes", "--dataset", str(ds), "--encoder-size", "8"], "--encoder-size"),
     ):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()

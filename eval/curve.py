@@ -283,15 +283,13 @@ def run_demo_curve(
     command: str | None = None,
     progress: bool = True,
 ) -> dict:
-    """The protocol at each demo count (``RUN/demos-<N>/``); ``curve.json``, ``curve.md``, ``demos.png``."""
-    import time
-
+    """The protocol at each demo count (``RUN/demos-<N>/``); ``curve.json``, ``curve.md``, ``demos.png``.
+    ``seconds``: the sum of the counts' protocol runs' own (each summed over its invocations), so a
+    count resumed, or trained by another process and placed here, is counted once at its full cost."""
     from eval.protocol.executor import Runner
-    from eval.protocol.records import seconds_before
     from eval.protocol.run import Protocol
 
-    t0 = time.perf_counter()
-    out = {"env_id": env_id, "demos": demos, "methods": {m: {} for m in methods}}
+    out = {"env_id": env_id, "demos": demos, "methods": {m: {} for m in methods}, "seconds_by_demos": {}}
     for n in demos:
         sub = replace(preset, demos=n, select_episodes=preset.select_episodes, final_episodes=preset.final_episodes)
         proto = Protocol(
@@ -306,10 +304,11 @@ def run_demo_curve(
         )
         results = proto._execute()  # under this curve's lock
         out["splits"] = results["splits"]
+        out["seconds_by_demos"][str(n)] = results["seconds"]
         for m in methods:
             splits = results["methods"][m]["splits"]
             out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
-    out["seconds"] = round(seconds_before(run / "curve.json") + time.perf_counter() - t0, 1)
+    out["seconds"] = round(sum(out["seconds_by_demos"].values()), 1)
     if command:
         out["command"] = command
     (run / "curve.json").write_text(json.dumps(out, indent=2))

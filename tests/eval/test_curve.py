@@ -118,6 +118,12 @@ def test_a_demo_curve_runs_the_protocol_at_each_count(tmp_path):
         summary = json.loads((run / f"demos-{n}" / "demos" / "ReachTarget-v1" / "summary.json").read_text())
         assert summary["succeeded"] == n
     assert (run / "demos.png").stat().st_size > 0
+    # its seconds are its counts' protocol runs' own, summed: a rerun that only reads them adds nothing
+    by = {n: json.loads((run / f"demos-{n}" / "results.json").read_text())["seconds"] for n in ("1", "2")}
+    assert curve["seconds_by_demos"] == by and curve["seconds"] == round(sum(by.values()), 1)
+    assert main(argv) == 0
+    again = json.loads((run / "curve.json").read_text())
+    assert again["methods"] == curve["methods"] and again["seconds"] - curve["seconds"] < 0.5 * curve["seconds"]
 
 
 def _samples(path, pos):

@@ -134,6 +134,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="run directory (default runs/curve-<task>-<preset>)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-progress", action="store_true")
+    from sgr.train_args import add_train_options
+
+    add_train_options(parser, "encoder", "encoder-size")  # as sgr.train and eval.protocol have them
     args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "eval.curve", *(sys.argv[1:] if argv is None else argv)])
     if args.merge is not None:
@@ -169,9 +172,13 @@ def main(argv=None) -> int:
 
         run = Path(args.out or f"runs/curve-{env_id[:-3]}-{args.preset}")
         check_out_dir(run)
+        from eval.protocol.run import check_train_options
+
+        check_train_options(args.methods, args.encoder, None, None)
     except ValueError as e:
         print(f"eval.curve: {e}", file=sys.stderr)
         return 2
+    options = {"encoder": args.encoder, "encoder_size": args.encoder_size}
     from eval.protocol.run import ProtocolMismatch
     from sgr.utils.paths import RunInUse, run_lock
 
@@ -187,6 +194,7 @@ def main(argv=None) -> int:
                     args.device,
                     command=command,
                     progress=not args.no_progress,
+                    train_options=options,
                 )
             else:
                 curve = run_curve(
@@ -198,6 +206,7 @@ def main(argv=None) -> int:
                     args.device,
                     not args.no_progress,
                     command=command,
+                    train_options=options,
                 )
     except (ProtocolMismatch, RunInUse) as e:
         print(f"eval.curve: {e}", file=sys.stderr)
@@ -217,8 +226,10 @@ def run_curve(
     device: str,
     progress: bool,
     command: str | None = None,
+    train_options: dict | None = None,
 ) -> dict:
-    """Train, score every budget, write ``curve.json``, ``curve.md`` and ``budget.png``; the curve."""
+    """Train, score every budget, write ``curve.json``, ``curve.md`` and ``budget.png``; the curve.
+    ``train_options``: the trainer's (``encoder``, ``encoder_size``), recorded in ``protocol.json``."""
     import time
 
     from eval.protocol.executor import Runner
@@ -229,7 +240,15 @@ def run_curve(
 
     t0 = time.perf_counter()
     proto = Protocol(
-        env_id, methods, preset, run, Runner("local", 1, None), device=device, progress=progress, oracle=False
+        env_id,
+        methods,
+        preset,
+        run,
+        Runner("local", 1, None),
+        device=device,
+        progress=progress,
+        oracle=False,
+        train_options=train_options,
     )
     proto.write_identity(curve_steps=steps)
     ds = ensure_dataset(env_id, run, preset.demos, 1, proto.cameras, progress, every_n=preset.every_n)
@@ -282,6 +301,7 @@ def run_demo_curve(
     device: str,
     command: str | None = None,
     progress: bool = True,
+    train_options: dict | None = None,
 ) -> dict:
     """The protocol at each demo count (``RUN/demos-<N>/``); ``curve.json``, ``curve.md``, ``demos.png``.
     ``seconds``: the sum of the counts' protocol runs' own (each summed over its invocations), so a
@@ -301,6 +321,7 @@ def run_demo_curve(
             device=device,
             progress=progress,
             oracle=False,
+            train_options=train_options,
         )
         results = proto._execute()  # under this curve's lock
         out["splits"] = results["splits"]

@@ -16,7 +16,7 @@ from sgr.data.files import dataset_info
 from sgr.nn.encoders import encoder_names
 from sgr.policies import get_method, method_names
 from sgr.policies.sgrv2.configuration_sgrv2 import ROTATION_POOLS
-from sgr.utils.cli import UserError, finite_float, nonnegative_float
+from sgr.utils.cli import UserError, finite_float, nonnegative_float, positive_int
 from sgr.utils.identity import differences, flatten
 
 
@@ -24,6 +24,11 @@ def _train_options() -> dict[str, dict[str, Any]]:
     """The trainer flags that commands which train (``eval.protocol``) pass on, declared once."""
     return {
         "encoder": dict(default=None, help=f"frozen 2D encoder: {', '.join(encoder_names())} (default effnet-lite0)"),
+        "encoder-size": dict(
+            type=positive_int,
+            help="the frozen encoder's input side (default 256; its dense map is a stride-32 grid of it: 8 x 8 "
+            "at 256, 16 x 16 at 512)",
+        ),
         "clip-weights": dict(help="local CLIP RN50 checkpoint for --encoder clip-rn50"),
         "weights": dict(help="local pretrained checkpoint of the method's backbone (r3m, pointnext-ulip)"),
         "grounding": dict(
@@ -57,7 +62,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
 
 
 def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
-    """Add the trainer's flags ``names`` (``"encoder"``, ``"clip-weights"``, ``"weights"``,
+    """Add the trainer's flags ``names`` (``"encoder"``, ``"encoder-size"``, ``"clip-weights"``, ``"weights"``,
     ``"grounding"``, ``"rotation-pool"``, ``"loss-rot"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as
     ``sgr.train`` declares them."""
     options = _train_options()
@@ -92,9 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--lr", type=finite_float, help="default 3e-4 single-task, 1e-3 multi-task and for the cpu preset")
     ap.add_argument("--points", type=int, help="points per sample (default: the preset's)")
-    add_train_options(ap, "encoder")
-    ap.add_argument("--encoder-size", type=int, help="encoder input side (default 256)")
-    add_train_options(ap, "clip-weights", "weights")
+    add_train_options(ap, "encoder", "encoder-size", "clip-weights", "weights")
     ap.add_argument("--voxels", type=int, help="peract: voxels per side of the grid (default: the preset's)")
     ap.add_argument(
         "--language",

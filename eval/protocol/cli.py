@@ -43,7 +43,16 @@ def main(argv=None) -> int:
     from sgr.train_args import add_train_options
 
     add_train_options(
-        parser, "encoder", "clip-weights", "weights", "yaw", "color-drop", "grounding", "rotation-pool", "loss-rot"
+        parser,
+        "encoder",
+        "encoder-size",
+        "clip-weights",
+        "weights",
+        "yaw",
+        "color-drop",
+        "grounding",
+        "rotation-pool",
+        "loss-rot",
     )  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
@@ -131,6 +140,7 @@ def main(argv=None) -> int:
         obstacles=args.obstacles,
         train_options=dict(
             encoder=args.encoder,
+            encoder_size=args.encoder_size,
             clip_weights=args.clip_weights,
             weights=args.weights,
             grounding=args.grounding,

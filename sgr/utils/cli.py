@@ -29,3 +29,14 @@ def nonnegative_float(text: str) -> float:
 
 
 nonnegative_float.__name__ = "non-negative number"  # "invalid non-negative number value: '-1'"
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type``: an integer >= 1 (a size), refused at parsing, before any work."""
+    value = int(text)
+    if value < 1:
+        raise ValueError(text)
+    return value
+
+
+positive_int.__name__ = "positive integer"  # "invalid positive integer value: '0'"

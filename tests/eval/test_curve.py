@@ -84,7 +84,11 @@ def test_a_committed_curve_table_is_what_its_curve_json_renders(path):
 def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     run = tmp_path / "curve"
     argv = ["--task", "ReachTarget", "--preset", "smoke", "--methods", "sgr", "--steps", "2", "4", "--out", str(run)]
+    argv += ["--encoder-size", "128"]  # the trainer's option, passed on and recorded
     assert main([*argv, "--no-progress"]) == 0
+    trained = json.loads((run / "train" / "sgr" / "seed0" / "config.json").read_text())
+    assert trained["model"]["encoder"]["image_size"] == 128
+    assert json.loads((run / "protocol.json").read_text())["train_options"]["encoder_size"] == 128
     curve = json.loads((run / "curve.json").read_text())
     assert curve["steps"] == [2, 4] and set(curve["methods"]["sgr"]) == {"2", "4"}
     assert set(curve["methods"]["sgr"]["4"]["success"]) == {"seen", "unseen"}

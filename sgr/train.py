@@ -63,20 +63,24 @@ def lr_lambda(warmup: int, total: int):
     return f
 
 
-def _truncate_metrics(path: Path, step: int) -> None:
-    """Drop records after ``step`` (logged by an interrupted run past its last checkpoint)."""
+def _truncate_metrics(path: Path, step: int) -> float:
+    """Drop records after ``step`` (logged by an interrupted run past its last checkpoint); returns
+    the ``time_s`` of the last record kept (0.0 without one), where a resumed run's clock goes on."""
     if not path.exists():
-        return
-    keep = []
+        return 0.0
+    keep, seconds = [], 0.0
     for line in path.read_text().splitlines():
         try:
-            if int(json.loads(line)["step"]) <= step:
+            rec = json.loads(line)
+            if int(rec["step"]) <= step:
                 keep.append(line)
-        except (ValueError, KeyError, TypeError):
+                seconds = float(rec.get("time_s", seconds))
+        except (ValueError, KeyError, TypeError, AttributeError):
             continue
     tmp = interrupt.scratch(path.with_name(f".{path.name}.tmp-{os.getpid()}"))
     tmp.write_text("".join(ln + "\n" for ln in keep))
     interrupt.commit(tmp, path)
+    return seconds
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -166,8 +170,9 @@ def train(
         persistent_workers=False,
         pin_memory=device.type == "cuda",
     )
+    before = 0.0  # training seconds of the invocations before this one, up to the checkpoint resumed
     if dd.main and start > 0:
-        _truncate_metrics(run / "metrics.jsonl", start)
+        before = _truncate_metrics(run / "metrics.jsonl", start)
     writer = SummaryWriter(str(run / "tb"), purge_step=start + 1 if start else None) if dd.main else None
     metrics = open_jsonl_for_append(run / "metrics.jsonl", "sgr.train") if dd.main else None
     bar = tqdm(
@@ -179,7 +184,7 @@ def train(
     )
     last_loss, last_ckpt, step = float("nan"), None, start
     policy.train()
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - before  # time_s: training seconds since step 0, over every invocation
     try:
         for step, batch in enumerate(loader, start=start + 1):
             batch = _to_device(batch, device)

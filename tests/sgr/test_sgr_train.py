@@ -113,6 +113,9 @@ def test_run_outputs_and_exact_resume(synth_ds, tmp_path):
     la = [json.loads(ln)["loss"] for ln in (straight / "metrics.jsonl").read_text().splitlines()]
     lb = [json.loads(ln)["loss"] for ln in (split / "metrics.jsonl").read_text().splitlines()]
     assert la == lb
+    # the resumed run's clock goes on from the checkpoint's: time_s never falls
+    tb = [json.loads(ln)["time_s"] for ln in (split / "metrics.jsonl").read_text().splitlines()]
+    assert tb == sorted(tb) and tb[3] > tb[2] > 0
     pol = load_policy(checkpoint_paths(split)[-1][1])
     assert not pol.training
 

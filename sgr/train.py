@@ -75,7 +75,7 @@ def _truncate_metrics(path: Path, step: int) -> float:
             if int(rec["step"]) <= step:
                 keep.append(line)
                 seconds = float(rec.get("time_s", seconds))
-        except (ValueError, KeyError, TypeError, AttributeError):
+        except (ValueError, KeyError, TypeError):
             continue
     tmp = interrupt.scratch(path.with_name(f".{path.name}.tmp-{os.getpid()}"))
     tmp.write_text("".join(ln + "\n" for ln in keep))

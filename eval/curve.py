@@ -230,15 +230,12 @@ def run_curve(
 ) -> dict:
     """Train, score every budget, write ``curve.json``, ``curve.md`` and ``budget.png``; the curve.
     ``train_options``: the trainer's (``encoder``, ``encoder_size``), recorded in ``protocol.json``."""
-    import time
-
     from eval.protocol.executor import Runner
     from eval.protocol.pipeline import ensure_dataset, ensure_trained, train_dir
     from eval.protocol.presets import Unit
-    from eval.protocol.records import _rate, latest_episodes, load_episodes, seconds_before
+    from eval.protocol.records import RunClock, _rate, latest_episodes, load_episodes
     from eval.protocol.run import Protocol
 
-    t0 = time.perf_counter()
     proto = Protocol(
         env_id,
         methods,
@@ -251,43 +248,44 @@ def run_curve(
         train_options=train_options,
     )
     proto.write_identity(curve_steps=steps)
-    ds = ensure_dataset(env_id, run, preset.demos, 1, proto.cameras, progress, every_n=preset.every_n)
-    seed = preset.seeds[0]
-    for m in methods:
-        ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options, progress)
-    recs = latest_episodes(load_episodes(proto.episodes_path))
-    units = [
-        Unit(m, seed, step, split, e, "final")
-        for m in methods
-        for step in steps
-        for split in proto.splits
-        for e in proto.episode_seeds("final")
-    ]
-    proto._record(recs, units, f"{env_id} budgets")
-    proto.runner.close()
-    recs = latest_episodes(recs)
-    from dataclasses import asdict
+    with RunClock(run / "curve.json") as clock:
+        ds = ensure_dataset(env_id, run, preset.demos, 1, proto.cameras, progress, every_n=preset.every_n)
+        seed = preset.seeds[0]
+        for m in methods:
+            ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options, progress)
+        recs = latest_episodes(load_episodes(proto.episodes_path))
+        units = [
+            Unit(m, seed, step, split, e, "final")
+            for m in methods
+            for step in steps
+            for split in proto.splits
+            for e in proto.episode_seeds("final")
+        ]
+        proto._record(recs, units, f"{env_id} budgets")
+        proto.runner.close()
+        recs = latest_episodes(recs)
+        from dataclasses import asdict
 
-    out = {"env_id": env_id, "steps": steps, "splits": list(proto.splits), "preset": asdict(preset), "methods": {}}
-    for m in methods:
-        rows = {}
-        for step in steps:
-            mine = [r for r in recs if r["method"] == m and r["checkpoint"] == step]
-            rows[str(step)] = dict(
-                success={s: round(_rate([r for r in mine if r["split"] == s]), 2) for s in proto.splits},
-                batch=_batch_error(train_dir(run, m, seed), step),
-                failures=_failures(mine),
-            )
-        out["methods"][m] = rows
-        config = train_dir(run, m, seed) / "config.json"
-        if config.exists():
-            constant = constant_error(ds / "samples.h5", json.loads(config.read_text()))
-            out.setdefault("constant_trans_err_m", {})[m] = round(constant, 4)
-    out["seconds"] = round(seconds_before(run / "curve.json") + time.perf_counter() - t0, 1)
-    if command:
-        out["command"] = command
-    (run / "curve.json").write_text(json.dumps(out, indent=2))
-    (run / "curve.md").write_text(render_curve(out))
+        out = {"env_id": env_id, "steps": steps, "splits": list(proto.splits), "preset": asdict(preset), "methods": {}}
+        for m in methods:
+            rows = {}
+            for step in steps:
+                mine = [r for r in recs if r["method"] == m and r["checkpoint"] == step]
+                rows[str(step)] = dict(
+                    success={s: round(_rate([r for r in mine if r["split"] == s]), 2) for s in proto.splits},
+                    batch=_batch_error(train_dir(run, m, seed), step),
+                    failures=_failures(mine),
+                )
+            out["methods"][m] = rows
+            config = train_dir(run, m, seed) / "config.json"
+            if config.exists():
+                constant = constant_error(ds / "samples.h5", json.loads(config.read_text()))
+                out.setdefault("constant_trans_err_m", {})[m] = round(constant, 4)
+        out["seconds"] = clock.seconds()
+        if command:
+            out["command"] = command
+        (run / "curve.json").write_text(json.dumps(out, indent=2))
+        (run / "curve.md").write_text(render_curve(out))
     plot_curve(out, run / "budget.png")
     return out
 

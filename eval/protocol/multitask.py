@@ -17,13 +17,12 @@ from __future__ import annotations
 import json
 import os
 import statistics
-import time
 from pathlib import Path
 
 from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ensure_dataset, ensure_trained
 from eval.protocol.presets import ProtocolPreset
-from eval.protocol.records import seconds_before
+from eval.protocol.records import RunClock
 from eval.protocol.run import Protocol, ProtocolMismatch, choose
 
 TASK_GROUPS = ("household", "generalization")
@@ -93,38 +92,40 @@ class MultiTaskProtocol:
                 dict(env_ids=self.env_ids, methods=self.methods, tasks=[t.run.name for t in self.tasks]), indent=2
             )
         )
-        t0 = time.perf_counter()
-        datasets = [
-            ensure_dataset(e, self.run, p.demos, self.runner.workers, first.cameras, first.progress, every_n=p.every_n)
-            for e in self.env_ids
-        ]
-        ckpts = {
-            (m, s): ensure_trained(
-                self.run, datasets, m, s, p, first.device, first.cameras, first.train_options, first.progress
-            )
-            for m in self.methods
-            for s in p.seeds
-        }
-        recs = {t.env_id: t.select(ckpts) for t in self.tasks}
-        chosen = {}
-        for key, cs in ckpts.items():
-            per_task = [t.select_rates(recs[t.env_id], key, cs) for t in self.tasks]
-            chosen[key] = choose({st: statistics.fmean(r[st] for r in per_task) for st in per_task[0]}, p)
-        results = []
-        for t in self.tasks:
-            r = t.finish(recs[t.env_id], chosen)
-            t.write_results(r, recs[t.env_id], chosen)
-            results.append(r)
-        self.runner.close()  # one pool for every task's episodes
-        from eval.leaderboard import average_seen
+        with RunClock(self.run / "results.json") as clock:
+            datasets = [
+                ensure_dataset(
+                    e, self.run, p.demos, self.runner.workers, first.cameras, first.progress, every_n=p.every_n
+                )
+                for e in self.env_ids
+            ]
+            ckpts = {
+                (m, s): ensure_trained(
+                    self.run, datasets, m, s, p, first.device, first.cameras, first.train_options, first.progress
+                )
+                for m in self.methods
+                for s in p.seeds
+            }
+            recs = {t.env_id: t.select(ckpts) for t in self.tasks}
+            chosen = {}
+            for key, cs in ckpts.items():
+                per_task = [t.select_rates(recs[t.env_id], key, cs) for t in self.tasks]
+                chosen[key] = choose({st: statistics.fmean(r[st] for r in per_task) for st in per_task[0]}, p)
+            results = []
+            for t in self.tasks:
+                r = t.finish(recs[t.env_id], chosen)
+                t.write_results(r, recs[t.env_id], chosen)
+                results.append(r)
+            self.runner.close()  # one pool for every task's episodes
+            from eval.leaderboard import average_seen
 
-        out = dict(
-            env_ids=self.env_ids,
-            tasks=results,
-            average=average_seen(results),
-            seconds=round(seconds_before(self.run / "results.json") + time.perf_counter() - t0, 1),
-        )
-        (self.run / "results.json").write_text(json.dumps(out, indent=2))
+            out = dict(
+                env_ids=self.env_ids,
+                tasks=results,
+                average=average_seen(results),
+                seconds=clock.seconds(),
+            )
+            (self.run / "results.json").write_text(json.dumps(out, indent=2))
         from eval.leaderboard import plot_success, render_markdown
 
         (self.run / "leaderboard.md").write_text(render_markdown(results))

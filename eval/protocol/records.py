@@ -26,6 +26,67 @@ def seconds_before(path: Path) -> float:
         return 0.0
 
 
+class RunClock:
+    """The seconds a run has cost over all its invocations, a killed one's included.
+
+    ``seconds_before`` reads what a finished invocation wrote into the run's summary; an invocation
+    killed before it wrote one (a session ended, Ctrl-C, the machine went away) would lose its
+    seconds. While the clock runs it writes the run's total so far beside the summary (``.NAME.clock``,
+    every ``every_s`` seconds from a daemon thread, and on leaving by an exception), and a later
+    invocation starts from the larger of the two: a kill loses at most ``every_s`` seconds. Leaving the
+    ``with`` block normally, after the summary holds :meth:`seconds`, removes the clock file.
+    """
+
+    def __init__(self, summary: Path, every_s: float = 30.0):
+        self.summary = Path(summary)
+        self.path = self.summary.with_name(f".{self.summary.name}.clock")
+        self.every_s = every_s
+
+    def __enter__(self) -> RunClock:
+        import threading
+        import time
+
+        self.before = max(seconds_before(self.summary), seconds_before(self.path))
+        self._t0 = time.perf_counter()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._tick, name="run-clock", daemon=True)
+        self._thread.start()
+        return self
+
+    def seconds(self) -> float:
+        """The run's total: earlier invocations' and this one's so far, rounded to 0.1 s."""
+        import time
+
+        return round(self.before + time.perf_counter() - self._t0, 1)
+
+    def _write(self) -> None:
+        import json
+        import os
+
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(json.dumps({"seconds": self.seconds()}))
+        os.replace(tmp, self.path)
+
+    def _tick(self) -> None:
+        while not self._stop.wait(self.every_s):
+            try:
+                self._write()
+            except OSError:  # a full disk or a removed run: the summary still gets the seconds
+                pass
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self._stop.set()
+        self._thread.join()
+        if exc_type is None:
+            self.path.unlink(missing_ok=True)
+        else:
+            try:
+                self._write()
+            except OSError:
+                pass
+        return False
+
+
 def _key(rec: dict) -> tuple:
     return (rec["method"], rec["seed"], rec["checkpoint"], rec["split"], rec["episode_seed"], rec["phase"])
 

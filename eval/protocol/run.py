@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import statistics
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -15,13 +14,13 @@ from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ORACLE, ensure_dataset, ensure_trained, train_dir
 from eval.protocol.presets import DEMO_SEED_START, FINAL_SEED_START, SELECT_SEED_START, ProtocolPreset, Unit
 from eval.protocol.records import (
+    RunClock,
     _key,
     _rate,
     _recorded_options,
     _top_reasons,
     latest_episodes,
     load_episodes,
-    seconds_before,
 )
 from sgr.utils.identity import differences
 
@@ -164,33 +163,33 @@ class Protocol:
     def _execute(self) -> dict:
         p = self.preset
         self.write_identity()
-        t0 = time.perf_counter()
-        ds = (
-            None
-            if not self.methods
-            else ensure_dataset(  # the oracle alone needs no demos
-                self.env_id,
-                self.run,
-                p.demos,
-                self.runner.workers,
-                self.cameras,
-                self.progress,
-                every_n=p.every_n,
+        with RunClock(self.run / "results.json") as clock:
+            ds = (
+                None
+                if not self.methods
+                else ensure_dataset(  # the oracle alone needs no demos
+                    self.env_id,
+                    self.run,
+                    p.demos,
+                    self.runner.workers,
+                    self.cameras,
+                    self.progress,
+                    every_n=p.every_n,
+                )
             )
-        )
-        ckpts = {
-            (m, s): ensure_trained(
-                self.run, [ds], m, s, p, self.device, self.cameras, self.train_options, self.progress
-            )
-            for m in self.methods
-            for s in p.seeds
-        }
-        recs = self.select(ckpts)
-        chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}
-        results = self.finish(recs, chosen)
-        self.runner.close()
-        results["seconds"] = round(seconds_before(self.run / "results.json") + time.perf_counter() - t0, 1)
-        self.write_results(results, recs, chosen)
+            ckpts = {
+                (m, s): ensure_trained(
+                    self.run, [ds], m, s, p, self.device, self.cameras, self.train_options, self.progress
+                )
+                for m in self.methods
+                for s in p.seeds
+            }
+            recs = self.select(ckpts)
+            chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}
+            results = self.finish(recs, chosen)
+            self.runner.close()
+            results["seconds"] = clock.seconds()
+            self.write_results(results, recs, chosen)
         return results
 
     def write_identity(self, **extra) -> None:

@@ -603,3 +603,24 @@ def test_a_runs_seconds_add_up_over_its_invocations(tmp_path):
     assert seconds_before(tmp_path / "results.json") == 0.0
     (tmp_path / "results.json").write_text("[1, 2]")
     assert seconds_before(tmp_path / "results.json") == 0.0
+
+
+def test_a_killed_invocations_seconds_are_kept_by_the_run_clock(tmp_path):
+    from eval.protocol.records import RunClock, seconds_before
+
+    summary = tmp_path / "results.json"
+    summary.write_text(json.dumps({"seconds": 100.0}))  # a finished invocation's
+    with pytest.raises(KeyboardInterrupt):
+        with RunClock(summary, every_s=0.02) as clock:
+            time.sleep(0.1)
+            ticked = json.loads(clock.path.read_text())["seconds"]  # what a SIGKILL here would leave
+            assert 100.0 < ticked <= clock.seconds()
+            raise KeyboardInterrupt
+    left = json.loads(clock.path.read_text())["seconds"]
+    assert left >= 100.1 and seconds_before(summary) == 100.0  # the summary was never rewritten
+    with RunClock(summary, every_s=60) as clock:
+        assert clock.before == left  # the next invocation goes on from the killed one's total
+        summary.write_text(json.dumps({"seconds": clock.seconds()}))
+    assert not clock.path.exists() and seconds_before(summary) >= left
+    with RunClock(summary, every_s=60) as clock:  # no clock file: the summary alone
+        assert clock.before == seconds_before(summary)

@@ -237,6 +237,8 @@ def attributes(
 
 
 def main(argv=None) -> int:
+    from sgr.train_args import add_train_options
+
     parser = argparse.ArgumentParser(prog="python -m eval.probe", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="probe", required=True)
     s = sub.add_parser("steer", help="does the instruction steer the policy")
@@ -252,7 +254,7 @@ def main(argv=None) -> int:
     a.add_argument("--dataset", required=True)
     a.add_argument("--encoder", default="effnet-lite0")
     a.add_argument("--radius", type=float, default=0.04, help="metres around the grounding position")
-    a.add_argument("--encoder-size", type=int, default=None, help="the encoder's input side (default 256)")
+    add_train_options(a, "encoder-size")
     args = parser.parse_args(argv)
     import maniskill_tasks
     from sgr.checkpoint import CheckpointError, load_policy
@@ -275,8 +277,6 @@ def main(argv=None) -> int:
                 raise ValueError(f"unknown --encoder {args.encoder!r}; choose from {encoder_names()}")
             if not args.radius > 0:
                 raise ValueError(f"--radius must be > 0 metres, got {args.radius}")
-            if args.encoder_size is not None and args.encoder_size < 32:
-                raise ValueError(f"--encoder-size must be at least 32 pixels, got {args.encoder_size}")
             out = attributes(Path(args.dataset), args.encoder, args.radius, encoder_size=args.encoder_size)
             print(
                 f"{args.dataset}: the target's attribute ({len(out['classes'])} classes, chance {out['chance']}) "

@@ -40,10 +40,16 @@ class EncoderConfig:
     """Local CLIP RN50 checkpoint (open_clip state dict or OpenAI ``RN50.pt``); None = ``pretrained="openai"``."""
 
     def __post_init__(self) -> None:
-        from sgr.nn.encoders import encoder_names  # local import: the registry imports this module
+        from sgr.nn.encoders import encoder_class, encoder_names  # local: the registry imports this module
 
         check(self.name in encoder_names(), f"unknown encoder {self.name!r}; choose from {encoder_names()}")
         positive_int("encoder.image_size", self.image_size)
+        stride = encoder_class(self.name).stride
+        check(
+            self.image_size >= stride,
+            f"encoder.image_size (--encoder-size) must be at least {self.name}'s stride, {stride} pixels "
+            f"(its dense map has image_size / {stride} cells a side), got {self.image_size}",
+        )
         check(
             self.clip_weights is None or isinstance(self.clip_weights, str),
             f"encoder.clip_weights must be a path or None, got {self.clip_weights!r}",

@@ -85,7 +85,7 @@ def test_attributes_probes_the_target_attribute_from_features_and_from_colours(t
     for argv, msg in (
         (["attributes", "--dataset", str(ds), "--encoder", "nope"], "unknown --encoder"),
         (["attributes", "--dataset", str(ds), "--radius", "0"], "--radius"),
-        (["attributes", "--dataset", str(ds), "--encoder-size", "8"], "--encoder-size"),
+        (["attributes", "--dataset", str(ds), "--encoder-size", "8"], "at least effnet-lite0's stride"),
     ):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()

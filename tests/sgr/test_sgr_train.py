@@ -157,6 +157,7 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
         ([*base, "--points", "0"], "--points 0"),
         ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
         ([*base, "--vote-radius", "-1"], "sgrv2.vote_radius must be >= 0"),
+        ([*base[:5], "effnet-lite0", "--encoder-size", "16"], "at least effnet-lite0's stride, 32 pixels"),
         (
             [
                 "--dataset",

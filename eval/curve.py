@@ -370,8 +370,11 @@ MERGE_HEADER = "<!-- written by: python -m eval.curve --merge {runs} --out {out}
 
 def merge_curves(runs: list[str], root: Path = Path(".")) -> dict:
     """One curve of the ``curve.json`` of ``runs`` (directories under ``root``): one task, all budget
-    or all demo curves, each method in one run. Its ``sources`` name each run, its methods, the
-    command that made it and its seconds. Raises ``ValueError`` naming the run at fault."""
+    or all demo curves. A budget curve's method comes from one run (its budgets are checkpoints of
+    one training); a demo curve's may come from several with different counts (each count is a
+    protocol run of its own: counts trained in two processes, or in two sessions, make one curve).
+    Its ``sources`` name each run, its methods, the command that made it and its seconds. Raises
+    ``ValueError`` naming the run at fault."""
     if not runs:
         raise ValueError("--merge: name the runs whose curves to merge")
     curves = []
@@ -392,10 +395,20 @@ def merge_curves(runs: list[str], root: Path = Path(".")) -> dict:
     owner: dict[str, str] = {}
     for r, c in zip(runs, curves):
         for m, rows in c["methods"].items():
-            if m in owner:
-                raise ValueError(f"--merge: {m} is in both {owner[m]} and {r}; merge one run a method")
-            owner[m] = r
-            out["methods"][m] = rows
+            if m in owner and axis == "steps":
+                raise ValueError(
+                    f"--merge: {m} is in both {owner[m]} and {r}; a budget curve is one training run, "
+                    "merge one run a method"
+                )
+            both = sorted(set(rows) & set(out["methods"].get(m, {})), key=int)
+            if both:
+                raise ValueError(
+                    f"--merge: {m} at {', '.join(both)} demos is in both {owner[m]} and {r}; "
+                    "merge each count from one run"
+                )
+            owner[m] = f"{owner[m]} and {r}" if m in owner else r
+            merged = {**out["methods"].get(m, {}), **rows}
+            out["methods"][m] = {n: merged[n] for n in sorted(merged, key=int)}
         out["splits"] += [s for s in c["splits"] if s not in out["splits"]]
         out[axis] = sorted(set(out[axis]) | {int(v) for rows in c["methods"].values() for v in rows})
         for m, e in (c.get("constant_trans_err_m") or {}).items():

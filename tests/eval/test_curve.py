@@ -203,6 +203,15 @@ def test_merged_curves_are_one_table_with_each_runs_command_and_a_plot(tmp_path,
     assert Path("t.png").stat().st_size > 0
     held, written = regenerate_merged(Path("t.md"), tmp_path)
     assert held == written
+    # a demo curve's counts may come from several runs (two processes, two sessions): one row set
+    for run, counts in (("d1", {"100": 95.8, "5": 29.2}), ("d2", {"20": 33.3})):
+        Path(run).mkdir()
+        rows = {n: {"success": {"seen": v}} for n, v in counts.items()}
+        demo = {"env_id": "ReachTarget-v1", "demos": sorted(int(n) for n in counts), "splits": ["seen"]}
+        (Path(run) / "curve.json").write_text(json.dumps({**demo, "methods": {"sgrv2": rows}, "seconds": 10.0}))
+    demos = merge_curves(["d1", "d2"])
+    assert demos["demos"] == [5, 20, 100] and list(demos["methods"]["sgrv2"]) == ["5", "20", "100"]
+    assert [s["run"] for s in demos["sources"]] == ["d1", "d2"]
     _write_curve(Path("b"), "peract", {500: 8.3, 4000: 50.0})
     assert regenerate_merged(Path("t.md"), tmp_path)[1] != held  # a changed run is a stale table
     Path("bare.md").write_text("\n".join(held.splitlines()[1:]))
@@ -233,6 +242,13 @@ def test_merge_refuses_mixed_runs_in_one_line_and_writes_nothing(tmp_path, capsy
     (Path("e") / "curve.json").write_text(json.dumps({**curve, "env_id": "ReachTarget-v1", "demos": [5]}))
     assert main(["--merge", "a", "e", "--out", "t.md"]) == 2
     assert "budget and demo curves" in capsys.readouterr().err
+    for run, counts in (("f", {"5": 10.0, "20": 30.0}), ("g", {"20": 40.0})):
+        Path(run).mkdir()
+        rows = {n: {"success": {"seen": v}} for n, v in counts.items()}
+        demo = {"env_id": "ReachTarget-v1", "demos": [int(n) for n in counts], "splits": ["seen"]}
+        (Path(run) / "curve.json").write_text(json.dumps({**demo, "methods": {"peract": rows}}))
+    assert main(["--merge", "f", "g", "--out", "t.md"]) == 2
+    assert "peract at 20 demos is in both f and g; merge each count from one run" in capsys.readouterr().err
     assert main([]) == 2 and "give --task T" in capsys.readouterr().err
     assert not Path("t.md").exists() and not Path("t.png").exists()
 

@@ -61,11 +61,12 @@ class RunClock:
 
     def _write(self) -> None:
         import json
-        import os
 
-        tmp = self.path.with_name(self.path.name + ".tmp")
+        from sgr.utils.interrupt import commit, scratch
+
+        tmp = scratch(self.path.with_name(self.path.name + ".tmp"))
         tmp.write_text(json.dumps({"seconds": self.seconds()}))
-        os.replace(tmp, self.path)
+        commit(tmp, self.path)
 
     def _tick(self) -> None:
         while not self._stop.wait(self.every_s):

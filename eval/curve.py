@@ -10,10 +10,13 @@ dataset; each budget's checkpoint is scored on the preset's final episodes of ev
 with no selection (the budget is the variable). Training-batch error at each budget (the
 translation error in metres and the rotation-bin accuracy the trainer logs, averaged over the
 last 100 steps) sits beside it, with the error of predicting one constant position, so a method
-that stays low shows whether it was still descending, and whether it had learned anything.
+that stays low shows whether it was still descending, and whether it had learned anything; and
+the same checkpoint's error on demos recorded in the seen split's final scenes, never trained on
+(``RUN/heldout``, :func:`eval.probe.heldout`), which tells a policy that learned the task from one
+that learned its training scenes.
 
 Writes ``RUN/curve.json`` (per method and budget: success per split, training seconds, batch
-error), ``RUN/curve.md`` (the table) and ``RUN/budget.png`` (success against steps and against
+and held-out error), ``RUN/curve.md`` (the table) and ``RUN/budget.png`` (success against steps and against
 training seconds, batch error against steps); episodes go to ``RUN/episodes.jsonl`` and a
 rerun resumes as the protocol does.
 
@@ -88,6 +91,34 @@ def _batch_error(train_dir: Path, step: int) -> dict:
         if vals:
             out[k] = round(sum(vals) / len(vals), 6)
     return out
+
+
+HELDOUT_DIR = "heldout"
+"""A budget curve's held-out demos and dataset, ``RUN/heldout/{demos,data}``: demos recorded in the
+seen split's final-episode scenes (the scenes its success is scored in), never trained on."""
+
+
+def _heldout_error(checkpoint: Path, dataset: Path, device: str) -> dict:
+    """The trainer's metrics of ``checkpoint`` on every sample of the held-out ``dataset``
+    (:func:`eval.probe.heldout`); ``device``: the protocol's, resolved (``cpu``, ``cuda``)."""
+    from eval.probe import heldout
+    from sgr.checkpoint import load_policy
+
+    return heldout(load_policy(checkpoint, device=device), dataset)
+
+
+def heldout_constant_error(train_samples: Path, heldout_samples: Path) -> float:
+    """Mean translation error (m) on the held-out samples of one constant position, the training
+    targets' per-axis median (as recorded, unaugmented): the held-out error of a policy that learned
+    nothing of where the target is."""
+    import h5py
+    import numpy as np
+
+    with h5py.File(train_samples, "r") as f:
+        median = np.median(np.asarray(f["action/pos"][:], np.float64), axis=0)
+    with h5py.File(heldout_samples, "r") as f:
+        targets = np.asarray(f["action/pos"][:], np.float64)
+    return float(np.linalg.norm(targets - median, axis=1).mean())
 
 
 def constant_error(samples: Path, train_config: dict, draws: int = 20_000, seed: int = 0) -> float:
@@ -251,8 +282,12 @@ def run_curve(
     with RunClock(run / "curve.json") as clock:
         ds = ensure_dataset(env_id, run, preset.demos, 1, proto.cameras, progress, every_n=preset.every_n)
         seed = preset.seeds[0]
-        for m in methods:
-            ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options, progress)
+        ckpts = {
+            m: dict(
+                ensure_trained(run, [ds], m, seed, preset, proto.device, proto.cameras, proto.train_options, progress)
+            )
+            for m in methods
+        }
         recs = latest_episodes(load_episodes(proto.episodes_path))
         units = [
             Unit(m, seed, step, split, e, "final")
@@ -266,6 +301,18 @@ def run_curve(
         recs = latest_episodes(recs)
         from dataclasses import asdict
 
+        held = None
+        if preset.scenes != "demos":  # the fit preset's final scenes are its training demos: nothing held out
+            held = ensure_dataset(
+                env_id,
+                run / HELDOUT_DIR,
+                preset.final_episodes,
+                1,
+                proto.cameras,
+                progress,
+                every_n=preset.every_n,
+                seed_start=proto.episode_seeds("final")[0],
+            )
         out = {"env_id": env_id, "steps": steps, "splits": list(proto.splits), "preset": asdict(preset), "methods": {}}
         for m in methods:
             rows = {}
@@ -276,11 +323,16 @@ def run_curve(
                     batch=_batch_error(train_dir(run, m, seed), step),
                     failures=_failures(mine),
                 )
+                if held is not None:
+                    rows[str(step)]["heldout"] = _heldout_error(ckpts[m][step], held, proto.device)
             out["methods"][m] = rows
             config = train_dir(run, m, seed) / "config.json"
             if config.exists():
                 constant = constant_error(ds / "samples.h5", json.loads(config.read_text()))
                 out.setdefault("constant_trans_err_m", {})[m] = round(constant, 4)
+        if held is not None:
+            level = round(heldout_constant_error(ds / "samples.h5", held / "samples.h5"), 4)
+            out["heldout_constant_trans_err_m"] = {m: level for m in methods}
         out["seconds"] = clock.seconds()
         if command:
             out["command"] = command
@@ -411,8 +463,9 @@ def merge_curves(runs: list[str], root: Path = Path(".")) -> dict:
             out["methods"][m] = {n: merged[n] for n in sorted(merged, key=int)}
         out["splits"] += [s for s in c["splits"] if s not in out["splits"]]
         out[axis] = sorted(set(out[axis]) | {int(v) for rows in c["methods"].values() for v in rows})
-        for m, e in (c.get("constant_trans_err_m") or {}).items():
-            out.setdefault("constant_trans_err_m", {})[m] = e
+        for key in ("constant_trans_err_m", "heldout_constant_trans_err_m"):
+            for m, e in (c.get(key) or {}).items():
+                out.setdefault(key, {})[m] = e
         src = {"run": r, "methods": list(c["methods"])}
         src.update({k: c[k] for k in ("command", "seconds") if k in c})
         out["sources"].append(src)
@@ -432,6 +485,25 @@ def regenerate_merged(table: Path, root: Path = Path(".")) -> tuple[str, str]:
 
     text, runs, out = header_command(table, MERGE_HEADER)
     return text, merged_table(runs.split(), out, root)[0]
+
+
+def _heldout_note(curve: dict) -> str:
+    """What a budget table's ``held-out trans err`` column is, and its constant predictor's level."""
+    levels = curve.get("heldout_constant_trans_err_m") or {}
+    if len(set(levels.values())) == 1:
+        level = (
+            f" (one constant position, the training targets' median, errs {next(iter(levels.values())):.3f} m there)"
+        )
+    elif levels:
+        level = " (one constant position errs " + ", ".join(f"{e:.3f} m for {m}" for m, e in levels.items()) + " there)"
+    else:
+        level = ""
+    return (
+        " `held-out trans err`: the trainer's batch translation error of the same checkpoint on demos it never"
+        " saw, recorded in the seen split's final-episode scenes, without augmentation"
+        f" (`eval.probe.heldout`){level}: a batch error far below it is a policy that learned its training"
+        " scenes, not the task."
+    )
 
 
 def _merge_main(runs: list[str], out: str | None) -> int:
@@ -535,6 +607,8 @@ def render_curve(curve: dict) -> str:
     """The curve as a markdown table: a row per method and budget."""
     splits = curve["splits"]
     head = ["method", "steps", *[f"{s} (%)" for s in splits], "train s", "batch trans err (m)", "batch rot acc"]
+    held = any("heldout" in row for rows in curve["methods"].values() for row in rows.values())
+    head += ["held-out trans err (m)"] if held else []
     why = any("failures" in row for rows in curve["methods"].values() for row in rows.values())
     head += ["failed episodes"] if why else []
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -545,19 +619,23 @@ def render_curve(curve: dict) -> str:
             cells += [f"{b['time_s']:.0f}" if "time_s" in b else "-"]
             cells += [f"{b['trans_err_m']:.3f}" if "trans_err_m" in b else "-"]
             cells += [f"{b['rot_acc']:.2f}" if "rot_acc" in b else "-"]
+            if held:
+                cells += [f"{row['heldout']['trans_err_m']:.3f}" if "heldout" in row else "-"]
             if why:
                 cells += [", ".join(f"{c} {n}" for c, n in (row.get("failures") or {}).items()) or "-"]
             lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         f"{curve['env_id']}: one training run a method, each budget's checkpoint on the final episodes."
-        f"{_constant_note(curve)}{FAILURES_NOTE if why else ''}{_provenance(curve)}",
+        f"{_constant_note(curve)}{_heldout_note(curve) if held else ''}{FAILURES_NOTE if why else ''}"
+        f"{_provenance(curve)}",
     ]
     return "\n".join(lines) + "\n"
 
 
 def plot_curve(curve: dict, out: Path) -> Path:
-    """``budget.png``: seen success against steps and against training seconds; batch error against steps."""
+    """``budget.png``: seen success against steps and against training seconds; batch error (and, where
+    measured, held-out error) against steps."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -576,6 +654,9 @@ def plot_curve(curve: dict, out: Path) -> Path:
             axes[1].plot(secs, ys, style, color=colour, label=f"{m} {split}")
         err = [rows[str(s)]["batch"].get("trans_err_m", math.nan) for s in steps]
         axes[2].plot(steps, err, "-o", color=colour, label=m)
+        if any("heldout" in rows[str(s)] for s in steps):
+            held = [rows[str(s)].get("heldout", {}).get("trans_err_m", math.nan) for s in steps]
+            axes[2].plot(steps, held, "--s", color=colour, mfc="none", label=f"{m} held out")
         constant = constants.get(m)
         if constant is not None and len(set(constants.values())) > 1:
             axes[2].axhline(constant, color=colour, ls=":", lw=1, label=f"{m}: one constant position")
@@ -590,7 +671,7 @@ def plot_curve(curve: dict, out: Path) -> Path:
         _label_ticks(ax, budgets)
     axes[0].set_ylabel("success (%)")
     axes[1].set_ylabel("success (%)")
-    axes[2].set_ylabel("batch translation error (m)")
+    axes[2].set_ylabel("translation error (m)")
     for ax in axes[:2]:
         ax.set_ylim(-2, 102)
     axes[0].legend(fontsize=7)

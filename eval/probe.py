@@ -16,6 +16,10 @@ path predicts (the batch the trainer builds, its caches, no augmentation) agains
 rollout path predicts from the raw views (``predict_action``): apart, the observation path is
 broken; together but far from the new scenes' targets, the policy learned its training scenes.
 
+``heldout`` (:func:`heldout`, no command of its own: ``eval.curve`` calls it at every budget): the
+trainer's batch metrics on every sample of a dataset the policy never trained on, no augmentation;
+beside the training batches' error, it tells learning the task from learning the training scenes.
+
 ``attributes``: can a policy tell the target's attribute (its colour, its shape) from what it is
 given? Per sample, the frozen encoder's dense features lifted to the target's points (those within
 ``--radius`` of the grounding position, as the semantic branch lifts them) and, beside them, the
@@ -105,16 +109,11 @@ class _Done(RuntimeError):
     """Ends a probed episode after its first observation (the rollout counts it a policy failure)."""
 
 
-def paths(policy, dataset: Path, samples: int) -> dict:
-    """Median distance (m) of each path's prediction to the samples' actions, and between the paths."""
-    import h5py
-    import numpy as np
-    import torch
-
-    from sgr.data import keys
+def _evaluation_samples(policy, dataset: Path):
+    """(the policy's config on ``dataset``, its samples as training builds them without augmentation):
+    the trainer's caches of ``dataset`` (made when missing, with the policy's frozen encoder)."""
     from sgr.data.caches import ensure_caches
-    from sgr.data.dataset import SGRDataset, collate
-    from sgr.data.files import read_strings
+    from sgr.data.dataset import SGRDataset
     from sgr.nn.encoders import build_encoder
     from sgr.policies import get_method
 
@@ -124,7 +123,51 @@ def paths(policy, dataset: Path, samples: int) -> dict:
     caches = ensure_caches(
         cfg.data.datasets, cfg, spec, lambda: build_encoder(enc.name, enc.image_size, enc.clip_weights), build=True
     )
-    data = SGRDataset(cfg.data.datasets, caches, cfg, spec, training=False)
+    return cfg, SGRDataset(cfg.data.datasets, caches, cfg, spec, training=False)
+
+
+def heldout(policy, dataset: Path, batch_size: int = 8) -> dict:
+    """The trainer's batch metrics on every sample of ``dataset`` (demos the policy was not trained on),
+    the policy in eval mode and no augmentation: mean translation error (m), rotation-bin accuracy and
+    loss, as ``metrics.jsonl`` logs them for training batches. A training error far below this one is a
+    policy that learned its training scenes, not the task.
+
+    Returns:
+        ``{"samples": S, "trans_err_m": .., "rot_acc": .., "loss": ..}`` (means over the S samples).
+    """
+    import torch
+
+    from sgr.data.dataset import collate
+
+    _, data = _evaluation_samples(policy, dataset)
+    if len(data) == 0:
+        raise ValueError(f"{dataset}: no samples to score")
+    was_training = policy.training
+    policy.eval()
+    sums: dict[str, float] = {}
+    try:
+        with torch.no_grad():
+            for start in range(0, len(data), batch_size):
+                idx = range(start, min(start + batch_size, len(data)))
+                _, logs = policy(collate([data[(i, 0)] for i in idx]))
+                for k in ("trans_err_m", "rot_acc", "loss"):
+                    sums[k] = sums.get(k, 0.0) + logs[k] * len(idx)
+    finally:
+        policy.train(was_training)
+    return {"samples": len(data), **{k: round(v / len(data), 6) for k, v in sums.items()}}
+
+
+def paths(policy, dataset: Path, samples: int) -> dict:
+    """Median distance (m) of each path's prediction to the samples' actions, and between the paths."""
+    import h5py
+    import numpy as np
+    import torch
+
+    from sgr.data import keys
+    from sgr.data.dataset import collate
+    from sgr.data.files import read_strings
+
+    cfg, data = _evaluation_samples(policy, dataset)
     idx = list(range(0, len(data), max(1, len(data) // samples)))[:samples]
     batch = collate([data[(i, 0)] for i in idx])
     policy.eval()

@@ -13,9 +13,17 @@ ORACLE = "oracle"
 
 
 def ensure_dataset(
-    env_id: str, root: Path, num_demos: int, workers: int, cameras, progress: bool, every_n: int = 10
+    env_id: str,
+    root: Path,
+    num_demos: int,
+    workers: int,
+    cameras,
+    progress: bool,
+    every_n: int = 10,
+    seed_start: int = DEMO_SEED_START,
 ) -> Path:
-    """Demos under ``root/demos``, the dataset under ``root/data/<env_id>``; made when missing."""
+    """Demos under ``root/demos``, the dataset under ``root/data/<env_id>``; made when missing.
+    ``seed_start``: the first scene seed tried (the training demos': :data:`DEMO_SEED_START`)."""
     from demos.build_dataset import BuildConfig, build
     from demos.generate import GenerateConfig, generate
 
@@ -26,7 +34,7 @@ def ensure_dataset(
             GenerateConfig(
                 env_id,
                 num=num_demos,
-                seed_start=DEMO_SEED_START,
+                seed_start=seed_start,
                 max_attempts=3 * num_demos,
                 workers=workers,
                 split="seen",

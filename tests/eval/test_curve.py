@@ -93,6 +93,13 @@ def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     assert curve["steps"] == [2, 4] and set(curve["methods"]["sgr"]) == {"2", "4"}
     assert set(curve["methods"]["sgr"]["4"]["success"]) == {"seen", "unseen"}
     assert curve["methods"]["sgr"]["4"]["batch"]["trans_err_m"] > 0
+    # each budget's error on demos recorded in the seen split's final scenes, never trained on
+    held = json.loads((run / "heldout" / "demos" / "ReachTarget-v1" / "summary.json").read_text())
+    from eval.protocol import FINAL_SEED_START
+
+    assert held["seeds"][0] == FINAL_SEED_START and len(held["seeds"]) == curve["preset"]["final_episodes"]
+    assert all(curve["methods"]["sgr"][s]["heldout"]["trans_err_m"] > 0 for s in ("2", "4"))
+    assert curve["heldout_constant_trans_err_m"]["sgr"] > 0 and "held-out trans err" in (run / "curve.md").read_text()
     recs = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
     assert sorted({r["checkpoint"] for r in recs}) == [2, 4] and {r["phase"] for r in recs} == {"final"}
     assert (run / "budget.png").stat().st_size > 0 and "| sgr | 4 |" in (run / "curve.md").read_text()
@@ -173,6 +180,34 @@ def test_the_budget_table_names_the_constant_predictors_level():
         "constant_trans_err_m": {"pointnext-lfs": 0.2266},
     }
     assert "gives a batch translation error of 0.227 m: a batch error at that level" in render(curve)
+
+
+def test_the_budget_table_puts_the_held_out_error_beside_the_batch_error():
+    curve = {
+        "env_id": "ReachTarget-v1",
+        "splits": ["seen"],
+        "methods": {
+            "sgr": {
+                "1000": {"success": {"seen": 0.0}, "batch": {"trans_err_m": 0.056}, "heldout": {"trans_err_m": 0.19}},
+                "250": {"success": {"seen": 0.0}, "batch": {"trans_err_m": 0.2}},  # a run before the column
+            }
+        },
+        "heldout_constant_trans_err_m": {"sgr": 0.2012},
+    }
+    md = render_curve(curve)
+    assert "| batch rot acc | held-out trans err (m) |" in md
+    assert "| sgr | 1000 | 0.0 | - | 0.056 | - | 0.190 |" in md and "| sgr | 250 | 0.0 | - | 0.200 | - | - |" in md
+    assert "on demos it never saw" in md and "errs 0.201 m there" in md
+    del curve["methods"]["sgr"]["1000"]["heldout"]
+    assert "held-out" not in render_curve(curve)  # the committed curves without it render as they did
+
+
+def test_the_held_out_constant_level_is_the_held_out_targets_distance_to_the_training_median(tmp_path):
+    from eval.curve import heldout_constant_error
+
+    train = _samples(tmp_path / "train.h5", [[0.0, 0.0, 0.2], [0.2, 0.0, 0.2], [0.1, 0.0, 0.2]])
+    held = _samples(tmp_path / "held.h5", [[0.1, 0.3, 0.2], [0.1, 0.0, 0.6]])
+    assert heldout_constant_error(train, held) == pytest.approx(0.35)  # median (0.1, 0, 0.2): 0.3 and 0.4 away
 
 
 def _write_curve(run: Path, method: str, steps: dict, **extra) -> None:

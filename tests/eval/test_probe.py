@@ -65,6 +65,39 @@ def test_paths_compares_the_training_and_rollout_predictions_on_the_same_samples
     assert out["paths_apart_m"] < 0.01
 
 
+@pytest.mark.parametrize("method", ["pointnext-lfs", "sgrv2", "peract"])
+def test_heldout_is_the_trainers_batch_error_on_every_sample_without_augmentation(tmp_path, method):
+    import torch
+
+    from eval.probe import _evaluation_samples, heldout
+    from sgr.checkpoint import checkpoint_paths, load_policy
+    from sgr.data import keys
+    from sgr.data.dataset import collate
+    from sgr.data.synthetic import write_synthetic_dataset
+    from sgr.train import main as train
+
+    ds = write_synthetic_dataset(tmp_path / "synth", 6, image_size=(64, 64), seed=3)
+    new = write_synthetic_dataset(tmp_path / "new", 5, image_size=(64, 64), seed=11)
+    run = tmp_path / "run"
+    argv = ["--dataset", str(ds), "--method", method, "--preset", "smoke", "--points", "128"]
+    assert train([*argv, "--iters", "2", "--save-every", "2", "--out", str(run), "--no-progress"]) == 0
+    policy = load_policy(checkpoint_paths(run)[-1][1])
+    policy.train()  # the probe scores in eval mode and gives the policy back as it found it
+    out = heldout(policy, new, batch_size=3)  # batches of 3, 3 and the rest: a mean over samples
+    assert policy.training
+    _, data = _evaluation_samples(policy, new)
+    assert out["samples"] == len(data) > 3
+    policy.eval()
+    with torch.no_grad():
+        batch = collate([data[(i, 0)] for i in range(len(data))])
+        _, logs = policy(batch)
+        pos = batch[keys.B_ACT_POS]
+    assert out["trans_err_m"] == pytest.approx(logs["trans_err_m"], abs=1e-5)
+    assert out["rot_acc"] == pytest.approx(logs["rot_acc"], abs=1e-5) and np.isfinite(out["loss"])
+    assert heldout(policy, new, batch_size=3) == out  # no augmentation, no random draw: the same figure again
+    assert out["trans_err_m"] > 0 and pos.shape == (len(data), 3)
+
+
 def test_attributes_probes_the_target_attribute_from_features_and_from_colours(tmp_path, capsys):
     from eval.probe import attributes
     from sgr.data.synthetic import write_synthetic_dataset

@@ -3,6 +3,7 @@ import torch
 import torch.nn.functional as F
 
 from sgr.nn.encoders import EncoderUnavailable, build_encoder, encoder_class, encoder_names
+from sgr.nn.encoders.base import preprocess_images
 from sgr.nn.semantic import SemanticBranch, bilinear_lift
 
 
@@ -43,7 +44,7 @@ def test_semantic_branch_shapes(language, proj):
 
 
 def test_registry_and_random_encoder_is_frozen():
-    assert set(encoder_names()) == {"clip-rn50", "effnet-lite0", "random"}
+    assert set(encoder_names()) == {"clip-rn50", "effnet-lite0", "effnet-lite0-s16", "random"}
     enc = build_encoder("random", 64)
     assert all(not p.requires_grad for p in enc.parameters())
     enc.train()
@@ -76,6 +77,22 @@ def test_effnet_lite0_loads_offline():
     d = enc.dense(torch.zeros(1, 64, 64, 3, dtype=torch.uint8))
     assert d.shape == (1, 1280, 4, 4) and torch.isfinite(d).all()
     assert all(not p.requires_grad for p in enc.parameters())
+
+
+def test_effnet_lite0_s16_is_the_same_network_read_at_its_stride_16_stage():
+    full = build_encoder("effnet-lite0", 128)
+    s16 = build_encoder("effnet-lite0-s16", 128)
+    assert encoder_class("effnet-lite0-s16").feature_hw(128) == (8, 8) and s16.dense_dim(False) == 112
+    rgb = torch.randint(0, 256, (2, 96, 96, 3), dtype=torch.uint8)  # resized to 128 by both
+    with torch.no_grad():
+        got = s16.dense(rgb)
+        x = preprocess_images(rgb, full.mean, full.std, 128)
+        net = full.net
+        x = net._swish(net._bn0(net._conv_stem(x)))
+        for block in net._blocks[:11]:
+            x = block(x)
+    assert got.shape == (2, 112, 8, 8) and torch.allclose(got, x, atol=1e-5)
+    assert s16.fingerprint() != full.fingerprint()  # a cache of one is never read as the other's
 
 
 def test_missing_clip_checkpoint_is_one_line(tmp_path):

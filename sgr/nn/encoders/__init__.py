@@ -9,6 +9,8 @@ name                      dense map (at 256 x 256 input)              text embed
 ``clip-rn50``             2048 x 8 x 8 (layer4); grounded: 1024 x     CLIP text, 1024         none (same
                           8 x 8 = c_proj(v_proj(x)) (MaskCLIP)                                space)
 ``effnet-lite0``          1280 x 8 x 8 (ImageNet EfficientNet-Lite0)  MiniLM-L6, 384          learned
+``effnet-lite0-s16``      112 x 16 x 16 (the same, its stride-16      MiniLM-L6, 384          learned
+                          stage; no head)
 ``random``                32 x 8 x 8, random frozen convs             hashed n-grams, 32     learned
 ========================  ==========================================  =====================  ===========
 

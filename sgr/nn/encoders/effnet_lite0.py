@@ -112,3 +112,35 @@ class EffNetLite0(FrozenEncoder):
         import hashlib
 
         return hashlib.sha1((super().fingerprint() + self._text_model.identity()).encode()).hexdigest()[:16]
+
+
+@register_encoder
+class EffNetLite0S16(EffNetLite0):
+    """``effnet-lite0-s16``: the same frozen network read at stride 16, the 112-channel output of its
+    sixth stage (block 10 of 16, before the last two stages and the head), 16 x 16 at 256 x 256 input.
+
+    The head's 1280 channels (``effnet-lite0``) are ImageNet's classification features: each 32-pixel
+    cell sees most of a 128-pixel camera image, so a ball a few pixels wide is blurred into its
+    surroundings. The stride-16 map keeps more of where and what colour, at a quarter of the
+    512-pixel input's cost (the same 16 x 16 map from a 256-pixel image)."""
+
+    name = "effnet-lite0-s16"
+    stride = 16
+    dense_dim_plain = 112
+    dense_dim_grounded = 112
+    #: blocks run: the stem, then ``_blocks[:BLOCKS]`` (the last at stride 16)
+    BLOCKS = 11
+
+    def __init__(self, image_size: int = 256) -> None:
+        super().__init__(image_size)
+        net = self.net
+        net._blocks = net._blocks[: self.BLOCKS]  # the later blocks and the head are never run
+        net._conv_head = torch.nn.Identity()
+        net._bn1 = torch.nn.Identity()
+
+    def _dense(self, x: torch.Tensor, grounded: bool) -> torch.Tensor:
+        net = self.net  # frozen, always in eval mode: no drop-connect to scale
+        x = net._swish(net._bn0(net._conv_stem(x)))
+        for block in net._blocks:
+            x = block(x)
+        return x

@@ -333,6 +333,7 @@ def run_curve(
         if held is not None:
             level = round(heldout_constant_error(ds / "samples.h5", held / "samples.h5"), 4)
             out["heldout_constant_trans_err_m"] = {m: level for m in methods}
+        out.update(_chosen_options(proto.train_options))
         out["seconds"] = clock.seconds()
         if command:
             out["command"] = command
@@ -379,6 +380,7 @@ def run_demo_curve(
         for m in methods:
             splits = results["methods"][m]["splits"]
             out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
+    out.update(_chosen_options(train_options or {}))
     out["seconds"] = round(sum(out["seconds_by_demos"].values()), 1)
     if command:
         out["command"] = command
@@ -386,6 +388,21 @@ def run_demo_curve(
     (run / "curve.md").write_text(render_demo_curve(out))
     plot_demo_curve(out, run / "demos.png")
     return out
+
+
+def _chosen_options(train_options: dict) -> dict:
+    """``{"train_options": {...}}`` with the trainer options a run chose (``--encoder``,
+    ``--encoder-size``; the defaults left out), or ``{}``: a merged table names a method trained with
+    them by them (:func:`method_label`)."""
+    chosen = {k: v for k, v in train_options.items() if v is not None and not (k == "grounding" and v == "auto")}
+    return {"train_options": chosen} if chosen else {}
+
+
+def method_label(method: str, curve: dict) -> str:
+    """``method`` as a merged table names it: with the trainer options its run chose, for example
+    ``sgr --encoder-size 512``, so two runs of one method with different encoders are two rows."""
+    opts = curve.get("train_options") or {}
+    return " ".join([method, *(f"--{k.replace('_', '-')} {v}" for k, v in sorted(opts.items()))])
 
 
 def _provenance(curve: dict) -> str:
@@ -446,6 +463,10 @@ def merge_curves(runs: list[str], root: Path = Path(".")) -> dict:
     out: dict = {"env_id": envs[0], "splits": [], axis: [], "methods": {}, "sources": []}
     owner: dict[str, str] = {}
     for r, c in zip(runs, curves):
+        c = {**c, "methods": {method_label(m, c): rows for m, rows in c["methods"].items()}}
+        for key in ("constant_trans_err_m", "heldout_constant_trans_err_m"):
+            if key in c:
+                c[key] = {method_label(m, c): e for m, e in c[key].items()}
         for m, rows in c["methods"].items():
             if m in owner and axis == "steps":
                 raise ValueError(

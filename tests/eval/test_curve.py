@@ -90,6 +90,7 @@ def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     assert trained["model"]["encoder"]["image_size"] == 128
     assert json.loads((run / "protocol.json").read_text())["train_options"]["encoder_size"] == 128
     curve = json.loads((run / "curve.json").read_text())
+    assert curve["train_options"] == {"encoder_size": 128}  # a merged table's row: sgr --encoder-size 128
     assert curve["steps"] == [2, 4] and set(curve["methods"]["sgr"]) == {"2", "4"}
     assert set(curve["methods"]["sgr"]["4"]["success"]) == {"seen", "unseen"}
     assert curve["methods"]["sgr"]["4"]["batch"]["trans_err_m"] > 0
@@ -286,6 +287,25 @@ def test_merge_refuses_mixed_runs_in_one_line_and_writes_nothing(tmp_path, capsy
     assert "peract at 20 demos is in both f and g; merge each count from one run" in capsys.readouterr().err
     assert main([]) == 2 and "give --task T" in capsys.readouterr().err
     assert not Path("t.md").exists() and not Path("t.png").exists()
+
+
+def test_one_method_trained_with_other_encoder_options_is_its_own_labelled_row(tmp_path):
+    from eval.curve import _chosen_options, merge_curves, method_label
+
+    assert _chosen_options({"grounding": "auto", "encoder": None}) == {}
+    chosen = _chosen_options({"grounding": "auto", "encoder_size": 512, "encoder": "effnet-lite0-s16"})
+    assert chosen == {"train_options": {"encoder_size": 512, "encoder": "effnet-lite0-s16"}}
+    assert method_label("sgr", chosen) == "sgr --encoder effnet-lite0-s16 --encoder-size 512"
+    _write_curve(tmp_path / "a", "sgr", {500: 0.0}, constant_trans_err_m={"sgr": 0.2})
+    _write_curve(tmp_path / "b", "sgr", {500: 25.0}, train_options={"encoder_size": 512})
+    _write_curve(tmp_path / "c", "sgr", {1000: 50.0}, train_options={"encoder_size": 512})
+    merged = merge_curves(["a", "b"], root=tmp_path)
+    assert list(merged["methods"]) == ["sgr", "sgr --encoder-size 512"]
+    assert merged["methods"]["sgr --encoder-size 512"]["500"]["success"]["seen"] == 25.0
+    assert merged["constant_trans_err_m"] == {"sgr": 0.2}
+    assert [s["methods"] for s in merged["sources"]] == [["sgr"], ["sgr --encoder-size 512"]]
+    with pytest.raises(ValueError, match="sgr --encoder-size 512 is in both b and c"):
+        merge_curves(["b", "c"], root=tmp_path)  # one training run a labelled method, as before
 
 
 MERGED = sorted((REPO / "docs" / "curves").glob("*.md"))

@@ -17,7 +17,7 @@ that learned its training scenes.
 
 Writes ``RUN/curve.json`` (per method and budget: success per split, training seconds, batch
 and held-out error), ``RUN/curve.md`` (the table) and ``RUN/budget.png`` (success against steps and against
-training seconds, batch error against steps); episodes go to ``RUN/episodes.jsonl`` and a
+training seconds, batch and held-out error against steps); episodes go to ``RUN/episodes.jsonl`` and a
 rerun resumes as the protocol does.
 
 ``--demos N ...`` runs the whole protocol (its training budget, selection and final episodes)

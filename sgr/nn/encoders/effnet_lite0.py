@@ -119,10 +119,10 @@ class EffNetLite0S16(EffNetLite0):
     """``effnet-lite0-s16``: the same frozen network read at stride 16, the 112-channel output of its
     sixth stage (block 10 of 16, before the last two stages and the head), 16 x 16 at 256 x 256 input.
 
-    The head's 1280 channels (``effnet-lite0``) are ImageNet's classification features: each 32-pixel
-    cell sees most of a 128-pixel camera image, so a ball a few pixels wide is blurred into its
-    surroundings. The stride-16 map keeps more of where and what colour, at a quarter of the
-    512-pixel input's cost (the same 16 x 16 map from a 256-pixel image)."""
+    The head's 1280 channels (``effnet-lite0``) are ImageNet's classification features, one per
+    32-pixel cell; this map has a cell per 16 pixels, the same 16 x 16 map that ``--encoder-size 512``
+    gives the head, from a quarter of the pixels (``eval.probe attributes`` names ReachTarget's ball
+    colour from it in 91.7% of held-out samples, from the head's at 256 px in 64.2%)."""
 
     name = "effnet-lite0-s16"
     stride = 16

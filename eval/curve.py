@@ -167,7 +167,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     from sgr.train_args import add_train_options
 
-    add_train_options(parser, "encoder", "encoder-size")  # as sgr.train and eval.protocol have them
+    add_train_options(parser, "encoder", "encoder-size", "feat-drop")  # as sgr.train and eval.protocol have them
     args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "eval.curve", *(sys.argv[1:] if argv is None else argv)])
     if args.merge is not None:
@@ -199,17 +199,16 @@ def main(argv=None) -> int:
             preset = replace(preset, final_episodes=args.final_episodes)
         for n in args.demos or []:
             replace(preset, demos=n)  # each count's preset validates (the fit preset's episodes <= demos)
+        from eval.protocol.run import check_train_options
         from sgr.utils.paths import check_out_dir
 
+        check_train_options(args.methods, args.encoder, None, None, args.feat_drop)  # before --out is made
         run = Path(args.out or f"runs/curve-{env_id[:-3]}-{args.preset}")
         check_out_dir(run)
-        from eval.protocol.run import check_train_options
-
-        check_train_options(args.methods, args.encoder, None, None)
     except ValueError as e:
         print(f"eval.curve: {e}", file=sys.stderr)
         return 2
-    options = {"encoder": args.encoder, "encoder_size": args.encoder_size}
+    options = {"encoder": args.encoder, "encoder_size": args.encoder_size, "feat_drop": args.feat_drop}
     from eval.protocol.run import ProtocolMismatch
     from sgr.utils.paths import RunInUse, run_lock
 
@@ -260,7 +259,7 @@ def run_curve(
     train_options: dict | None = None,
 ) -> dict:
     """Train, score every budget, write ``curve.json``, ``curve.md`` and ``budget.png``; the curve.
-    ``train_options``: the trainer's (``encoder``, ``encoder_size``), recorded in ``protocol.json``."""
+    ``train_options``: the trainer's (``encoder``, ``encoder_size``, ``feat_drop``), recorded in ``protocol.json``."""
     from eval.protocol.executor import Runner
     from eval.protocol.pipeline import ensure_dataset, ensure_trained, train_dir
     from eval.protocol.presets import Unit
@@ -392,7 +391,7 @@ def run_demo_curve(
 
 def _chosen_options(train_options: dict) -> dict:
     """``{"train_options": {...}}`` with the trainer options a run chose (``--encoder``,
-    ``--encoder-size``; the defaults left out), or ``{}``: a merged table names a method trained with
+    ``--encoder-size``, ``--feat-drop``; the defaults left out), or ``{}``: a merged table names a method trained with
     them by them (:func:`method_label`)."""
     chosen = {k: v for k, v in train_options.items() if v is not None and not (k == "grounding" and v == "auto")}
     return {"train_options": chosen} if chosen else {}

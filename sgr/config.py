@@ -180,6 +180,10 @@ class AugmentConfig:
     """Yaws are multiples of this (official SGR: 5 degrees, the rotation bins); 0 = continuous."""
     color_drop: float = 0.2
     """Probability that a sample's colours are all replaced by zeros (0.2 single, 0.4 multi, 0 generalization)."""
+    feat_drop: float = 0.0
+    """Probability that a training sample's point-wise semantic features are all zeros, after the
+    semantic branch's 1x1 conv and ReLU (the official SGR's ``feat_drop``, default 0 there too); only
+    methods with a semantic branch (``sgr``, ``sgr-rgb-points``, ``sgrv2``, ``densefusion``) have it."""
     resample: bool = True
     """Pick one of the R cached FPS resamplings at random (else always the first)."""
 
@@ -191,6 +195,7 @@ class AugmentConfig:
             f"augment.yaw_step_deg must be in [0, 180], got {self.yaw_step_deg!r}",
         )
         probability("augment.color_drop", self.color_drop)
+        probability("augment.feat_drop", self.feat_drop)
 
 
 @dataclass

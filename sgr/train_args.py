@@ -53,6 +53,12 @@ def _train_options() -> dict[str, dict[str, Any]]:
             help="probability that a sample's colours are all zeros "
             "(default 0.2 single, 0.4 multi, 0 generalization tasks)",
         ),
+        "feat-drop": dict(
+            type=finite_float,
+            help="probability that a training sample's semantic point features are all zeros (augment.feat_drop, "
+            "the official SGR's feat_drop; default 0); for methods with a semantic branch: sgr, sgr-rgb-points, "
+            "sgrv2, densefusion",
+        ),
         "yaw": dict(
             type=finite_float,
             help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
@@ -63,7 +69,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
 
 def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
     """Add the trainer's flags ``names`` (``"encoder"``, ``"encoder-size"``, ``"clip-weights"``, ``"weights"``,
-    ``"grounding"``, ``"rotation-pool"``, ``"loss-rot"``, ``"color-drop"``, ``"yaw"``) to ``ap``, as
+    ``"grounding"``, ``"rotation-pool"``, ``"loss-rot"``, ``"color-drop"``, ``"feat-drop"``, ``"yaw"``) to ``ap``, as
     ``sgr.train`` declares them."""
     options = _train_options()
     for name in names:
@@ -113,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="sgrv2, at inference: pool the translation votes within M metres of their heaviest mode "
         "(model.sgrv2.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
     )
-    add_train_options(ap, "color-drop", "yaw")
+    add_train_options(ap, "color-drop", "feat-drop", "yaw")
     ap.add_argument("--cameras", nargs="+", help="camera names (default: every camera the datasets record)")
     ap.add_argument(
         "--bounds",
@@ -159,6 +165,7 @@ class TrainArgs:
     loss_rot: float | None = None
     vote_radius: float | None = None
     color_drop: float | None = None
+    feat_drop: float | None = None
     yaw: float | None = None
     cameras: tuple[str, ...] | None = None
     bounds: tuple[float, ...] | None = None
@@ -263,6 +270,11 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     if a.loss_rot is not None:
         m.loss_rot = a.loss_rot
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
+    if a.feat_drop:
+        if not get_method(m.method).semantic_branch:
+            have = ", ".join(n for n in method_names() if get_method(n).semantic_branch)
+            raise UserError(f"--feat-drop: {m.method} has no semantic branch to drop; the methods with one: {have}")
+        aug.feat_drop = a.feat_drop
     aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
     # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:
     # held-out median error 2.5 cm at 1e-3; 3e-4 was still at 6.8 cm on its training batches at step 280)

@@ -50,6 +50,7 @@ def main(argv=None) -> int:
         "weights",
         "yaw",
         "color-drop",
+        "feat-drop",
         "grounding",
         "rotation-pool",
         "loss-rot",
@@ -119,7 +120,7 @@ def main(argv=None) -> int:
             preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:
             raise ValueError(f"--workers {args.workers}: must be >= 1")
-        check_train_options(args.methods, args.encoder, args.clip_weights, args.weights)
+        check_train_options(args.methods, args.encoder, args.clip_weights, args.weights, args.feat_drop)
     except ValueError as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
@@ -145,6 +146,7 @@ def main(argv=None) -> int:
             weights=args.weights,
             grounding=args.grounding,
             rotation_pool=args.rotation_pool,
+            feat_drop=args.feat_drop,
         ),
     )
     runner = Runner(args.executor, args.workers, args.ray_address)

@@ -386,14 +386,27 @@ def choose(rates: dict[int, float], preset: ProtocolPreset) -> list[int]:
     return sorted(rates, key=lambda st: (-rates[st], -st))[: preset.top_k]
 
 
-def check_train_options(methods: list[str], encoder: str | None, clip_weights: str | None, weights: str | None) -> None:
-    """Load what the methods will need (encoder, CLIP weights, backbone weights) before any demo is
-    recorded; ``ValueError`` with one line otherwise."""
+def check_train_options(
+    methods: list[str],
+    encoder: str | None,
+    clip_weights: str | None,
+    weights: str | None,
+    feat_drop: float | None = None,
+) -> None:
+    """Load what the methods will need (encoder, CLIP weights, backbone weights) and check a feature
+    drop (a probability, for methods with a semantic branch) before any demo is recorded; ``ValueError``
+    with one line otherwise."""
     from maniskill_tasks.base import CAMERAS
     from sgr.config import RunConfig, preset
     from sgr.nn.encoders import EncoderUnavailable, build_encoder, encoder_names
     from sgr.policies import WeightsUnavailable, build_policy, get_method
 
+    if feat_drop is not None:
+        if not 0 <= feat_drop <= 1:
+            raise ValueError(f"--feat-drop {feat_drop}: must be a probability in [0, 1]")
+        plain = [m for m in methods if feat_drop > 0 and not get_method(m).semantic_branch]
+        if plain:
+            raise ValueError(f"--feat-drop: {', '.join(plain)} has no semantic branch to drop; leave it out")
     if encoder is not None and encoder not in encoder_names():
         raise ValueError(f"--encoder {encoder!r}: choose from {', '.join(encoder_names())}")
     if clip_weights is not None and encoder != "clip-rn50":

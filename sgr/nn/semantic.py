@@ -76,12 +76,26 @@ class SemanticBranch(nn.Module):
         out_dim: C1, channels of the point-wise semantic features.
         language: use the grounding score map (else features only).
         text_projection: learn a linear map D -> C for the score (False: D == C, same space, e.g. CLIP).
+        feat_drop: in training, the probability that one sample's maps are all zeros after the 1x1 conv
+            and ReLU (the official SGR's ``feat_drop``), so the rest of the network cannot rely on them alone;
+            draws from torch's generator, none in eval mode.
     """
 
-    def __init__(self, dense_dim: int, text_dim: int, out_dim: int, language: bool, text_projection: bool) -> None:
+    def __init__(
+        self,
+        dense_dim: int,
+        text_dim: int,
+        out_dim: int,
+        language: bool,
+        text_projection: bool,
+        feat_drop: float = 0.0,
+    ) -> None:
         super().__init__()
+        if not 0.0 <= feat_drop <= 1.0:
+            raise ValueError(f"feat_drop must be a probability in [0, 1], got {feat_drop!r}")
         self.language = language
         self.dense_dim = dense_dim
+        self.feat_drop = float(feat_drop)
         if language and not text_projection and text_dim != dense_dim:
             raise ValueError(f"text_dim {text_dim} != dense_dim {dense_dim} needs text_projection=True")
         self.text_proj = nn.Linear(text_dim, dense_dim) if (language and text_projection) else None
@@ -95,7 +109,8 @@ class SemanticBranch(nn.Module):
         return torch.einsum("bkchw,bc->bkhw", x, t).unsqueeze(2)
 
     def feature_maps(self, image_feats: torch.Tensor, text_emb: torch.Tensor | None) -> torch.Tensor:
-        """(B, K, C, h, w) [+ (B, D)] -> (B, K, C1, h, w) after grounding, 1x1 conv and ReLU."""
+        """(B, K, C, h, w) [+ (B, D)] -> (B, K, C1, h, w) after grounding, 1x1 conv and ReLU (and, in
+        training, the feature drop)."""
         b, k, c, h, w = image_feats.shape
         if c != self.dense_dim:
             raise ValueError(f"image features have {c} channels, the semantic branch expects {self.dense_dim}")
@@ -104,8 +119,11 @@ class SemanticBranch(nn.Module):
             if text_emb is None:
                 raise ValueError("language=True needs a text embedding in the batch")
             x = torch.cat([self.score_map(image_feats, text_emb), x], 2)
-        y = F.relu(self.reduce(x.reshape(b * k, -1, h, w)))
-        return y.view(b, k, -1, h, w)
+        y = F.relu(self.reduce(x.reshape(b * k, -1, h, w))).view(b, k, -1, h, w)
+        if self.training and self.feat_drop > 0:
+            keep = torch.rand(b, device=y.device) >= self.feat_drop  # one draw a sample, all K cameras
+            y = y * keep.to(y.dtype).view(b, 1, 1, 1, 1)
+        return y
 
     def forward(
         self,

@@ -25,6 +25,8 @@ class MethodSpec:
         points: batches carry the cropped, resampled point cloud and its FPS / ball-query plan.
         images: batches carry the raw camera images and depths (``rgb``, ``depth``) and camera
             parameters, for methods that consume 2D views or voxelise themselves.
+        semantic_branch: the model has SGR's learned semantic branch
+            (:class:`~sgr.nn.semantic.SemanticBranch`), so ``augment.feat_drop`` applies to it.
         description: one line for ``--help``.
         weights: for methods built on pretrained weights that no package ships (``r3m``,
             ``pointnext-ulip``): the one-line message given when ``model.pretrained_weights``
@@ -36,6 +38,7 @@ class MethodSpec:
     image_features: bool = True
     points: bool = True
     images: bool = False
+    semantic_branch: bool = False
     description: str = ""
     weights: str = ""
 

@@ -29,6 +29,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
         (["--task", "ReachTarget", "--preset", "nope"], "--preset 'nope'"),
         (["--task", "ReachTarget", "--demos", "0", "5"], "distinct positive demo counts"),
         (["--task", "ReachTarget", "--preset", "fit", "--demos", "8"], "must not exceed demos=8"),
+        (["--task", "ReachTarget", "--methods", "peract", "--feat-drop", "0.5"], "peract has no semantic branch"),
     ):
         assert main([*argv, "--out", str(tmp_path / "c")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -84,13 +85,15 @@ def test_a_committed_curve_table_is_what_its_curve_json_renders(path):
 def test_a_budget_curve_end_to_end_on_the_smoke_preset(tmp_path):
     run = tmp_path / "curve"
     argv = ["--task", "ReachTarget", "--preset", "smoke", "--methods", "sgr", "--steps", "2", "4", "--out", str(run)]
-    argv += ["--encoder-size", "128"]  # the trainer's option, passed on and recorded
+    argv += ["--encoder-size", "128", "--feat-drop", "0.25"]  # the trainer's options, passed on and recorded
     assert main([*argv, "--no-progress"]) == 0
     trained = json.loads((run / "train" / "sgr" / "seed0" / "config.json").read_text())
-    assert trained["model"]["encoder"]["image_size"] == 128
-    assert json.loads((run / "protocol.json").read_text())["train_options"]["encoder_size"] == 128
+    assert trained["model"]["encoder"]["image_size"] == 128 and trained["augment"]["feat_drop"] == 0.25
+    recorded = json.loads((run / "protocol.json").read_text())["train_options"]
+    assert (recorded["encoder_size"], recorded["feat_drop"]) == (128, 0.25)
     curve = json.loads((run / "curve.json").read_text())
-    assert curve["train_options"] == {"encoder_size": 128}  # a merged table's row: sgr --encoder-size 128
+    # a merged table's row: sgr --encoder-size 128 --feat-drop 0.25
+    assert curve["train_options"] == {"encoder_size": 128, "feat_drop": 0.25}
     assert curve["steps"] == [2, 4] and set(curve["methods"]["sgr"]) == {"2", "4"}
     assert set(curve["methods"]["sgr"]["4"]["success"]) == {"seen", "unseen"}
     assert curve["methods"]["sgr"]["4"]["batch"]["trans_err_m"] > 0

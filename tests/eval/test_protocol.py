@@ -316,6 +316,8 @@ def test_yaw_and_colour_drop_reach_the_trainer_and_are_validated(tmp_path, monke
     # options beyond the preset reach the trainer as fields; a trainer error names the run
     ensure_trained(tmp_path, [tmp_path / "ds"], "sgrv2", 0, PRESETS["smoke"], "cpu", ["front"], {"grounding": "on"})
     assert seen.pop().grounding == "on"
+    ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, PRESETS["smoke"], "cpu", ["front"], {"feat_drop": 0.5})
+    assert seen.pop().feat_drop == 0.5
     # --no-progress silences the trainer's bars too
     for progress in (True, False):
         ensure_trained(tmp_path, [tmp_path / "ds"], "sgr", 0, PRESETS["smoke"], "cpu", ["front"], progress=progress)
@@ -333,6 +335,15 @@ def test_yaw_and_colour_drop_reach_the_trainer_and_are_validated(tmp_path, monke
     assert main(["--task", "ReachShape", "--color-drop", "1.5", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "color_drop=1.5" in err[0] and not (tmp_path / "x").exists()
+    bad_drops = {
+        ("sgr", "1.5"): "--feat-drop 1.5: must be a probability in [0, 1]",
+        ("pointnext-lfs", "0.5"): "--feat-drop: pointnext-lfs has no semantic branch to drop; leave it out",
+    }
+    for (method, p), message in bad_drops.items():
+        argv = ["--task", "ReachShape", "--methods", method, "--feat-drop", p, "--out", str(tmp_path / "x")]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"eval.protocol: {message}"] and not (tmp_path / "x").exists()
 
 
 def test_an_out_of_another_task_or_preset_is_refused(smoke_run, tmp_path, capsys):

@@ -27,6 +27,28 @@ def test_every_registered_method_builds_a_different_network(language):
         seen[s] = m
 
 
+def test_semantic_branch_flag_is_what_each_method_builds():
+    """MethodSpec.semantic_branch (which methods --feat-drop applies to) is read from the built network,
+    and the drop reaches it from the configuration."""
+    from sgr.nn.semantic import SemanticBranch
+
+    for m in method_names():
+        if get_method(m).weights:
+            continue
+        cfg = small_cfg()
+        cfg.model.method = m
+        cfg.augment.feat_drop = 0.3 if get_method(m).semantic_branch else 0.0
+        branches = [mod for mod in build_policy(cfg).modules() if isinstance(mod, SemanticBranch)]
+        assert bool(branches) == get_method(m).semantic_branch, m
+        assert all(b.feat_drop == 0.3 for b in branches), m
+    assert {m for m in method_names() if get_method(m).semantic_branch} == {
+        "sgr",
+        "sgr-rgb-points",
+        "sgrv2",
+        "densefusion",
+    }
+
+
 def test_sgr_is_the_papers_sgr_without_colour_in_the_points():
     cfg = small_cfg()
     cfg.model.method = "sgr"

@@ -43,6 +43,32 @@ def test_semantic_branch_shapes(language, proj):
             br(feats, None, pix, (64, 64))
 
 
+def test_feature_drop_zeroes_whole_samples_in_training_only():
+    """The official SGR's feat_drop: one draw a sample zeroes its maps on every camera, after the
+    1x1 conv and ReLU; eval mode and p = 0 leave the branch as it was."""
+    torch.manual_seed(0)
+    plain = SemanticBranch(32, 16, 24, True, True)
+    drop = SemanticBranch(32, 16, 24, True, True, feat_drop=0.5)
+    drop.load_state_dict(plain.state_dict())
+    feats, text = torch.rand(64, 4, 32, 8, 8), torch.randn(64, 16)
+    ref = plain.feature_maps(feats, text)
+    torch.manual_seed(1)
+    out = drop.feature_maps(feats, text)
+    zero = out.flatten(1).abs().sum(1) == 0
+    assert torch.equal(out[~zero], ref[~zero]) and 16 < int(zero.sum()) < 48  # about half the 64 samples
+    assert (ref.flatten(1).abs().sum(1) > 0).all()  # those were not zero before the drop
+    torch.manual_seed(1)
+    assert torch.equal(drop.feature_maps(feats, text), out)  # torch's generator: reproducible
+    drop.eval()
+    assert torch.equal(drop.feature_maps(feats, text), ref)
+    always = SemanticBranch(32, 16, 24, True, True, feat_drop=1.0)
+    pix = torch.zeros(64, 10, 3, dtype=torch.long)
+    assert always(feats, text, pix, (64, 64)).abs().sum() == 0
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="feat_drop must be a probability"):
+            SemanticBranch(32, 16, 24, True, True, feat_drop=bad)
+
+
 def test_registry_and_random_encoder_is_frozen():
     assert set(encoder_names()) == {"clip-rn50", "effnet-lite0", "effnet-lite0-s16", "random"}
     enc = build_encoder("random", 64)

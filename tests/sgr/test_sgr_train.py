@@ -255,6 +255,21 @@ def test_a_household_dataset_trains_with_yaw_and_colour_drop(synth_ds, tmp_path)
     assert aug(house, Path(synth_ds))[:2] == (45.0, 0.4)  # multi-task
 
 
+def test_feat_drop_flag_reaches_the_semantic_branch_and_is_refused_without_one(synth_ds, tmp_path):
+    from sgr.train import UserError, build_parser, config_from_args
+
+    def drop(method, *extra):
+        a = build_parser().parse_args(["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", method, *extra])
+        return config_from_args(a).augment.feat_drop
+
+    assert drop("sgr") == 0.0 and drop("sgr-rgb-points", "--feat-drop", "0.5") == 0.5
+    assert drop("pointnext-lfs", "--feat-drop", "0") == 0.0
+    with pytest.raises(UserError, match="pointnext-lfs has no semantic branch to drop; the methods with one: "):
+        drop("pointnext-lfs", "--feat-drop", "0.5")
+    with pytest.raises(ValueError, match=r"augment.feat_drop must be a probability in \[0, 1\], got 1.5"):
+        drop("sgr", "--feat-drop", "1.5")
+
+
 def test_rotation_pool_flag_reaches_sgrv2(synth_ds, tmp_path):
     from sgr.train import build_parser, config_from_args
 

@@ -26,4 +26,5 @@ METHOD = MethodSpec(
     images=True,
     description="SGR with its frozen encoder replaced by a same-shaped CNN trained from scratch",
     build=build,
+    semantic_branch=True,
 )

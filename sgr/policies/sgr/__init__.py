@@ -23,4 +23,5 @@ METHOD = MethodSpec(
     name="sgr",
     description="SGR: frozen 2D features lifted to points + PointNeXt-S, fused at the 128-channel stage",
     build=build,
+    semantic_branch=True,
 )

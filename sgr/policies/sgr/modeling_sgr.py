@@ -67,6 +67,7 @@ class SGRPolicy(KeyframePolicy):
                 m.semantic_dim,
                 m.language,
                 enc_cls.text_projection,
+                cfg.augment.feat_drop,
             )
         fusion = SGRFusion(pn, point_features.out_dim, sem, m.semantic_dim)
         super().__init__(cfg, fusion.out_dim if global_head else None)

@@ -23,4 +23,5 @@ METHOD = MethodSpec(
     name="sgr-rgb-points",
     description="SGR with RGB added to the geometric branch's points (ablation)",
     build=build,
+    semantic_branch=True,
 )

@@ -24,4 +24,5 @@ METHOD = MethodSpec(
     description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
     "softmax point weights, dense supervision)",
     build=build,
+    semantic_branch=True,
 )

@@ -406,7 +406,10 @@ def check_train_options(
             raise ValueError(f"--feat-drop {feat_drop}: must be a probability in [0, 1]")
         plain = [m for m in methods if feat_drop > 0 and not get_method(m).semantic_branch]
         if plain:
-            raise ValueError(f"--feat-drop: {', '.join(plain)} has no semantic branch to drop; leave it out")
+            has, them = ("has", "it") if len(plain) == 1 else ("have", "them")
+            raise ValueError(
+                f"--feat-drop: {', '.join(plain)} {has} no semantic branch to drop; run {them} without the flag"
+            )
     if encoder is not None and encoder not in encoder_names():
         raise ValueError(f"--encoder {encoder!r}: choose from {', '.join(encoder_names())}")
     if clip_weights is not None and encoder != "clip-rn50":

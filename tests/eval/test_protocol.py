@@ -337,7 +337,7 @@ def test_yaw_and_colour_drop_reach_the_trainer_and_are_validated(tmp_path, monke
     assert len(err) == 1 and "color_drop=1.5" in err[0] and not (tmp_path / "x").exists()
     bad_drops = {
         ("sgr", "1.5"): "--feat-drop 1.5: must be a probability in [0, 1]",
-        ("pointnext-lfs", "0.5"): "--feat-drop: pointnext-lfs has no semantic branch to drop; leave it out",
+        ("pointnext-lfs", "0.5"): "--feat-drop: pointnext-lfs has no semantic branch to drop; run it without the flag",
     }
     for (method, p), message in bad_drops.items():
         argv = ["--task", "ReachShape", "--methods", method, "--feat-drop", p, "--out", str(tmp_path / "x")]

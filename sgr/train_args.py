@@ -20,6 +20,11 @@ from sgr.utils.cli import UserError, finite_float, nonnegative_float, positive_i
 from sgr.utils.identity import differences, flatten
 
 
+def _semantic_methods() -> str:
+    """The registered methods with SGR's semantic branch (the ones ``--feat-drop`` is for), comma-separated."""
+    return ", ".join(n for n in method_names() if get_method(n).semantic_branch)
+
+
 def _train_options() -> dict[str, dict[str, Any]]:
     """The trainer flags that commands which train (``eval.protocol``) pass on, declared once."""
     return {
@@ -56,8 +61,7 @@ def _train_options() -> dict[str, dict[str, Any]]:
         "feat-drop": dict(
             type=finite_float,
             help="probability that a training sample's semantic point features are all zeros (augment.feat_drop, "
-            "the official SGR's feat_drop; default 0); for methods with a semantic branch: sgr, sgr-rgb-points, "
-            "sgrv2, densefusion",
+            f"the official SGR's feat_drop; default 0); for methods with a semantic branch: {_semantic_methods()}",
         ),
         "yaw": dict(
             type=finite_float,
@@ -272,8 +276,9 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
     if a.feat_drop:
         if not get_method(m.method).semantic_branch:
-            have = ", ".join(n for n in method_names() if get_method(n).semantic_branch)
-            raise UserError(f"--feat-drop: {m.method} has no semantic branch to drop; the methods with one: {have}")
+            raise UserError(
+                f"--feat-drop: {m.method} has no semantic branch to drop; the methods with one: {_semantic_methods()}"
+            )
         aug.feat_drop = a.feat_drop
     aug.yaw_deg = a.yaw if a.yaw is not None else (0.0 if generalization else aug.yaw_deg)
     # 1e-3 for multi-task runs (the paper) and for the short cpu preset (600 SGRv2 steps on ReachShape:

@@ -41,6 +41,8 @@ def test_semantic_branch_flag_is_what_each_method_builds():
         branches = [mod for mod in build_policy(cfg).modules() if isinstance(mod, SemanticBranch)]
         assert bool(branches) == get_method(m).semantic_branch, m
         assert all(b.feat_drop == 0.3 for b in branches), m
+    # --feat-drop's help and refusals derive this set; the prose of AugmentConfig.feat_drop (sgr/config.py)
+    # and docs/training.md names it too: a method added here needs those two lines
     assert {m for m in method_names() if get_method(m).semantic_branch} == {
         "sgr",
         "sgr-rgb-points",

@@ -39,6 +39,7 @@ import sys
 from dataclasses import replace
 from functools import reduce
 from pathlib import Path
+from typing import Sequence
 
 from sgr.utils.interrupt import command
 
@@ -598,13 +599,38 @@ def _label_ticks(ax, values: list[int]) -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+_KEY_ROW_IN = 0.22  # inches a row of the key below the panels takes
+
+
+def _key_height(entries: int, ncol: int) -> float:
+    """Inches the key below the panels needs for ``entries`` in ``ncol`` columns."""
+    return _KEY_ROW_IN * math.ceil(entries / ncol) + 0.15
+
+
+def _key(fig, methods: list[str], splits: list[str], extra: Sequence[str] = (), ncol: int = 3) -> None:
+    """One key below every panel: a colour a method, then a line style a split (``seen`` solid with
+    circles, ``unseen`` dashed with crosses) and the error panel's ``held out`` (dashed, open squares)
+    and ``one constant position`` (dotted), so that a curve of many methods keeps its panels clear;
+    then the layout, leaving the key its room."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=f"C{i}", lw=3, label=m) for i, m in enumerate(methods)]
+    styles = {"seen": dict(ls="-", marker="o"), "unseen": dict(ls="--", marker="x")}
+    handles += [Line2D([], [], color="black", label=s, **styles.get(s, dict(ls="-."))) for s in splits]
+    for e in extra:
+        style = dict(ls="--", marker="s", mfc="none") if e == "held out" else dict(ls=":", color="grey")
+        handles.append(Line2D([], [], **{"color": "black", **style}, label=e))
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, _key_height(len(handles), ncol) / fig.get_figheight(), 1, 1))
+
+
 def plot_demo_curve(curve: dict, out: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.4))
+    fig, ax = plt.subplots(figsize=(5, 3.4 + _key_height(len(curve["methods"]) + len(curve["splits"]), 3)))
     for i, (m, rows) in enumerate(curve["methods"].items()):
         ns = [int(n) for n in rows]
         for split, style in zip(curve["splits"], ("-o", "--x")):
@@ -615,9 +641,8 @@ def plot_demo_curve(curve: dict, out: Path) -> Path:
     ax.set_xlabel("demos")
     ax.set_ylabel("success (%)")
     ax.set_ylim(-2, 102)
-    ax.legend(fontsize=7)
     ax.set_title(curve["env_id"])
-    fig.tight_layout()
+    _key(fig, list(curve["methods"]), list(curve["splits"]))
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return Path(out)
@@ -662,8 +687,10 @@ def plot_curve(curve: dict, out: Path) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import NullFormatter
 
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     constants = curve.get("constant_trans_err_m") or {}
+    held_any = any("heldout" in row for rows in curve["methods"].values() for row in rows.values())
+    extra = ["held out"] * held_any + ["one constant position"] * bool(constants)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4 + _key_height(len(curve["methods"]) + 2 + len(extra), 6)))
     for i, (m, rows) in enumerate(curve["methods"].items()):
         colour = f"C{i}"  # one colour a method in every panel
         steps = [int(s) for s in rows]
@@ -694,10 +721,8 @@ def plot_curve(curve: dict, out: Path) -> Path:
     axes[2].set_ylabel("translation error (m)")
     for ax in axes[:2]:
         ax.set_ylim(-2, 102)
-    axes[0].legend(fontsize=7)
-    axes[2].legend(fontsize=7)
     fig.suptitle(curve["env_id"])
-    fig.tight_layout()
+    _key(fig, list(curve["methods"]), list(curve["splits"]), extra, ncol=6)
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return Path(out)

@@ -325,3 +325,25 @@ def test_a_committed_merged_curve_is_what_its_command_writes(table):
     held, written = regenerate_merged(table, REPO)
     assert held == written, f"{table.relative_to(REPO)} is stale: run the command on its first line"
     assert table.with_suffix(".png").exists(), f"{table.with_suffix('.png')}: its plot"
+
+
+def test_one_key_below_the_panels_names_each_method_once_and_each_line_style():
+    """A curve of seven methods keeps its panels clear: one key under them, a colour a method and a
+    style a split (and the error panel's held-out and constant lines), not a legend of 14 lines
+    over the data."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from eval.curve import _key
+
+    methods = [f"m{i}" for i in range(7)]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4.5))
+    _key(fig, methods, ["seen", "unseen"], ["held out", "one constant position"], ncol=6)
+    (key,) = fig.legends
+    assert [t.get_text() for t in key.get_texts()] == [*methods, "seen", "unseen", "held out", "one constant position"]
+    assert [h.get_color() for h in key.legend_handles[:7]] == [f"C{i}" for i in range(7)]
+    assert not any(ax.get_legend() for ax in axes)
+    assert all(ax.get_position().y0 > key.get_window_extent().y1 / fig.bbox.height for ax in axes)  # above it
+    plt.close(fig)

@@ -690,7 +690,9 @@ def plot_curve(curve: dict, out: Path) -> Path:
     constants = curve.get("constant_trans_err_m") or {}
     held_any = any("heldout" in row for rows in curve["methods"].values() for row in rows.values())
     extra = ["held out"] * held_any + ["one constant position"] * bool(constants)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4 + _key_height(len(curve["methods"]) + 2 + len(extra), 6)))
+    fig, axes = plt.subplots(
+        1, 3, figsize=(12, 3.4 + _key_height(len(curve["methods"]) + len(curve["splits"]) + len(extra), 6))
+    )
     for i, (m, rows) in enumerate(curve["methods"].items()):
         colour = f"C{i}"  # one colour a method in every panel
         steps = [int(s) for s in rows]

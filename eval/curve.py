@@ -602,16 +602,11 @@ def _label_ticks(ax, values: list[int]) -> None:
 _KEY_ROW_IN = 0.22  # inches a row of the key below the panels takes
 
 
-def _key_height(entries: int, ncol: int) -> float:
-    """Inches the key below the panels needs for ``entries`` in ``ncol`` columns."""
-    return _KEY_ROW_IN * math.ceil(entries / ncol) + 0.15
-
-
 def _key(fig, methods: list[str], splits: list[str], extra: Sequence[str] = (), ncol: int = 3) -> None:
     """One key below every panel: a colour a method, then a line style a split (``seen`` solid with
     circles, ``unseen`` dashed with crosses) and the error panel's ``held out`` (dashed, open squares)
     and ``one constant position`` (dotted), so that a curve of many methods keeps its panels clear;
-    then the layout, leaving the key its room."""
+    then the layout: the figure grows by the key's height, so the panels keep theirs."""
     from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color=f"C{i}", lw=3, label=m) for i, m in enumerate(methods)]
@@ -620,8 +615,10 @@ def _key(fig, methods: list[str], splits: list[str], extra: Sequence[str] = (), 
     for e in extra:
         style = dict(ls="--", marker="s", mfc="none") if e == "held out" else dict(ls=":", color="grey")
         handles.append(Line2D([], [], **{"color": "black", **style}, label=e))
+    key = _KEY_ROW_IN * math.ceil(len(handles) / ncol) + 0.15  # inches
+    fig.set_figheight(fig.get_figheight() + key)
     fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
-    fig.tight_layout(rect=(0, _key_height(len(handles), ncol) / fig.get_figheight(), 1, 1))
+    fig.tight_layout(rect=(0, key / fig.get_figheight(), 1, 1))
 
 
 def plot_demo_curve(curve: dict, out: Path) -> Path:
@@ -630,7 +627,7 @@ def plot_demo_curve(curve: dict, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.4 + _key_height(len(curve["methods"]) + len(curve["splits"]), 3)))
+    fig, ax = plt.subplots(figsize=(5, 3.4))
     for i, (m, rows) in enumerate(curve["methods"].items()):
         ns = [int(n) for n in rows]
         for split, style in zip(curve["splits"], ("-o", "--x")):
@@ -690,9 +687,7 @@ def plot_curve(curve: dict, out: Path) -> Path:
     constants = curve.get("constant_trans_err_m") or {}
     held_any = any("heldout" in row for rows in curve["methods"].values() for row in rows.values())
     extra = ["held out"] * held_any + ["one constant position"] * bool(constants)
-    fig, axes = plt.subplots(
-        1, 3, figsize=(12, 3.4 + _key_height(len(curve["methods"]) + len(curve["splits"]) + len(extra), 6))
-    )
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for i, (m, rows) in enumerate(curve["methods"].items()):
         colour = f"C{i}"  # one colour a method in every panel
         steps = [int(s) for s in rows]

@@ -334,6 +334,7 @@ def run_curve(
             level = round(heldout_constant_error(ds / "samples.h5", held / "samples.h5"), 4)
             out["heldout_constant_trans_err_m"] = {m: level for m in methods}
         out.update(_chosen_options(proto.train_options))
+        out["seed"] = seed
         out["seconds"] = clock.seconds()
         if command:
             out["command"] = command
@@ -381,6 +382,7 @@ def run_demo_curve(
             splits = results["methods"][m]["splits"]
             out["methods"][m][str(n)] = {"success": {s: splits[s]["mean"] for s in results["splits"]}}
     out.update(_chosen_options(train_options or {}))
+    out["seed"] = preset.seeds[0]
     out["seconds"] = round(sum(out["seconds_by_demos"].values()), 1)
     if command:
         out["command"] = command
@@ -398,11 +400,28 @@ def _chosen_options(train_options: dict) -> dict:
     return {"train_options": chosen} if chosen else {}
 
 
+def curve_seed(curve: dict) -> int:
+    """The training seed of a curve's run: its ``seed``, else its budget preset's (``preset.seeds``), else 0
+    (curves written before either was recorded were all seed 0)."""
+    if "seed" in curve:
+        return int(curve["seed"])
+    seeds = (curve.get("preset") or {}).get("seeds") or [0]
+    return int(seeds[0])
+
+
 def method_label(method: str, curve: dict) -> str:
-    """``method`` as a merged table names it: with the trainer options its run chose, for example
-    ``sgr --encoder-size 512``, so two runs of one method with different encoders are two rows."""
+    """``method`` as a merged table names it: with the trainer options its run chose and its training
+    seed where not 0, as the command line gives them, for example ``sgr --encoder-size 512`` or
+    ``sgrv2 --seed 1``, so two runs of one method with different encoders, or seeds, are two rows."""
     opts = curve.get("train_options") or {}
-    return " ".join([method, *(f"--{k.replace('_', '-')} {v}" for k, v in sorted(opts.items()))])
+    seed = curve_seed(curve)
+    return " ".join(
+        [
+            method,
+            *(f"--{k.replace('_', '-')} {v}" for k, v in sorted(opts.items())),
+            *([f"--seed {seed}"] if seed else []),
+        ]
+    )
 
 
 def _provenance(curve: dict) -> str:

@@ -311,6 +311,22 @@ def test_one_method_trained_with_other_encoder_options_is_its_own_labelled_row(t
         merge_curves(["b", "c"], root=tmp_path)  # one training run a labelled method, as before
 
 
+def test_a_second_training_seed_of_one_method_is_its_own_row_named_by_its_seed(tmp_path):
+    from eval.curve import curve_seed, merge_curves, method_label
+
+    assert curve_seed({}) == 0 and curve_seed({"preset": {"seeds": [2]}}) == 2 and curve_seed({"seed": 1}) == 1
+    assert method_label("sgrv2", {"seed": 0}) == "sgrv2"  # seed 0, the default, as the commands leave it out
+    fd = {"train_options": {"feat_drop": 0.5}}
+    _write_curve(tmp_path / "s0", "sgr-rgb-points", {4000: 83.3}, **fd)
+    _write_curve(tmp_path / "s1", "sgr-rgb-points", {4000: 75.0}, preset={"seeds": [1]}, **fd)  # before "seed"
+    _write_curve(tmp_path / "s1b", "sgr-rgb-points", {4000: 70.8}, seed=1, **fd)
+    merged = merge_curves(["s0", "s1"], root=tmp_path)
+    assert list(merged["methods"]) == ["sgr-rgb-points --feat-drop 0.5", "sgr-rgb-points --feat-drop 0.5 --seed 1"]
+    assert merged["methods"]["sgr-rgb-points --feat-drop 0.5 --seed 1"]["4000"]["success"]["seen"] == 75.0
+    with pytest.raises(ValueError, match="--seed 1 is in both s1 and s1b"):
+        merge_curves(["s1", "s1b"], root=tmp_path)
+
+
 MERGED = sorted((REPO / "docs" / "curves").glob("*.md"))
 
 

@@ -12,7 +12,9 @@ records counts, seeds, split, the sampling rule and timings.
 
 Episodes are rendered into ``DS/.parts/`` one file each (so ``--workers`` can share them
 and an interrupted build resumes where it stopped), then assembled into
-``samples.h5.partial`` and renamed to ``samples.h5``.
+``samples.h5.partial`` and renamed to ``samples.h5`` once ``meta.json`` is written. One process
+writes a dataset (``DS/.lock``; a second build into it is refused, exit status 2); the same command
+after a finished build does nothing and exits 0, other input into it is refused.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import shutil
 import sys
 import time
@@ -284,8 +287,10 @@ def _render_worker(args, on_episode=None) -> tuple[int, int, float]:
     return len(episodes), total, seconds
 
 
-def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) -> int:
-    """Concatenate the per-episode parts into ``samples.h5`` (chunked, compressed)."""
+def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) -> tuple[Path, int]:
+    """Concatenate the per-episode parts into ``samples.h5.partial`` (chunked, compressed); returns it
+    and its sample count. The caller commits it to ``samples.h5`` once ``meta.json`` is written: a
+    ``samples.h5`` is always a finished dataset's."""
     parts = [_part_path(out / PARTS_DIR, ep) for ep in episodes]
     with h5py.File(parts[0], "r") as f0:
         names = []
@@ -313,8 +318,7 @@ def _assemble(out: Path, demo: DemoSet, cfg: BuildConfig, episodes: list[dict]) 
         dst.attrs[keys.ATTR_ENV_ID] = demo.env_id
         dst.attrs[keys.ATTR_CAMERAS] = list(cfg.cameras)
         dst.attrs[keys.ATTR_CAMERA_SIZE] = (cfg.camera_size, cfg.camera_size)
-    interrupt.commit(partial, out / keys.SAMPLES_FILE)
-    return total
+    return partial, total
 
 
 PARTS_IDENTITY = "identity.json"
@@ -336,17 +340,72 @@ def build_identity(cfg: BuildConfig) -> dict:
     )
 
 
-def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> dict:
-    """Build (or resume) the dataset; returns the meta dict also written to ``meta.json``.
+def dataset_identity(cfg: BuildConfig) -> dict:
+    """What a finished dataset depends on: its parts' identity and the episodes it keeps."""
+    return dict(build_identity(cfg), max_episodes=cfg.max_episodes)
 
-    An interrupted build resumes from its parts when the input and settings are the same
-    (``DS/.parts/identity.json``); other input is refused (``overwrite`` discards the parts)."""
+
+def _saved_identity(meta: dict) -> dict:
+    """The identity a finished dataset's ``meta.json`` records; for a dataset of an earlier version
+    (no ``identity``), the part of it its config and source tell."""
+    if isinstance(meta.get("identity"), dict):
+        return meta["identity"]
+    conf = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+    return dict(
+        demos=meta.get("source"),
+        every_n=conf.get("every_n"),
+        cameras=list(conf.get("cameras") or []),
+        camera_size=conf.get("camera_size"),
+        max_episodes=conf.get("max_episodes"),
+    )
+
+
+class FinishedDataset(dict):
+    """The ``meta.json`` of a dataset found finished under ``--out`` with the same input: nothing was done."""
+
+
+def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> dict:
+    """Build (or resume, or find finished) the dataset; returns the meta dict also written to ``meta.json``.
+
+    The input is checked first; then the process holds ``DS/.lock`` (an OS lock,
+    :func:`sgr.utils.paths.run_lock`) while it writes: a second build into the same ``--out`` meets
+    :class:`sgr.utils.paths.RunInUse`. An interrupted build resumes from its parts when the input
+    and settings are the same (``DS/.parts/identity.json``); a finished one with the same input is
+    returned as it is (a :class:`FinishedDataset`, nothing rendered); other input is refused, naming
+    what differs (``overwrite`` discards the parts, or the finished dataset and its caches)."""
+    from sgr.utils.paths import clear_dir, run_lock
+
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} is a file; pass a directory")
     demo = load_demos(cfg.demos, cfg.max_episodes)
-    if (out / keys.SAMPLES_FILE).exists():
-        raise FileExistsError(f"{out / keys.SAMPLES_FILE} exists; choose another --out or delete it")
+    with run_lock(out):
+        if overwrite and (out / keys.SAMPLES_FILE).exists():
+            clear_dir(out)
+        return _build(cfg, demo, out, progress, overwrite)
+
+
+def _build(cfg: BuildConfig, demo: DemoSet, out: Path, progress: bool, overwrite: bool) -> dict:
+    """:func:`build` once this process holds ``out``'s lock."""
+    samples, meta_path = out / keys.SAMPLES_FILE, out / keys.META_FILE
+    if samples.exists():
+        try:
+            old = json.loads(meta_path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if not isinstance(old, dict):
+            raise FileExistsError(
+                f"{samples} exists without a readable {keys.META_FILE} (not demos.build_dataset output, or "
+                "damaged); pass a new --out, or --overwrite to replace it"
+            )
+        saved = _saved_identity(old)
+        diff = differences(saved, dataset_identity(cfg), keys=list(saved))
+        if diff:
+            raise FileExistsError(
+                f"{out} holds a dataset of other input ({'; '.join(diff[:2])}); "
+                "pass a new --out, or --overwrite to replace it"
+            )
+        return FinishedDataset(old)
     parts = out / PARTS_DIR
     identity = build_identity(cfg)
     if parts.is_dir() and overwrite:
@@ -356,7 +415,7 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
             old = json.loads((parts / PARTS_IDENTITY).read_text())
         except (OSError, ValueError):
             old = {}
-        diff = differences(old, identity)
+        diff = differences(old if isinstance(old, dict) else {}, identity)
         if diff:
             raise FileExistsError(
                 f"{parts} holds an interrupted build of other input ({'; '.join(diff[:2])}); "
@@ -404,7 +463,7 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
             bar.n = len(demo.episodes)
             bar.refresh()
     bar.close()
-    total = _assemble(out, demo, cfg, demo.episodes)
+    partial, total = _assemble(out, demo, cfg, demo.episodes)
     seconds = time.perf_counter() - t0
     meta = dict(
         env_id=demo.env_id,
@@ -430,8 +489,12 @@ def build(cfg: BuildConfig, progress: bool = True, overwrite: bool = False) -> d
         wall_seconds_per_sample=round(seconds / rendered, 4) if rendered else None,
         workers=cfg.workers,
         config=asdict(cfg),
+        identity=dataset_identity(cfg),
     )
-    (out / keys.META_FILE).write_text(json.dumps(meta, indent=2))
+    meta_tmp = interrupt.scratch(out / (keys.META_FILE + ".partial"))
+    meta_tmp.write_text(json.dumps(meta, indent=2))
+    interrupt.commit(meta_tmp, out / keys.META_FILE)
+    interrupt.commit(partial, out / keys.SAMPLES_FILE)  # the one step that makes the dataset finished
     shutil.rmtree(parts)
     return meta
 
@@ -466,12 +529,25 @@ def main(argv=None) -> int:
         )
         from sgr.utils.paths import check_out_dir
 
+        if not args.out.strip():
+            raise ValueError("--out is empty; pass a dataset directory (e.g. --out data/ReachShape-v1)")
         if not Path(args.out).exists():  # its parent must be writable; the directory itself is made by build()
             check_out_dir(Path(args.out).parent, "--out's parent")
+        elif Path(args.out).is_dir() and not os.access(args.out, os.W_OK | os.X_OK):
+            raise ValueError(f"--out {args.out}: the directory is not writable; pass another path")
         meta = build(cfg, overwrite=args.overwrite)
     except (DemoError, ValueError, FileExistsError) as e:
         print(f"demos.build_dataset: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # the directory cannot be made there (a read-only or virtual file system)
+        print(f"demos.build_dataset: --out {args.out}: {e.strerror or e}; pass another path", file=sys.stderr)
+        return 2
+    if isinstance(meta, FinishedDataset):
+        print(
+            f"{meta['env_id']}: already built from this input ({meta['samples']} samples from "
+            f"{meta['episodes']} episodes) in {cfg.out}; nothing to do"
+        )
+        return 0
     sps, wall = meta["seconds_per_sample"], meta["wall_seconds_per_sample"]
     rate = (
         "nothing rendered (resumed)"

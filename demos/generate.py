@@ -17,7 +17,9 @@ attempts. Successes only are recorded, state-only (``obs_mode="none"``), with Ma
 The demos are recorded into ``OUT/.<env_id>.partial/`` and the directory is renamed to
 ``OUT/<env_id>`` when complete. A run stopped early (Ctrl-C: exit status 130) keeps its
 finished demos there; the same command resumes it and records what one uninterrupted run
-records; other settings on the same ``--out`` are refused (``--overwrite`` discards them).
+records; other settings on the same ``--out`` are refused (``--overwrite`` discards them). The
+same command after a finished run does nothing and exits 0; a second generation of the task into
+the same ``--out`` while one runs is refused (exit status 2): one process writes a task's demos.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from sgr.utils import workers as worker_procs
+from sgr.utils.identity import differences
 from sgr.utils.interrupt import command
 from sgr.utils.threads import limit_blas
 
@@ -231,24 +234,59 @@ def _finished_parts(tmp: Path) -> dict[str, list[dict]]:
     return parts
 
 
+def lock_name(env_id: str) -> str:
+    """The lock file under ``--out`` held by the one process generating ``env_id`` there (several tasks
+    may share one ``--out``; each has its own writer)."""
+    return f".{env_id}.lock"
+
+
+class FinishedGeneration(dict):
+    """The summary of a generation found finished under ``--out`` with the same settings: nothing was done."""
+
+
 def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, progress: bool = True) -> dict:
     """Run the generation; returns the summary (also written to ``summary.json``).
 
-    Demos are recorded into ``OUT/.<env_id>.partial/`` and kept there when the run stops early
-    (Ctrl-C, an error): the same command then resumes, keeps the finished demos and tries the
-    seeds not tried yet, in order, so it records what one uninterrupted run records. A partial
-    generation with other settings is refused (``overwrite`` discards it)."""
+    The process holds ``OUT/.<env_id>.lock`` (an OS lock, :func:`sgr.utils.paths.run_lock`) while it
+    runs: a second generation of the task into the same ``--out`` meets
+    :class:`sgr.utils.paths.RunInUse` before it touches anything. Demos are recorded into
+    ``OUT/.<env_id>.partial/`` and kept there when the run stops early (Ctrl-C, an error): the same
+    command then resumes, keeps the finished demos and tries the seeds not tried yet, in order, so it
+    records what one uninterrupted run records. A finished generation with the same settings is
+    returned as it is (a :class:`FinishedGeneration`, no work); other settings are refused, naming
+    what differs (``overwrite`` discards the old demos)."""
     from demos.solutions import SOLUTIONS
+    from sgr.utils.paths import run_lock
 
     if cfg.env_id not in SOLUTIONS:
         raise ValueError(f"no motion-planning solution for {cfg.env_id}; solutions exist for {sorted(SOLUTIONS)}")
-    final = Path(out) / cfg.env_id
+    with run_lock(out, "--out", name=lock_name(cfg.env_id), what=f"generating {cfg.env_id}"):
+        return _generate(cfg, Path(out), overwrite, progress)
+
+
+def _generate(cfg: GenerateConfig, out: Path, overwrite: bool, progress: bool) -> dict:
+    """:func:`generate` once this process holds the task's lock under ``out``."""
+    final = out / cfg.env_id
     tmp = partial_dir(out, cfg.env_id)
     identity = generation_identity(cfg)
-    if final.exists():
-        if not overwrite:
-            raise FileExistsError(f"{final} exists; pass --overwrite to replace it")
+    if final.exists() and overwrite:
         shutil.rmtree(final)
+    if final.exists():
+        try:
+            old = json.loads((final / IDENTITY_FILE).read_text())
+            summary = json.loads((final / "summary.json").read_text())
+        except (OSError, ValueError):
+            raise FileExistsError(
+                f"{final} exists but holds no readable {IDENTITY_FILE} and summary.json (not this version's "
+                "demos.generate output); pass a new --out, or --overwrite to replace it"
+            ) from None
+        diff = differences(old if isinstance(old, dict) else {}, identity)
+        if diff:
+            raise FileExistsError(
+                f"{final} holds a finished generation with other settings ({'; '.join(diff[:2])}); "
+                "pass a new --out, or --overwrite to replace it"
+            )
+        return FinishedGeneration(summary)
     if tmp.exists() and overwrite:
         shutil.rmtree(tmp)
     if tmp.is_dir():
@@ -256,7 +294,7 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
             old = json.loads((tmp / IDENTITY_FILE).read_text())
         except (OSError, ValueError):
             old = {}
-        diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in identity.items() if old.get(k) != v]
+        diff = differences(old if isinstance(old, dict) else {}, identity)
         if diff:
             raise FileExistsError(
                 f"{tmp} holds an interrupted generation with other settings ({'; '.join(diff[:2])}); "
@@ -295,9 +333,14 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
         bar.close()
     parts = _finished_parts(tmp)
     recs = sorted((r for rs in parts.values() for r in rs), key=lambda r: r["seed"])
+    kept = [r["seed"] for r in recs if r["kept"]]
+    if not kept:  # nothing to merge: no directory that claims demos (the tried seeds stay logged)
+        raise NoDemos(
+            f"{cfg.env_id}: none of {len(recs)} seeds from {cfg.seed_start} was solved; "
+            f"the attempts are logged in {tmp} (pass --overwrite to discard them)"
+        )
     _merge(tmp, [n for n, rs in parts.items() if any(r["kept"] for r in rs)], parts)
     seconds = time.perf_counter() - t0
-    kept = [r["seed"] for r in recs if r["kept"]]
     summary = dict(
         env_id=cfg.env_id,
         split=cfg.split,
@@ -313,8 +356,12 @@ def generate(cfg: GenerateConfig, out: str | Path, overwrite: bool = False, prog
         workers=cfg.workers,
     )
     (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, final)
+    os.replace(tmp, final)  # the one step that makes the generation finished
     return summary
+
+
+class NoDemos(RuntimeError):
+    """No seed of a generation was solved: nothing is recorded as finished."""
 
 
 def _run_workers(cfg, tmp: Path, names, todo, kept_before, on_event) -> None:
@@ -410,6 +457,8 @@ def main(argv=None) -> int:
                 f"--split {args.split}: {env_id} has no attribute splits (only the generalization tasks "
                 f"{', '.join(t[:-3] for t in maniskill_tasks.GENERALIZATION_TASKS)} do); drop --split"
             )
+        if not args.out.strip():
+            raise ValueError("--out is empty; pass a directory (e.g. --out demos_out)")
         if Path(args.out).exists() and not Path(args.out).is_dir():
             raise ValueError(f"--out {args.out} is a file; pass a directory")
         cfg = GenerateConfig(env_id, args.num, args.seed_start, args.max_attempts, args.workers, args.split)
@@ -420,10 +469,20 @@ def main(argv=None) -> int:
     except (ValueError, FileExistsError) as e:
         print(f"demos.generate: {e}", file=sys.stderr)
         return 2
-    print(
-        f"{summary['env_id']}: {summary['succeeded']}/{summary['attempted']} succeeded in {summary['seconds']} s "
-        f"({summary['demos_per_minute']} demos/min, {cfg.workers} worker(s)) -> {Path(args.out) / cfg.env_id}"
-    )
+    except NoDemos as e:
+        print(f"demos.generate: {e}", file=sys.stderr)
+        return 1
+    where = Path(args.out) / cfg.env_id
+    if isinstance(summary, FinishedGeneration):
+        print(
+            f"{summary['env_id']}: already recorded with these settings ({summary['succeeded']}/"
+            f"{summary['attempted']} succeeded) in {where}; nothing to do"
+        )
+    else:
+        print(
+            f"{summary['env_id']}: {summary['succeeded']}/{summary['attempted']} succeeded in {summary['seconds']} s "
+            f"({summary['demos_per_minute']} demos/min, {cfg.workers} worker(s)) -> {where}"
+        )
     return 0 if summary["succeeded"] == cfg.num else 1
 
 

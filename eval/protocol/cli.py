@@ -156,6 +156,7 @@ def main(argv=None) -> int:
         proto = MultiTaskProtocol(env_ids, args.methods, preset, run, runner, **options)
     else:
         proto = Protocol(env_ids[0], args.methods, preset, run, runner, **options)
+    from demos.generate import NoDemos
     from sgr.utils.paths import RunInUse
 
     try:
@@ -163,6 +164,9 @@ def main(argv=None) -> int:
     except (ProtocolMismatch, RunInUse, TrainingFailed) as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 2
+    except NoDemos as e:  # the planner solved no scene: nothing to train on
+        print(f"eval.protocol: {e}", file=sys.stderr)
+        return 1
     print((run / "leaderboard.md").read_text())
     per_task = run / "tasks" / "*" if len(env_ids) > 1 else run
     print(

@@ -53,23 +53,27 @@ class RunInUse(ValueError):
 
 
 @contextlib.contextmanager
-def run_lock(directory: str | os.PathLike, option: str = "--out"):
-    """Hold ``directory/.lock`` (created, with the directory) for the block: the one writer of a
-    run. A second process meets :class:`RunInUse`. The lock is the OS's (``flock``), so it dies
-    with its process: a killed run leaves nothing that blocks its rerun. Yields the lock file's path."""
+def run_lock(directory: str | os.PathLike, option: str = "--out", name: str = LOCK_NAME, what: str | None = None):
+    """Hold ``directory/<name>`` (created, with the directory; ``.lock`` by default) for the block: the
+    one writer of a run. A second process meets :class:`RunInUse` (its message names ``what`` the
+    lock guards, when given: one task's demos under a shared ``--out``). The lock is the OS's
+    (``flock``), so it dies with its process: a killed run leaves nothing that blocks its rerun.
+    Yields the lock file's path."""
     import fcntl
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    path = d / LOCK_NAME
+    path = d / name
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
         os.close(fd)
+        of = f" ({what})" if what else ""
         raise RunInUse(
-            f"{option} {d} is in use by another process (pid {holder}); wait for it to end, or pass another {option}"
+            f"{option} {d}{of} is in use by another process (pid {holder}); "
+            f"wait for it to end, or pass another {option}"
         ) from None
     try:
         os.ftruncate(fd, 0)

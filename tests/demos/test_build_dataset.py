@@ -265,7 +265,7 @@ def test_ctrl_c_leaves_finished_parts_only_and_the_rerun_builds_the_same_dataset
     finally:
         subprocess.Popen = real_popen
     interrupter.assert_interrupted(rc, err, "demos.build_dataset")
-    assert sorted(p.name for p in out.iterdir()) == [PARTS_DIR]
+    assert sorted(p.name for p in out.iterdir()) == [".lock", PARTS_DIR]  # the lock file stays for the next writer
     assert all(p.name == PARTS_IDENTITY or p.name.endswith(".h5") for p in parts.iterdir()), list(parts.iterdir())
     for p in parts.glob("*.h5"):
         with h5py.File(p) as f:  # every part left is complete
@@ -276,3 +276,55 @@ def test_ctrl_c_leaves_finished_parts_only_and_the_rerun_builds_the_same_dataset
         assert sorted(a) == sorted(b)
         for k in (keys.STEP, keys.SEED, keys.ACTION_POS, keys.obs_key("front", keys.RGB)):
             assert np.array_equal(a[k][:], b[k][:])
+
+
+def test_one_writer_a_finished_rerun_does_nothing_and_other_input_is_refused(demo_root, dataset, tmp_path):
+    from sgr.utils.paths import run_lock
+
+    full_out, full_meta = dataset
+    out = tmp_path / "ds"
+    shutil.copytree(full_out, out)
+    src = ["--demos", str(demo_root / "SlideBlockToColorTarget-v1"), "--out", str(out)]
+
+    def stamp_of(d):  # the dataset's files (the lock file records each writer's pid)
+        return {p.name: p.stat().st_mtime_ns for p in d.iterdir() if p.name != ".lock"}
+
+    stamp = stamp_of(out)
+    with run_lock(out):  # another build writing into it
+        res = _cli(*src)
+    err = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(err) == 1 and f"--out {out} is in use by another process" in err[0], err
+    res = _cli(*src, "--workers", "2")  # the same input (workers change nothing): finished, nothing done
+    assert res.returncode == 0 and res.stderr == ""
+    assert stamp_of(out) == stamp
+    for extra, needle in (
+        (["--every-n", "5"], "every_n: 10 -> 5"),
+        (["--max-episodes", "1"], "max_episodes: None -> 1"),
+        (["--demos", str(demo_root / "ReachShape-v1")], "demos: "),
+    ):
+        res = _cli(*src, *extra)
+        err = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err
+    assert stamp_of(out) == stamp
+    # a dataset of an earlier version (no identity in meta.json) is judged by what its config says
+    meta = json.loads((out / keys.META_FILE).read_text())
+    del meta["identity"]
+    (out / keys.META_FILE).write_text(json.dumps(meta))
+    assert _cli(*src).returncode == 0
+    res = _cli(*src, "--camera-size", "64")
+    assert res.returncode == 2 and "camera_size: 128 -> 64" in res.stderr
+    (out / keys.META_FILE).unlink()  # a samples.h5 no finished build describes
+    res = _cli(*src)
+    assert res.returncode == 2 and f"without a readable {keys.META_FILE}" in res.stderr
+    (out / "points-x.npy").write_bytes(b"a cache of the old samples")
+    res = _cli(*src, "--max-episodes", "1", "--overwrite")  # replaces the dataset and its caches
+    assert res.returncode == 0, res.stderr
+    assert json.loads((out / keys.META_FILE).read_text())["episodes"] == 1
+    assert sorted(p.name for p in out.iterdir()) == [".lock", keys.META_FILE, keys.SAMPLES_FILE]
+
+
+@pytest.mark.parametrize("where", ["/proc/sgr-dataset", ""])
+def test_an_out_that_cannot_be_written_is_one_line(demo_root, where):
+    res = _cli("--demos", str(demo_root / "SlideBlockToColorTarget-v1"), "--out", where)
+    err = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(err) == 1 and "Traceback" not in res.stderr and "--out" in err[0], err

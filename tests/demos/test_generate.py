@@ -6,7 +6,7 @@ import h5py
 import pytest
 
 from demos import generate as gen
-from demos.generate import GenerateConfig, generate
+from demos.generate import GenerateConfig, generate, partial_dir
 
 pytestmark = pytest.mark.render
 
@@ -65,6 +65,11 @@ def test_generate_cli_bad_input(tmp_path, capsys):
     assert len(err) == 1 and "is a file" in err[0]
 
 
+def _listing(out):
+    """What a generation left under --out, but the lock file that stays for the next writer."""
+    return sorted(p.name for p in out.iterdir() if p.name != gen.lock_name("ReachTarget-v1"))
+
+
 def _attempts_logged(part):
     return sum(len(p.read_text().splitlines()) for p in part.glob("*.attempts.jsonl")) if part.is_dir() else 0
 
@@ -89,7 +94,7 @@ def test_ctrl_c_keeps_finished_demos_and_the_rerun_completes_them(tmp_path, inte
     part = out / ".ReachTarget-v1.partial"
     rc, _, err = interrupter.run(cmd, lambda: _attempts_logged(part) >= 2)
     interrupter.assert_interrupted(rc, err, "demos.generate")
-    assert [p.name for p in out.iterdir()] == [part.name]  # the resumable demos, nothing else
+    assert _listing(out) == [part.name]  # the resumable demos, nothing else (but the task's lock file)
     assert not [p for p in part.iterdir() if "tmp" in p.name]
     logged = _attempts_logged(part)
     assert 2 <= logged < 5
@@ -97,7 +102,7 @@ def test_ctrl_c_keeps_finished_demos_and_the_rerun_completes_them(tmp_path, inte
     assert res.returncode == 0, res.stderr[-2000:]
     summary = json.loads((out / "ReachTarget-v1" / "summary.json").read_text())
     assert summary["succeeded"] == 5 and summary["resumed_attempts"] == logged
-    assert [p.name for p in out.iterdir()] == ["ReachTarget-v1"]
+    assert _listing(out) == ["ReachTarget-v1"]
     eps, keyframes, actions = _recorded(out / "ReachTarget-v1")
     assert [e[1] for e in eps] == summary["seeds"] == sorted(map(int, keyframes))
     if workers == 1:
@@ -131,3 +136,70 @@ def test_every_task_replays_with_maniskill_tool(env_id, tmp_path):
         timeout=900,
     )
     assert "2/2=100.00%" in res.stdout, res.stdout[-2000:] + res.stderr[-2000:]
+
+
+def test_one_writer_a_finished_rerun_does_nothing_and_other_settings_are_refused(demo_root, tmp_path, capsys):
+    """A second writer of a task's demos under one --out is refused before it touches anything; the same
+    command after a finished run exits 0 with no work; other settings name what differs."""
+    import shutil
+
+    from sgr.utils.paths import run_lock
+
+    out = tmp_path / "out"
+    shutil.copytree(demo_root / "ReachShape-v1", out / "ReachShape-v1")
+    finished = {p.name: p.stat().st_mtime_ns for p in (out / "ReachShape-v1").iterdir()}
+    base = ["--task", "ReachShape", "--num", "2", "--seed-start", "100", "--out", str(out)]
+
+    def run(*a):
+        rc = gen.main([*base, *a])
+        return rc, capsys.readouterr()
+
+    with run_lock(out, name=gen.lock_name("ReachShape-v1")):  # another process generating ReachShape here
+        rc, io = run()
+        err = io.err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and f"--out {out} (generating ReachShape-v1) is in use" in err[0], err
+        assert gen.main(["--task", "ReachTarget", "--num", "1", "--seed-start", "10", "--out", str(out)]) == 0
+        capsys.readouterr()  # another task under the same --out has a writer of its own
+    rc, io = run()
+    assert rc == 0 and "nothing to do" in io.out and io.err == ""
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "ReachShape-v1").iterdir()} == finished
+    assert not partial_dir(out, "ReachShape-v1").exists()
+    for extra, needle in ((["--num", "3"], "num: 2 -> 3"), (["--split", "unseen"], "split: 'seen' -> 'unseen'")):
+        rc, io = run(*extra)
+        err = io.err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and needle in err[0] and "--overwrite" in err[0], err
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "ReachShape-v1").iterdir()} == finished
+    rc, io = run("--out", "")  # the last --out wins: an empty one is refused, not the current directory
+    assert rc == 2 and "--out is empty" in io.err
+
+
+def test_a_generation_with_no_success_is_never_finished(tmp_path, monkeypatch):
+    from demos.solutions import SOLUTIONS
+    from maniskill_tasks.planner import PlanningFailed
+
+    def fail(env, solver):
+        raise PlanningFailed("no plan (test)")
+
+    monkeypatch.setitem(SOLUTIONS, "ReachTarget-v1", fail)
+    with pytest.raises(gen.NoDemos, match="none of 2 seeds from 10 was solved"):
+        generate(GenerateConfig("ReachTarget-v1", num=1, seed_start=10), tmp_path, progress=False)
+    assert not (tmp_path / "ReachTarget-v1").exists() and partial_dir(tmp_path, "ReachTarget-v1").is_dir()
+
+
+@pytest.mark.e2e
+def test_two_generations_on_one_out_lose_nothing(tmp_path):
+    """Two ``demos.generate`` started at once on one --out (the issue's case): one records every demo,
+    the other is refused in one line, and the same command afterwards finds the run finished."""
+    out = tmp_path / "D"
+    cmd = [sys.executable, "-m", "demos.generate", "--task", "ReachTarget", "--num", "12", "--seed-start", "10"]
+    cmd += ["--out", str(out)]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = sorted((p.wait(timeout=600), p.stderr.read()) for p in procs)
+    (ok, ok_err), (refused, refused_err) = results
+    assert ok == 0, ok_err[-2000:]
+    lines = [ln for ln in refused_err.splitlines() if ln.strip()]
+    assert refused == 2 and len(lines) == 1 and "is in use by another process" in lines[0], refused_err
+    summary = json.loads((out / "ReachTarget-v1" / "summary.json").read_text())
+    assert summary["succeeded"] == 12 and len(_recorded(out / "ReachTarget-v1")[0]) == 12
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "nothing to do" in again.stdout, again.stderr

@@ -172,7 +172,7 @@ def paths(policy, dataset: Path, samples: int) -> dict:
     batch = collate([data[(i, 0)] for i in idx])
     policy.eval()
     with torch.no_grad():
-        trained = policy.head_outputs(policy.encode(batch))["trans"].cpu().numpy()
+        trained = policy.head_outputs(policy.encode_amp(batch))["trans"].cpu().numpy()
     truth = batch[keys.B_ACT_POS].numpy()
     rolled = []
     with h5py.File(dataset / keys.SAMPLES_FILE, "r") as f:

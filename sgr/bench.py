@@ -44,6 +44,7 @@ from sgr import cost
 from sgr.config import RunConfig, preset
 from sgr.data.synthetic import synthetic_batch, with_synthetic_cameras
 from sgr.nn.encoders import encoder_names
+from sgr.nn.precision import PRECISIONS
 from sgr.policies import WeightsUnavailable, build_policy, check_weights, get_method, method_names
 from sgr.utils.interrupt import command
 
@@ -213,6 +214,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--weights", help="local pretrained checkpoint for r3m / pointnext-ulip")
     ap.add_argument("--naive", metavar="PATH", help="also time the naive reference script at the same sizes")
     ap.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="fp32",
+        help="the step's autocast (train.precision): bf16 and fp16 run the encoders' products in that type",
+    )
+    ap.add_argument(
         "--preset",
         default="paper",
         choices=("smoke", "cpu", "paper"),
@@ -270,6 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg.model.peract.voxel_size = a.voxels
         cfg.model.pretrained_weights = a.weights
         cfg.train.batch_size = a.batch
+        cfg.train.precision = a.precision
         cfg = with_synthetic_cameras(RunConfig.from_dict(cfg.to_dict()))
         if a.table:
             return table_main(cfg, a, device)
@@ -280,11 +288,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(machine_line(device))
+    from sgr.utils.memory import keep_freed_memory
+
+    keep_freed_memory()  # as sgr.train runs its steps
     res = bench(cfg, a.batch, a.iters, a.warmup, device)
     sizes = f"voxels={a.voxels}" if a.method == "peract" else f"points={a.points}"
     print(
-        f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} params={res['params']} "
-        f"plan_s={res['plan_s']:.3f}"
+        f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} precision={a.precision} "
+        f"params={res['params']} plan_s={res['plan_s']:.3f}"
     )
     if a.naive:
         naive = run_naive(a.naive, a.batch, a.points, a.iters, a.threads)

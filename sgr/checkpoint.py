@@ -154,9 +154,12 @@ def newest_readable(run: str | os.PathLike, *, warn=None) -> tuple[int, Path, di
     return None
 
 
-def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> KeyframePolicy:
-    """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``.
-    Raises :class:`CheckpointError` for a file that cannot be used."""
+def load_policy(
+    path: str | os.PathLike, device: str | torch.device = "cpu", precision: str | None = None
+) -> KeyframePolicy:
+    """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``; it acts in
+    ``precision`` (``fp32``, ``bf16``, ``fp16``; default: the run's ``train.precision``), its
+    weights float32 whatever it trained in. Raises :class:`CheckpointError` for a file that cannot be used."""
     from sgr.config import RunConfig
     from sgr.policies import build_policy, get_method
 
@@ -168,6 +171,11 @@ def load_policy(path: str | os.PathLike, device: str | torch.device = "cpu") -> 
         raise CheckpointError(f"checkpoint {path}: its configuration does not validate: {e}") from e
     policy = build_policy(cfg)
     policy.load_checkpoint_state(state["model"])
+    if precision is not None:
+        from sgr.nn.precision import autocast_dtype
+
+        autocast_dtype(precision)  # ValueError naming the choices
+        policy.precision = precision
     return policy.to(device).eval()
 
 

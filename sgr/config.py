@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sgr.nn.config import PointNetConfig
+from sgr.nn.precision import PRECISIONS
 from sgr.policies.peract.configuration_peract import PERACT_PRESETS, PerActConfig
 from sgr.policies.sgrv2.configuration_sgrv2 import SGRv2Config, sgrv2_preset
 from sgr.utils.checks import check, positive_int, probability
@@ -214,9 +215,13 @@ class TrainConfig:
     log_every: int = 10
     seed: int = 0
     device: str = "auto"
+    precision: str = "fp32"
+    """``fp32``, or ``bf16`` / ``fp16``: the encoders' products under ``torch.autocast``, weights,
+    optimizer and checkpoints in float32 (:mod:`sgr.nn.precision`)."""
 
     def __post_init__(self) -> None:
         check(self.preset in PRESETS, f"unknown preset {self.preset!r}; choose from {PRESETS}")
+        check(self.precision in PRECISIONS, f"train.precision must be one of {PRECISIONS}, got {self.precision!r}")
         positive_int("train.iters", self.iters)
         positive_int("train.batch_size", self.batch_size)
         check(

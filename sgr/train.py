@@ -36,6 +36,7 @@ from sgr.data.caches import cache_fingerprint, ensure_caches
 from sgr.data.dataset import SGRDataset, StepSampler, collate
 from sgr.data.files import DatasetError
 from sgr.nn.encoders import EncoderUnavailable, build_encoder
+from sgr.nn.precision import cpu_support, grad_scaler
 from sgr.policies import WeightsUnavailable, build_policy, check_weights, get_method
 from sgr.train_args import (  # noqa: F401  (TrainArgs and the parser are this command's API too)
     TrainArgs,
@@ -47,6 +48,7 @@ from sgr.train_args import (  # noqa: F401  (TrainArgs and the parser are this c
 )
 from sgr.utils import interrupt
 from sgr.utils.distributed import Dist, barrier, init_distributed, resolve_device
+from sgr.utils.memory import keep_freed_memory
 from sgr.utils.paths import RunInUse, clear_dir, open_jsonl_for_append, run_lock
 
 
@@ -152,6 +154,9 @@ def train(
         sched.load_state_dict(resume_state["scheduler"])
         start = int(resume_state["step"])
         set_rng_state(resume_state["rng"])
+    scaler = grad_scaler(device.type, cfg.train.precision)  # fp16's loss scaling; a pass-through otherwise
+    if dd.main and cfg.train.precision != "fp32" and device.type == "cpu":
+        print(f"precision: {cpu_support(cfg.train.precision)[1]}", file=sys.stderr)
     model: torch.nn.Module = policy
     if dd.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
@@ -196,8 +201,9 @@ def train(
                     f"{kept or 'none (none was saved)'}; lower --lr or check the dataset"
                 )
             opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+            scaler.scale(loss).backward()
+            scaler.step(opt)
+            scaler.update()
             sched.step()
             last_loss = logs["loss"]
             if step % cfg.train.log_every == 0 or step == total:
@@ -242,6 +248,7 @@ def run(a: TrainArgs) -> dict[str, Any]:
     :class:`WeightsUnavailable` or :class:`CheckpointError`, each with a one-line message."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+    keep_freed_memory()  # each step reuses the last one's pages (sgr.utils.memory)
     if a.threads:
         torch.set_num_threads(a.threads)
     try:

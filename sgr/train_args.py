@@ -14,6 +14,7 @@ import numpy as np
 from sgr.config import PRESETS, RunConfig, preset
 from sgr.data.files import dataset_info
 from sgr.nn.encoders import encoder_names
+from sgr.nn.precision import PRECISIONS
 from sgr.policies import get_method, method_names
 from sgr.policies.sgrv2.configuration_sgrv2 import ROTATION_POOLS
 from sgr.utils.cli import UserError, finite_float, nonnegative_float, positive_int
@@ -63,6 +64,12 @@ def _train_options() -> dict[str, dict[str, Any]]:
             help="probability that a training sample's semantic point features are all zeros (augment.feat_drop, "
             f"the official SGR's feat_drop; default 0); for methods with a semantic branch: {_semantic_methods()}",
         ),
+        "precision": dict(
+            choices=PRECISIONS,
+            help="fp32 (default), or bf16 / fp16: the encoders' matrix products under torch.autocast, weights, "
+            "optimizer and checkpoints in float32 (train.precision); bf16 pays on GPUs and on CPUs with bf16 "
+            "units (avx512_bf16, amx_bf16)",
+        ),
         "yaw": dict(
             type=finite_float,
             help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
@@ -73,7 +80,8 @@ def _train_options() -> dict[str, dict[str, Any]]:
 
 def add_train_options(ap: argparse.ArgumentParser, *names: str) -> None:
     """Add the trainer's flags ``names`` (``"encoder"``, ``"encoder-size"``, ``"clip-weights"``, ``"weights"``,
-    ``"grounding"``, ``"rotation-pool"``, ``"loss-rot"``, ``"color-drop"``, ``"feat-drop"``, ``"yaw"``) to ``ap``, as
+    ``"grounding"``, ``"rotation-pool"``, ``"loss-rot"``, ``"color-drop"``, ``"feat-drop"``, ``"yaw"``,
+    ``"precision"``) to ``ap``, as
     ``sgr.train`` declares them."""
     options = _train_options()
     for name in names:
@@ -134,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--workers", type=int, help="DataLoader workers")
     ap.add_argument("--log-every", type=int)
+    add_train_options(ap, "precision")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -175,6 +184,7 @@ class TrainArgs:
     bounds: tuple[float, ...] | None = None
     workers: int | None = None
     log_every: int | None = None
+    precision: str | None = None
     threads: int = 0
     no_progress: bool = False
 
@@ -294,6 +304,7 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     if a.log_every is not None:
         t.log_every = a.log_every
     t.seed, t.device = a.seed, a.device
+    t.precision = a.precision or "fp32"
     # re-validate everything after the edits
     return RunConfig.from_dict(cfg.to_dict())
 

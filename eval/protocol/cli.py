@@ -54,6 +54,7 @@ def main(argv=None) -> int:
         "grounding",
         "rotation-pool",
         "loss-rot",
+        "precision",
     )  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
@@ -147,6 +148,7 @@ def main(argv=None) -> int:
             grounding=args.grounding,
             rotation_pool=args.rotation_pool,
             feat_drop=args.feat_drop,
+            precision=None if args.precision == "fp32" else args.precision,  # fp32: the runs before the option
         ),
     )
     runner = Runner(args.executor, args.workers, args.ray_address)

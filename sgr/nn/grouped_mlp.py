@@ -10,6 +10,7 @@ index-only preprocessing its backward needs, computed by the data pipeline outsi
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import torch
@@ -80,16 +81,34 @@ def _adjacency(
     return a, pairs_t, centres_t, counts
 
 
+def _no_autocast(device_type: str):
+    """Autocast off on ``device_type`` for the block (nothing on devices without autocast: ``meta``)."""
+    if device_type in ("cpu", "cuda"):
+        return torch.autocast(device_type, enabled=False)
+    return contextlib.nullcontext()
+
+
 class _GroupedMLPMax(torch.autograd.Function):
     """``max_k BN2(W2 ReLU(BN1(s[nbr] - c)))`` without materialising the (B, M, k, C) intermediates
     beyond one ReLU output buffer (see :func:`grouped_mlp_max`)."""
 
     @staticmethod
-    def forward(ctx, s, c, nbr, order, g1, b1, w2, g2, b2, bn1, bn2, training, rows_per_chunk):
+    def forward(ctx, s, c, nbr, order, g1, b1, w2, g2, b2, bn1, bn2, training, rows_per_chunk, lp):
+        with _no_autocast(s.device.type):  # every type below is chosen here
+            return _GroupedMLPMax._forward(
+                ctx, s, c, nbr, order, g1, b1, w2, g2, b2, bn1, bn2, training, rows_per_chunk, lp
+            )
+
+    @staticmethod
+    def _forward(ctx, s, c, nbr, order, g1, b1, w2, g2, b2, bn1, bn2, training, rows_per_chunk, lp):
         b, n, m1 = s.shape
         _, m, k = nbr.shape
         m2 = w2.shape[0]
+        ctx.in_dtypes = (s.dtype, c.dtype)
+        wide = s.dtype if s.dtype in (torch.float32, torch.float64) else torch.float32
+        s, c = s.to(wide), c.to(wide)  # the statistics and the sparse products: float32 (or float64)
         dt, dev = s.dtype, s.device
+        mt = lp or dt  # the two matrix products' type: autocast's, where it is on
         s_flat = s.reshape(b * n, m1)
         c_flat = c.reshape(b * m, m1)
         idx = (nbr + (torch.arange(b, device=dev) * n).view(b, 1, 1)).reshape(b * m, k)
@@ -98,6 +117,7 @@ class _GroupedMLPMax(torch.autograd.Function):
         total = b * m * k
         sgn = torch.where(g2.detach() < 0, -1.0, 1.0).to(dt)
         w2s = (w2 * sgn[:, None]).contiguous()
+        w2m = w2s.to(mt)
         if training:
             a_mat, pairs_t, centres_t, counts = _adjacency(idx, b * n, order, k, dt)
             # BN1 statistics of x = s[nbr] - c from the support/centre terms (float64):
@@ -118,17 +138,33 @@ class _GroupedMLPMax(torch.autograd.Function):
         # BN1's affine folded into the small terms: a1 (s_n - c_i) + sh1 = (a1 s_n) - (a1 c_i - sh1)
         s_aff = s_flat * a1
         c_aff = c_flat * a1 - sh1
-        y_buf = torch.empty(total if training else step * k, m1, dtype=dt, device=dev)
-        zmax = torch.empty(b * m, m2, dtype=dt, device=dev)
+        y_buf = torch.empty(total if training else step * k, m1, dtype=mt, device=dev)
+        # y = ReLU(s_aff[nbr] - c_aff) in float32 (the two terms nearly cancel), stored in the products' type
+        x_buf = torch.empty(step * k, m1, dtype=dt, device=dev) if mt != dt else None
+        zmax = torch.empty(b * m, m2, dtype=mt, device=dev)
+        arg = torch.empty(b * m, m2, dtype=torch.long, device=dev) if training else None
         for a, e in chunks:
             y = y_buf[a * k : e * k] if training else y_buf[: (e - a) * k]
-            torch.index_select(s_aff, 0, idx[a:e].reshape(-1), out=y)
-            y.view(e - a, k, m1).sub_(c_aff[a:e].unsqueeze(1)).relu_()
-            torch.amax((y @ w2s.t()).view(e - a, k, m2), 1, out=zmax[a:e])
+            x = y if x_buf is None else x_buf[: (e - a) * k]
+            torch.index_select(s_aff, 0, idx[a:e].reshape(-1), out=x)
+            x.view(e - a, k, m1).sub_(c_aff[a:e].unsqueeze(1)).relu_()
+            if x is not y:
+                y.copy_(x)
+            z = (y @ w2m.t()).view(e - a, k, m2)
+            if training:  # the neighbour at each max: the backward's sparse part, without a second product
+                torch.max(z, 1, out=(zmax[a:e], arg[a:e]))
+            else:
+                torch.amax(z, 1, out=zmax[a:e])
         if training:
             # BN2 statistics of z = y W2^T from the first two moments of y (float64 on small tensors)
-            y_sum = y_buf.sum(0).double()
-            gram = (y_buf.t() @ y_buf).double()
+            y_sum = y_buf.sum(0, dtype=dt if mt == dt else torch.float32).double()
+            if mt == dt:
+                gram = (y_buf.t() @ y_buf).double()
+            else:  # chunk by chunk in the reduced type (its products accumulate in float32), summed in float64
+                gram = torch.zeros(m1, m1, dtype=torch.float64, device=dev)
+                for a, e in chunks:
+                    y = y_buf[a * k : e * k]
+                    gram += (y.t() @ y).double()
             w64 = w2s.double()
             mean2s = (w64 @ y_sum) / total
             var2 = (torch.einsum("ci,ij,cj->c", w64, gram, w64) / total - mean2s.square()).clamp_min(0)
@@ -137,13 +173,15 @@ class _GroupedMLPMax(torch.autograd.Function):
         r2 = torch.rsqrt(var2 + bn2.eps).to(dt)
         mu2s = mean2s.to(dt)
         a2 = g2.abs() * r2
-        out = (zmax - mu2s) * a2 + b2
+        out = (zmax.to(dt) - mu2s) * a2 + b2
         ctx.training = training
         if training:
             with torch.no_grad():
                 _update_running(bn1, mean1, var1, total)
                 _update_running(bn2, mean2s * sgn.double(), var2, total)
-            ctx.save_for_backward(s, c, big_s, counts, zmax, w2s, sgn, g1, g2, a1, r1, mu1, a2, r2, mu2s)
+            ctx.save_for_backward(
+                s, c, big_s, counts, zmax, arg, y_sum, gram, w2m, sgn, g1, g2, a1, r1, mu1, a2, r2, mu2s
+            )
             ctx.y_buf = y_buf  # overwritten by dy in backward (single backward pass)
             ctx.pairs_t, ctx.centres_t = pairs_t, centres_t
             ctx.chunks = chunks
@@ -152,40 +190,62 @@ class _GroupedMLPMax(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, dout):
+        with _no_autocast(dout.device.type):
+            return _GroupedMLPMax._backward(ctx, dout)
+
+    @staticmethod
+    def _backward(ctx, dout):
         if not ctx.training:
             raise RuntimeError("grouped_mlp_max: backward needs training mode (batch statistics)")
         if ctx.y_buf is None:
             raise RuntimeError("grouped_mlp_max: backward can run once (retain_graph is not supported)")
-        s, c, big_s, counts, zmax, w2s, sgn, g1, g2, a1, r1, mu1, a2, r2, mu2s = ctx.saved_tensors
+        s, c, big_s, counts, zmax, arg, y_sum, gram, w2m, sgn, g1, g2, a1, r1, mu1, a2, r2, mu2s = ctx.saved_tensors
         b, n, m, k, m1, m2 = ctx.shape
         total = b * m * k
         y_buf, ctx.y_buf = ctx.y_buf, None
-        dout = dout.reshape(b * m, m2)
+        mt = y_buf.dtype  # the matrix products' type (float32, or the forward's autocast type)
+        dout = dout.to(s.dtype).reshape(b * m, m2)
         s_flat = s.reshape(b * n, m1)
         c_flat = c.reshape(b * m, m1)
         # BN2, applied after the max: out = a2 (zmax - mu2) + beta2 -----------------------
         dzm = dout * a2
-        da2 = (dout * (zmax - mu2s)).sum(0)
+        da2 = (dout * (zmax.to(dout.dtype) - mu2s)).sum(0)
         db2 = dout.sum(0)
         dg2 = da2 * r2 * sgn
         dvar2 = -0.5 * r2**3 * (da2 * g2.abs())
         dmu2 = -dzm.sum(0)
         coef_b = 2 * dvar2 / total
         coef_a = dmu2 / total - coef_b * mu2s
-        # chunks: dz (dense statistics part + the max's sparse part) -> dW2, dy (into y_buf)
-        dw2s = torch.zeros_like(w2s)
-        dy_chunk = torch.empty(0, dtype=s.dtype, device=s.device)
+        # dz = dz_dense + dz_max, with dz_dense = coef_a + coef_b z (the statistics' part, z = y W2s^T) and
+        # dz_max = dzm at each (centre, channel)'s max neighbour. The dense part never needs z:
+        #   dz_dense^T y = coef_a y_sum^T + diag(coef_b) W2s Gram    (the forward's moments of y)
+        #   dz_dense W2s = r + y Q,  r = coef_a W2s,  Q = W2s^T diag(coef_b) W2s  (m1 x m1)
+        # so each chunk scatters dzm to its max neighbours (D) and runs three products.
+        w64 = w2m.double()
+        cb64, ca64 = coef_b.double(), coef_a.double()
+        dw2s = (ca64[:, None] * y_sum[None, :] + cb64[:, None] * (w64 @ gram)).to(s.dtype)
+        q = (w64.t() @ (cb64[:, None] * w64)).to(mt)
+        r = (ca64 @ w64).to(mt)
+        dzm_m = dzm.to(mt)
+        step = ctx.chunks[0][1] - ctx.chunks[0][0]
+        d_buf = torch.empty(step, k, m2, dtype=mt, device=s.device)
+        dy_chunk = torch.empty(0, dtype=mt, device=s.device)
+        # dy in float32 for BN1's sums and sparse products (the chunks in the reduced type, when they are)
+        dy = y_buf if mt == s.dtype else torch.empty(y_buf.shape, dtype=s.dtype, device=s.device)
         for a, e in ctx.chunks:
             y = y_buf[a * k : e * k]
-            z = (y @ w2s.t()).view(e - a, k, m2)
-            dz = torch.addcmul(coef_a, z, coef_b)
-            hit = z.sub_(zmax[a:e].unsqueeze(1)).eq_(0)  # 1.0 at the max (ties share the gradient)
-            dz.addcmul_(hit, (dzm[a:e] / hit.sum(1)).unsqueeze(1))
-            dz = dz.view(-1, m2)
-            dw2s.addmm_(dz.t(), y)
-            dy_chunk = torch.mm(dz, w2s, out=dy_chunk.resize_(dz.shape[0], m1))
+            d = d_buf[: e - a].zero_()
+            d.scatter_(1, arg[a:e].unsqueeze(1), dzm_m[a:e].unsqueeze(1))
+            d = d.view(-1, m2)
+            if mt == dw2s.dtype:
+                dw2s.addmm_(d.t(), y)
+            else:  # as autocast's own backward: the product in the reduced type, summed in float32
+                dw2s += (d.t() @ y).float()
+            dy_chunk = torch.addmm(r, y, q, out=dy_chunk.resize_(y.shape[0], m1))
+            dy_chunk.addmm_(d, w2m)
             torch.ops.aten.threshold_backward.grad_input(dy_chunk, y, 0.0, grad_input=y)
-        dy = y_buf
+            if dy is not y_buf:
+                dy[a * k : e * k].copy_(y)
         # BN1: dx = a1 dy + alpha x + beta is linear in x = s[nbr] - c --------------------
         v = dy.view(b * m, k, m1).sum(1)  # sum_j dy_ij
         u = ctx.pairs_t @ dy  # scatter of dy to the supports (B*N, m1)
@@ -207,8 +267,8 @@ class _GroupedMLPMax(torch.autograd.Function):
         dc = -(a1 * v + alpha * sx + k * beta)
         dw2 = dw2s * sgn[:, None]
         return (
-            ds.view(b, n, m1),
-            dc.view(b, m, m1),
+            ds.view(b, n, m1).to(ctx.in_dtypes[0]),
+            dc.view(b, m, m1).to(ctx.in_dtypes[1]),
             None,
             None,
             dg1,
@@ -216,6 +276,7 @@ class _GroupedMLPMax(torch.autograd.Function):
             dw2,
             dg2,
             db2,
+            None,
             None,
             None,
             None,
@@ -260,6 +321,8 @@ def grouped_mlp_max(
     Returns:
         (B, M, m2).
     """
+    from sgr.nn.precision import active_dtype
+
     return _GroupedMLPMax.apply(
         s,
         c,
@@ -274,4 +337,5 @@ def grouped_mlp_max(
         bn2,
         bn1.training,
         rows_per_chunk,
+        active_dtype(s.device.type),
     )

@@ -178,7 +178,7 @@ class InvResMLP(nn.Module):
         support = torch.baddbmm(F.linear(f, w[:, 3:]), p, (w[:, :3] / self.radius).t().expand(p.shape[0], -1, -1))
         centre = F.linear(p, w[:, :3] / self.radius)
         x = pointops.gather_points(support, nbr) - centre.unsqueeze(2)  # (B, M, k, C)
-        x = _bn_act(x, self.bn_local, act=True).max(dim=2).values
+        x = _bn_act(x, self.bn_local, act=True).amax(dim=2)
         x = _bn_act(F.linear(x, self.pw1.weight), self.bn1, act=True)
         x = _bn_act(F.linear(x, self.pw2.weight), self.bn2, act=False)
         return F.relu(x + f)
@@ -202,7 +202,7 @@ class GlobalSetAbstraction(nn.Module):
         x = torch.cat([p, f], -1)
         for lin, bn in zip(self.linears, self.bns):
             x = _bn_act(F.linear(x, lin.weight), bn, act=True)
-        return x.max(dim=1).values
+        return x.amax(dim=1)
 
 
 class PointFeatures(nn.Module):
@@ -288,7 +288,7 @@ class PointNeXtEncoder(nn.Module):
         """
         stages = self.forward_stages(p, f, plan, hook)
         last = stages[-1]
-        return last if isinstance(last, torch.Tensor) else last[1].max(dim=1).values
+        return last if isinstance(last, torch.Tensor) else last[1].amax(dim=1)
 
     def forward_stages(
         self, p: torch.Tensor, f: torch.Tensor, plan: dict[str, torch.Tensor], hook: object | None = None

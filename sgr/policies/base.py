@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from sgr.config import RunConfig
 from sgr.data import action as act
 from sgr.data import keys, pointcloud
+from sgr.nn.precision import autocast
 
 #: Head output layout: translation 3 | rotation 3 x 72 | open 2 | collide 2.
 HEAD_DIM = 3 + 3 * keys.ROT_BINS + keys.NUM_OPEN_CLASSES + keys.NUM_COLLISION_CLASSES
@@ -74,6 +75,17 @@ def image_observation(obs: Mapping[str, Any], cameras: Sequence[str]) -> tuple[d
     return batch, batched
 
 
+def _float32(x: Any) -> Any:
+    """Floating tensors of ``x`` (a tensor, or a dict / tuple / list of them) as float32."""
+    if isinstance(x, torch.Tensor):
+        return x.float() if x.is_floating_point() else x
+    if isinstance(x, Mapping):
+        return {k: _float32(v) for k, v in x.items()}
+    if isinstance(x, (tuple, list)):
+        return type(x)(_float32(v) for v in x)
+    return x
+
+
 MIN_VALID_POINTS = 32
 """points with depth inside the workspace box an observation needs before a policy acts on it"""
 PROPRIO_MIN_STD = 1e-2
@@ -103,6 +115,9 @@ class KeyframePolicy(nn.Module, abc.ABC):
         self.register_buffer("proprio_std", torch.ones(keys.PROPRIO_DIM))
         if feature_dim is not None:  # the global head (SGRv2 brings its own per-point head)
             self.head = _mlp([feature_dim, *m.pointnet.head_mlps, HEAD_DIM])
+        self.precision = cfg.train.precision
+        """the autocast :meth:`encode_amp` runs the encoder under (``fp32``: none); not saved with the
+        weights, so one checkpoint acts in any precision (:func:`sgr.checkpoint.load_policy`)"""
 
     # ------------------------------------------------------------------ normalisation
     def set_proprio_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
@@ -131,6 +146,16 @@ class KeyframePolicy(nn.Module, abc.ABC):
     @abc.abstractmethod
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
         """Raw observation(s) -> (a batch :meth:`encode` accepts, whether the input was batched)."""
+
+    def encode_amp(self, batch: Mapping[str, Any]) -> Any:
+        """:meth:`encode` under the autocast of :attr:`precision`, its tensors given back in float32:
+        the networks' products run in the reduced type, the pooling, decoding and losses after
+        them in float32 (:mod:`sgr.nn.precision`)."""
+        if self.precision == "fp32":
+            return self.encode(batch)
+        with autocast(self.centre.device.type, self.precision):
+            enc = self.encode(batch)
+        return _float32(enc)
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         """Parameters the optimiser updates (frozen encoders excluded)."""
@@ -205,7 +230,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
 
     def forward(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
         """Training step: batch -> (scalar loss, float logs)."""
-        return self.compute_loss(self.head_outputs(self.encode(batch)), batch)
+        return self.compute_loss(self.head_outputs(self.encode_amp(batch)), batch)
 
     def _check_enough_points(self, obs: Mapping[str, Any]) -> None:
         """:class:`~sgr.data.observation.ObservationError` unless every sample of a conformed observation
@@ -256,7 +281,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
         self.eval()
         try:
             batch, _ = self.prepare_observation(obs)
-            out = self.head_outputs(self.encode(batch))
+            out = self.head_outputs(self.encode_amp(batch))
             trans = torch.maximum(torch.minimum(out["trans"], self.bounds[3:]), self.bounds[:3])
             a = act.decode_logits(trans, out["rot"], out["open"], out["collide"]).numpy()
         finally:

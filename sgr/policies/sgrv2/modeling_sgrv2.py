@@ -194,7 +194,7 @@ class SGRv2Policy(SGRPolicy):
         softmax over the points (translation, the rest)."""
         x = self.network_inputs(batch)
         stages = self.fusion.stages(x["p"], x["f"], x["plan"], x["pixels"], x["image_feats"], x["text"], x["image_hw"])
-        g = stages[-1][1].max(dim=1).values
+        g = stages[-1][1].amax(dim=1)
         h = self.decoder(stages, x["text"])
         off, dists, wlog, attn = self.locality(h, x["p"], g, x["text"], x["colors"])
         t = torch.maximum(torch.minimum(x["p"] + off, self.box_hi), self.box_lo)
@@ -231,7 +231,7 @@ class SGRv2Policy(SGRPolicy):
 
     def forward(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
         """Pooled losses (as the v1 head) plus the dense per-point losses."""
-        enc = self.encode(batch)
+        enc = self.encode_amp(batch)
         out = self.head_outputs(enc, target=batch[keys.B_ACT_POS])
         loss, logs = self.compute_loss(out, batch)
         conf, m = self.cfg.model.sgrv2, self.cfg.model

@@ -43,8 +43,35 @@ def load_runs(runs: list[str]) -> list[tuple[str, dict]]:
             loaded = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: not valid JSON ({e})") from e
-        results += [(run, r) for r in (loaded["tasks"] if "tasks" in loaded else [loaded])]  # multi-task: each
+        tasks = loaded.get("tasks", [loaded]) if isinstance(loaded, dict) else None
+        if not isinstance(tasks, list):
+            raise ValueError(f"{path}: not an eval.protocol results file (a JSON {type(loaded).__name__})")
+        for r in tasks:  # multi-task: each
+            check_results(r, path)
+        results += [(run, r) for r in tasks]
     return results
+
+
+def check_results(r: object, path: Path) -> None:
+    """One task's results, as :func:`load_runs` reads them: every figure a finite number in [0, 100]
+    (a std >= 0), every split of every method present; ``ValueError`` in one line naming the figure."""
+    import math
+
+    if not isinstance(r, dict) or not isinstance(r.get("env_id"), str) or not isinstance(r.get("methods"), dict):
+        raise ValueError(f"{path}: not an eval.protocol results file (no env_id and methods)")
+    for m, v in r["methods"].items():
+        splits = v.get("splits") if isinstance(v, dict) else None
+        if not isinstance(splits, dict) or not splits:
+            raise ValueError(f"{path}: {m} has no splits")
+        for split, cell in splits.items():
+            for key, lo in (("mean", 0.0), ("std", 0.0)):
+                x = cell.get(key) if isinstance(cell, dict) else None
+                ok = isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and lo <= x
+                if not ok or (key == "mean" and x > 100.0):
+                    raise ValueError(
+                        f"{path}: {m} {split} {key} is {x!r}, not a success rate in [0, 100]; "
+                        "rerun eval.protocol on that run (or fix the file)"
+                    )
 
 
 def replaced_cells(runs: list[tuple[str, dict]]) -> list[tuple[str, str, str, str]]:
@@ -349,6 +376,16 @@ def main(argv=None) -> int:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
     paper = tuple(args.paper)
+    from eval.paper import paper_methods
+
+    unknown = [m for m in paper if m not in paper_methods()]
+    if unknown:
+        print(
+            f"eval.leaderboard: --paper {' '.join(unknown)}: the paper reports no such method; "
+            f"choose from {', '.join(paper_methods())}",
+            file=sys.stderr,
+        )
+        return 2
     for m, e, shown, hidden in replaced_cells(loaded):
         print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shown}", file=sys.stderr)
     results = [r for _, r in loaded]

@@ -105,3 +105,9 @@ def paper_figure(env_id: str, method: str, split: str = "seen") -> float | None:
         pair = GENERALIZATION[env_id].get(method)
         return None if pair is None else pair[0 if split == "seen" else 1]
     return SINGLE_TASK.get(env_id, {}).get(method)
+
+
+def paper_methods() -> list[str]:
+    """Every method the paper gives a figure for (``eval.leaderboard --paper`` takes these), sorted."""
+    names = {m for row in SINGLE_TASK.values() for m in row} | {m for row in GENERALIZATION.values() for m in row}
+    return sorted(names)

@@ -101,6 +101,27 @@ def bench(cfg: RunConfig, batch_size: int, iters: int, warmup: int, device: torc
     }
 
 
+def roofline(cfg: RunConfig, batch_size: int, device: torch.device, step_s: float) -> dict[str, float]:
+    """The step against what this machine does: its counted GFLOP (:func:`sgr.cost.count_step`), the
+    rate it achieved, this machine's matrix-product rate in fp32 and in the step's precision (measured
+    here, now, with the same threads) and the achieved rate as a fraction of the latter."""
+    from sgr.nn.precision import matmul_gflops
+
+    counted = RunConfig.from_dict({**cfg.to_dict(), "train": {**cfg.to_dict()["train"], "precision": "fp32"}})
+    gflop = cost.count_step(counted, batch_size, target=device.type).gflop_step
+    out = {
+        "gflop_step": gflop,
+        "achieved_gflops": gflop / step_s,
+        "matmul_gflops_fp32": matmul_gflops("fp32", device=device),
+    }
+    prec = cfg.train.precision
+    peak = out["matmul_gflops_fp32"]
+    if prec != "fp32":
+        peak = out[f"matmul_gflops_{prec}"] = matmul_gflops(prec, device=device)
+    out["roofline_fraction"] = out["achieved_gflops"] / peak
+    return out
+
+
 def count_main(cfg: RunConfig, a: argparse.Namespace, device: torch.device) -> int:
     """``--count [--check]``: the counted figures, one ``key=value`` per line."""
     with tempfile.TemporaryDirectory(prefix="sgr-count-") as tmp:
@@ -214,6 +235,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--weights", help="local pretrained checkpoint for r3m / pointnext-ulip")
     ap.add_argument("--naive", metavar="PATH", help="also time the naive reference script at the same sizes")
     ap.add_argument(
+        "--no-roofline",
+        action="store_true",
+        help="skip the roofline lines (the counted GFLOP, the achieved rate, this machine's 2048 x 2048 "
+        "matrix-product rate in fp32 and in --precision, and the fraction; about 2 s)",
+    )
+    ap.add_argument(
         "--precision",
         choices=PRECISIONS,
         default="fp32",
@@ -251,6 +278,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ("batch", "points", "iters", "voxels"):
         if getattr(a, name) < 1:
             print(f"error: --{name} must be at least 1, got {getattr(a, name)}", file=sys.stderr)
+            return 2
+    for name in ("threads", "warmup"):
+        if getattr(a, name) < 0:
+            print(f"error: --{name} must be at least 0, got {getattr(a, name)}", file=sys.stderr)
+            return 2
+    if a.naive and not os.path.isfile(a.naive):
+        print(
+            f"error: --naive {a.naive}: no such file (the reference is shared/bench/naive_pointnet_step.py)",
+            file=sys.stderr,
+        )
+        return 2
+    if a.device not in ("auto", "cpu") and not a.count and not a.table:
+        if not a.device.startswith("cuda") or not torch.cuda.is_available():
+            print(
+                f"error: --device {a.device}: {'no CUDA device here' if a.device.startswith('cuda') else 'unknown'}; "
+                "pass --device cpu (or auto), or count the step on another device with --count --target cuda",
+                file=sys.stderr,
+            )
             return 2
     if a.grounding and not (a.language and a.method == "sgrv2"):
         print(
@@ -297,6 +342,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} precision={a.precision} "
         f"params={res['params']} plan_s={res['plan_s']:.3f}"
     )
+    if not a.no_roofline:
+        for key, value in roofline(cfg, a.batch, device, res["step_s"]).items():
+            print(f"{key}={value:.3f}" if key in ("roofline_fraction", "gflop_step") else f"{key}={value:.1f}")
     if a.naive:
         naive = run_naive(a.naive, a.batch, a.points, a.iters, a.threads)
         print(f"naive_step_s={naive:.3f}")

@@ -170,7 +170,28 @@ def load_policy(
     except ValueError as e:
         raise CheckpointError(f"checkpoint {path}: its configuration does not validate: {e}") from e
     policy = build_policy(cfg)
-    policy.load_checkpoint_state(state["model"])
+    weights = state["model"]
+    if not isinstance(weights, dict):
+        raise CheckpointError(
+            f"checkpoint {path}: its 'model' entry is not a state dict; use a checkpoint of sgr.train"
+        )
+    try:
+        policy.load_checkpoint_state(weights)
+    except (RuntimeError, ValueError) as e:  # another method's weights, missing or unexpected keys, other shapes
+        first = str(e).strip().splitlines()
+        detail = " ".join(ln.strip() for ln in first[:2])[:300]
+        raise CheckpointError(
+            f"checkpoint {path}: its weights do not fit a {cfg.model.method} policy built from its own "
+            f"configuration ({detail}); the file is damaged or was edited: use another checkpoint"
+        ) from None
+    bad = [
+        k for k, v in weights.items() if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()
+    ]
+    if bad:
+        raise CheckpointError(
+            f"checkpoint {path}: {len(bad)} weight tensor(s) hold NaN or inf (first {bad[0]}): the run diverged "
+            "before this save; use an earlier checkpoint"
+        )
     if precision is not None:
         from sgr.nn.precision import autocast_dtype
 

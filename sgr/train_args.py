@@ -199,6 +199,15 @@ class TrainArgs:
             self.bounds = tuple(float(b) for b in self.bounds)
         if not self.dataset:
             raise UserError("give at least one --dataset")
+        resolved = [str(Path(d).resolve()) for d in self.dataset]
+        twice = sorted({d for d, r in zip(self.dataset, resolved) if resolved.count(r) > 1})
+        if twice:
+            raise UserError(
+                f"--dataset {' '.join(twice)}: the same dataset given twice would train on it twice as often; "
+                "give each dataset once"
+            )
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise UserError(f"--seed {self.seed}: a training seed is an integer >= 0")
         if self.preset not in PRESETS:
             raise UserError(f"--preset {self.preset!r}: choose from {', '.join(PRESETS)}")
         if self.language not in ("auto", "on", "off"):

@@ -109,6 +109,13 @@ def main(argv=None) -> int:
             raise ValueError(f"unknown method(s) {unknown}; choose from {list(method_names())}")
         preset = task_preset(args.preset, env_ids)  # the household budget of a preset, where it has one
         if args.seeds:
+            if any(s < 0 for s in args.seeds):
+                raise ValueError(f"--seeds {' '.join(map(str, args.seeds))}: a training seed is >= 0")
+            if len(set(args.seeds)) < len(args.seeds):
+                raise ValueError(
+                    f"--seeds {' '.join(map(str, args.seeds))}: a seed given twice would count one run twice; "
+                    "give each seed once"
+                )
             preset = replace(preset, seeds=tuple(args.seeds))
         changes = {k: getattr(args, k) for k in PRESET_OVERRIDES if getattr(args, k) is not None}
         if args.yaw is not None:
@@ -170,6 +177,11 @@ def main(argv=None) -> int:
         print(f"eval.protocol: {e}", file=sys.stderr)
         return 1
     print((run / "leaderboard.md").read_text())
+    if results.get("phases"):
+        from sgr.utils.phases import breakdown
+
+        print(f"where the {results['seconds']} s went:")
+        print("\n".join(breakdown(results["phases"], results["seconds"])))
     per_task = run / "tasks" / "*" if len(env_ids) > 1 else run
     print(
         f"results: {run / 'results.json'}  episodes: {per_task / 'episodes.jsonl'}  plots: {run / 'success.png'}, "

@@ -24,6 +24,7 @@ from eval.protocol.pipeline import ensure_dataset, ensure_trained
 from eval.protocol.presets import ProtocolPreset
 from eval.protocol.records import RunClock
 from eval.protocol.run import Protocol, ProtocolMismatch, choose
+from sgr.utils.phases import merged, phase, recording
 
 TASK_GROUPS = ("household", "generalization")
 """names ``--tasks`` takes for a group of tasks (``maniskill_tasks.HOUSEHOLD_TASKS`` ...)"""
@@ -65,6 +66,14 @@ class MultiTaskProtocol:
                 return [f"env_ids: {old} -> {self.env_ids}"]
         return [d for t in self.tasks for d in t.check_identity()]
 
+    def earlier_phases(self) -> dict:
+        """The phase seconds an earlier invocation of this agent's run recorded (``results.json``)."""
+        try:
+            old = json.loads((self.run / "results.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        return old.get("phases") if isinstance(old, dict) and isinstance(old.get("phases"), dict) else {}
+
     def execute(self, overwrite: bool = False) -> dict:
         from sgr.utils.paths import clear_dir, run_lock
 
@@ -92,7 +101,7 @@ class MultiTaskProtocol:
                 dict(env_ids=self.env_ids, methods=self.methods, tasks=[t.run.name for t in self.tasks]), indent=2
             )
         )
-        with RunClock(self.run / "results.json") as clock:
+        with RunClock(self.run / "results.json") as clock, recording() as timed:
             datasets = [
                 ensure_dataset(
                     e, self.run, p.demos, self.runner.workers, first.cameras, first.progress, every_n=p.every_n
@@ -106,14 +115,16 @@ class MultiTaskProtocol:
                 for m in self.methods
                 for s in p.seeds
             }
-            recs = {t.env_id: t.select(ckpts) for t in self.tasks}
+            with phase("selection episodes"):
+                recs = {t.env_id: t.select(ckpts) for t in self.tasks}
             chosen = {}
             for key, cs in ckpts.items():
                 per_task = [t.select_rates(recs[t.env_id], key, cs) for t in self.tasks]
                 chosen[key] = choose({st: statistics.fmean(r[st] for r in per_task) for st in per_task[0]}, p)
             results = []
             for t in self.tasks:
-                r = t.finish(recs[t.env_id], chosen)
+                with phase("final episodes"):
+                    r = t.finish(recs[t.env_id], chosen)
                 t.write_results(r, recs[t.env_id], chosen)
                 results.append(r)
             self.runner.close()  # one pool for every task's episodes
@@ -124,6 +135,7 @@ class MultiTaskProtocol:
                 tasks=results,
                 average=average_seen(results),
                 seconds=clock.seconds(),
+                phases=merged(self.earlier_phases(), timed.seconds),
             )
             (self.run / "results.json").write_text(json.dumps(out, indent=2))
         from eval.leaderboard import plot_success, render_markdown

@@ -26,29 +26,32 @@ def ensure_dataset(
     ``seed_start``: the first scene seed tried (the training demos': :data:`DEMO_SEED_START`)."""
     from demos.build_dataset import BuildConfig, build
     from demos.generate import GenerateConfig, generate
+    from sgr.utils.phases import phase
 
     demo_dir = root / "demos" / env_id
     summary = demo_dir / "summary.json"
     if not summary.exists() or json.loads(summary.read_text())["succeeded"] < num_demos:
-        generate(
-            GenerateConfig(
-                env_id,
-                num=num_demos,
-                seed_start=seed_start,
-                max_attempts=3 * num_demos,
-                workers=workers,
-                split="seen",
-            ),
-            root / "demos",
-            overwrite=True,
-            progress=progress,
-        )
+        with phase("demos"):
+            generate(
+                GenerateConfig(
+                    env_id,
+                    num=num_demos,
+                    seed_start=seed_start,
+                    max_attempts=3 * num_demos,
+                    workers=workers,
+                    split="seen",
+                ),
+                root / "demos",
+                overwrite=True,
+                progress=progress,
+            )
     ds = root / "data" / env_id
     if not (ds / "samples.h5").exists():
-        build(
-            BuildConfig(str(demo_dir), str(ds), every_n=every_n, cameras=tuple(cameras), workers=workers),
-            progress=progress,
-        )
+        with phase("dataset rendering"):
+            build(
+                BuildConfig(str(demo_dir), str(ds), every_n=every_n, cameras=tuple(cameras), workers=workers),
+                progress=progress,
+            )
     return ds
 
 
@@ -77,6 +80,7 @@ def ensure_trained(
     ``progress``: the trainer's progress bars (its caches' and its steps')."""
     from sgr import train as trainer
     from sgr.checkpoint import checkpoint_paths
+    from sgr.utils.phases import phase
 
     out = train_dir(run, method, seed)
     ckpts = checkpoint_paths(out)
@@ -98,7 +102,8 @@ def ensure_trained(
             **dict(options or {}),
         )
         try:
-            trainer.run(args)
+            with phase(f"training {method} seed {seed}"):  # its caches are phases of their own
+                trainer.run(args)
         except trainer.USER_ERRORS as e:
             raise TrainingFailed(f"training {method} seed {seed} failed: {e} (run directory {out})") from e
         ckpts = checkpoint_paths(out)

@@ -23,6 +23,7 @@ from eval.protocol.records import (
     load_episodes,
 )
 from sgr.utils.identity import differences
+from sgr.utils.phases import merged, phase, recording
 
 
 class ProtocolMismatch(ValueError):
@@ -163,7 +164,7 @@ class Protocol:
     def _execute(self) -> dict:
         p = self.preset
         self.write_identity()
-        with RunClock(self.run / "results.json") as clock:
+        with RunClock(self.run / "results.json") as clock, recording() as timed:
             ds = (
                 None
                 if not self.methods
@@ -184,13 +185,25 @@ class Protocol:
                 for m in self.methods
                 for s in p.seeds
             }
-            recs = self.select(ckpts)
+            with phase("selection episodes"):
+                recs = self.select(ckpts)
             chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}
-            results = self.finish(recs, chosen)
+            with phase("final episodes"):
+                results = self.finish(recs, chosen)
             self.runner.close()
             results["seconds"] = clock.seconds()
+            results["phases"] = merged(self.earlier_phases(), timed.seconds)
             self.write_results(results, recs, chosen)
         return results
+
+    def earlier_phases(self) -> dict:
+        """The phase seconds an earlier invocation of this run recorded in ``results.json`` (a resumed
+        run's breakdown covers every invocation that finished)."""
+        try:
+            old = json.loads((self.run / "results.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        return old.get("phases") if isinstance(old, dict) and isinstance(old.get("phases"), dict) else {}
 
     def write_identity(self, **extra) -> None:
         """Refuse a run directory of another protocol; record this one's ``protocol.json``. A run that

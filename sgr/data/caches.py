@@ -19,6 +19,7 @@ from sgr.data.files import DatasetError, check_dataset_dir, read_strings
 from sgr.nn.pointnext import build_plan
 from sgr.policies import MethodSpec
 from sgr.utils import interrupt
+from sgr.utils.phases import phase
 
 CACHE_VERSION = 1
 
@@ -221,31 +222,64 @@ def ensure_caches(
         entry: dict[str, Path | None] = {"points": None, "features": None, "text": None}
         if spec.points:
             pc = point_cache_path(ds, cfg)
+            if build:
+                _drop_if_unreadable(pc, "point")
             if not pc.exists():
                 if not build:
                     raise DatasetError(f"point cache {pc} is missing")
-                build_point_cache(ds, cfg, pc, progress=progress)
+                with phase("point cache"):
+                    build_point_cache(ds, cfg, pc, progress=progress)
             entry["points"] = pc
         if spec.image_features:
             fc = feature_cache_path(ds, cfg)
+            if build:
+                _drop_if_unreadable(fc, "feature")
             if not fc.exists():
                 if not build:
                     raise DatasetError(f"feature cache {fc} is missing")
-                if encoder is None:
-                    encoder = encoder_factory()
-                build_feature_cache(ds, cfg, fc, encoder, progress=progress)
+                with phase("feature cache"):
+                    if encoder is None:
+                        encoder = encoder_factory()
+                    build_feature_cache(ds, cfg, fc, encoder, progress=progress)
             entry["features"] = fc
         elif cfg.model.language:  # the instruction without image features: sentence embeddings only
             tc = feature_cache_path(ds, cfg, dense=False)
+            if build:
+                _drop_if_unreadable(tc, "text")
             if not tc.exists():
                 if not build:
                     raise DatasetError(f"text cache {tc} is missing")
-                if encoder is None:
-                    encoder = encoder_factory()
-                build_feature_cache(ds, cfg, tc, encoder, progress=progress, dense=False)
+                with phase("feature cache"):
+                    if encoder is None:
+                        encoder = encoder_factory()
+                    build_feature_cache(ds, cfg, tc, encoder, progress=progress, dense=False)
             entry["text"] = tc
         out.append(entry)
     return out
+
+
+def _drop_if_unreadable(path: Path, kind: str) -> None:
+    """Delete a cache file that does not read as a finished cache (truncated by a full disk, garbage,
+    an interrupted copy), with one line on stderr, so that it is built again once."""
+    import sys
+
+    if not path.exists():
+        return
+    try:
+        with h5py.File(path, "r") as f:
+            ok = bool(f.attrs.get("complete", False)) and len(f.keys()) > 0
+            for name in f:  # touch the last row of every array: a truncated file fails here
+                if isinstance(f[name], h5py.Dataset) and f[name].shape and f[name].shape[0]:
+                    f[name][-1]
+    except (OSError, ValueError, KeyError):
+        ok = False
+    if not ok:
+        print(
+            f"sgr.train: the {kind} cache {path} is unreadable or unfinished (truncated or overwritten); "
+            "building it again",
+            file=sys.stderr,
+        )
+        path.unlink()
 
 
 def cache_fingerprint(caches: Sequence[dict[str, Path | None]]) -> str:

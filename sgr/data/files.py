@@ -73,13 +73,8 @@ def dataset_info(path: str | os.PathLike) -> DatasetInfo:
         instr = read_strings(f[keys.INSTRUCTION]) if keys.INSTRUCTION in f else [""]
         attrs = read_strings(f[keys.TARGET_ATTRIBUTE]) if keys.TARGET_ATTRIBUTE in f else []
         ground = keys.GROUND_POS in f and bool(np.isfinite(f[keys.GROUND_POS][()]).all())
-    try:
-        meta = json.loads((p / keys.META_FILE).read_text())
-    except (OSError, ValueError) as e:
-        raise DatasetError(f"dataset {p}/{keys.META_FILE} is not valid JSON: {e}") from e
-    wb = meta.get("workspace_bounds") if isinstance(meta, dict) else None
-    if wb is not None and (not isinstance(wb, list) or len(wb) != 6):
-        raise DatasetError(f"dataset {p}/{keys.META_FILE}: workspace_bounds must be 6 numbers, got {wb!r}")
+    meta = read_meta(p, samples=n)
+    wb = meta.get("workspace_bounds")
     return DatasetInfo(
         p,
         n,
@@ -90,5 +85,47 @@ def dataset_info(path: str | os.PathLike) -> DatasetInfo:
         len({a.strip() for a in attrs} - {""}),
         tuple(float(v) for v in wb) if wb else None,
         ground,
-        bool(meta.get("relational", False)) if isinstance(meta, dict) else False,
+        bool(meta.get("relational", False)),
     )
+
+
+def read_meta(path: str | os.PathLike, samples: int | None = None) -> dict:
+    """A dataset's ``meta.json``, checked against its schema (``docs/datasets.md``): an object whose
+    ``samples`` (when given) is the count ``samples.h5`` holds, ``workspace_bounds`` six finite
+    numbers (low corner, then high), ``relational`` a boolean, ``cameras`` a list of names.
+    :class:`DatasetError` with one line naming the field and the fix otherwise."""
+    import math
+
+    p = Path(path)
+    where = f"dataset {p}/{keys.META_FILE}"
+    try:
+        meta = json.loads((p / keys.META_FILE).read_text())
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"{where} is not valid JSON: {e}") from e
+    if not isinstance(meta, dict):
+        raise DatasetError(
+            f"{where} is a JSON {type(meta).__name__}, not an object; rebuild the dataset with demos.build_dataset"
+        )
+    n = meta.get("samples")
+    if n is not None and (not isinstance(n, int) or isinstance(n, bool) or n < 0):
+        raise DatasetError(f"{where}: samples must be a count, got {n!r}")
+    if n is not None and samples is not None and n != samples:
+        raise DatasetError(
+            f"{where} says {n} samples where {keys.SAMPLES_FILE} holds {samples}; the two files are of "
+            "different builds: rebuild the dataset with demos.build_dataset"
+        )
+    wb = meta.get("workspace_bounds")
+    if wb is not None:
+        ok = (
+            isinstance(wb, list)
+            and len(wb) == 6
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in wb)
+        )
+        if not ok or not all(wb[i] < wb[i + 3] for i in range(3)):
+            raise DatasetError(f"{where}: workspace_bounds must be 6 finite numbers (X0 Y0 Z0 X1 Y1 Z1), got {wb!r}")
+    if "relational" in meta and not isinstance(meta["relational"], bool):
+        raise DatasetError(f"{where}: relational must be true or false, got {meta['relational']!r}")
+    cams = meta.get("cameras")
+    if cams is not None and not (isinstance(cams, list) and all(isinstance(c, str) for c in cams)):
+        raise DatasetError(f"{where}: cameras must be a list of camera names, got {cams!r}")
+    return meta

@@ -107,6 +107,8 @@ def conform_observation(
     batched = first.ndim == 4
     out: dict[str, Any] = {}
     b = first.shape[0] if batched else 1
+    if b == 0:
+        raise ObservationError(f"{first_key}: a batch of 0 observations; pass at least one")
     sizes = {}
     for cam in cameras:
         k_rgb, k_d = keys.obs_key(cam, keys.RGB), keys.obs_key(cam, keys.DEPTH)
@@ -196,11 +198,19 @@ def _instructions(obs: Mapping[str, Any], batched: bool, b: int, language: bool)
         return [""] * b
     v = obs[keys.INSTRUCTION]
     if isinstance(v, str):
-        return [v] * b
-    if batched and isinstance(v, (list, tuple, np.ndarray)) and len(v) == b and all(isinstance(t, str) for t in v):
-        return list(v)
-    want = f"a list of {b} str" if batched else "str"
-    raise ObservationError(f"{keys.INSTRUCTION}: expected {want}, got {_describe(v)}")
+        out = [v] * b
+    elif batched and isinstance(v, (list, tuple, np.ndarray)) and len(v) == b and all(isinstance(t, str) for t in v):
+        out = list(v)
+    else:
+        want = f"a list of {b} str" if batched else "str"
+        raise ObservationError(f"{keys.INSTRUCTION}: expected {want}, got {_describe(v)}")
+    if language and any(not t.strip() for t in out):
+        where = f" (sample {next(i for i, t in enumerate(out) if not t.strip())})" if batched else ""
+        raise ObservationError(
+            f"{keys.INSTRUCTION} is empty{where}: this policy reads the instruction; pass the task's, "
+            "e.g. 'reach the red ball'"
+        )
+    return out
 
 
 def crop_and_resize(

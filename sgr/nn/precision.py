@@ -38,9 +38,10 @@ def autocast_dtype(precision: str) -> torch.dtype | None:
 
 @contextlib.contextmanager
 def autocast(device_type: str, precision: str) -> Iterator[None]:
-    """``torch.autocast(device_type, dtype)`` for a reduced ``precision``; nothing for ``fp32``."""
+    """``torch.autocast(device_type, dtype)`` for a reduced ``precision``; nothing for ``fp32`` (nor on
+    devices without autocast, such as ``meta``, where :mod:`sgr.cost` counts a step)."""
     dtype = autocast_dtype(precision)
-    if dtype is None:
+    if dtype is None or device_type not in ("cpu", "cuda"):
         yield
         return
     with torch.autocast(device_type, dtype=dtype):
@@ -82,3 +83,32 @@ def cpu_support(precision: str) -> tuple[bool, str]:
 def grad_scaler(device_type: str, precision: str) -> torch.amp.GradScaler:
     """A loss scaler that is on for ``fp16`` only (a pass-through otherwise)."""
     return torch.amp.GradScaler(device_type, enabled=precision == "fp16")
+
+
+def matmul_gflops(
+    precision: str = "fp32", size: int = 2048, device: str | torch.device = "cpu", seconds: float = 0.5
+) -> float:
+    """This machine's rate (GFLOP/s) on a ``size`` x ``size`` matrix product in ``precision``, on
+    ``device`` with torch's current threads: the roofline a step's achieved rate is a fraction of."""
+    import time
+
+    dev = torch.device(device)
+    dtype = autocast_dtype(precision) or torch.float32
+    g = torch.Generator(device="cpu").manual_seed(0)
+    a = torch.randn(size, size, generator=g).to(dev, dtype)
+    b = torch.randn(size, size, generator=g).to(dev, dtype)
+
+    def sync() -> None:
+        if dev.type == "cuda":
+            torch.cuda.synchronize(dev)
+
+    a @ b  # warm-up
+    sync()
+    reps, t0 = 0, time.perf_counter()
+    while True:
+        a @ b
+        reps += 1
+        sync()
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds and reps >= 2:
+            return 2 * size**3 * reps / elapsed / 1e9

@@ -177,3 +177,31 @@ def test_paper_rows_give_table_1_beside_ours():
     want = (paper_figure("OpenDoor-v1", "sgr") + paper_figure("OpenMicrowave-v1", "sgr")) / 2
     assert f"| {paper_figure('OpenDoor-v1', 'sgr'):.1f} |" in sgr and f"| {want:.1f} |" in sgr
     assert any(line.startswith("| peract (paper) |") for line in md)
+
+
+@pytest.mark.parametrize(
+    "mean, needle",
+    [(float("nan"), "mean is nan"), ("50", "mean is '50'"), (150.0, "mean is 150.0"), (None, "mean is None")],
+)
+def test_a_non_finite_or_mistyped_figure_is_refused_in_one_line(tmp_path, capsys, mean, needle):
+    from eval.leaderboard import main
+
+    r = _results("ReachShape-v1", ["seen"], ["sgr"])
+    r["methods"]["sgr"]["splits"]["seen"]["mean"] = mean
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "results.json").write_text(json.dumps(r))
+    assert main([str(tmp_path / "run"), "--out", str(tmp_path / "t.md")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "not a success rate" in err[0], err
+    assert not (tmp_path / "t.md").exists()
+
+
+def test_an_unknown_paper_method_is_refused_in_one_line(tmp_path, capsys):
+    from eval.leaderboard import main
+
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "results.json").write_text(json.dumps(_results("ReachShape-v1", ["seen"], ["sgr"])))
+    assert main([str(tmp_path / "run"), "--paper", "sgr", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--paper nope: the paper reports no such method" in err[0] and "peract" in err[0]
+    assert main([str(tmp_path / "run"), "--paper", "sgr", "peract"]) == 0

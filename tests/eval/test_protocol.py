@@ -77,6 +77,12 @@ def test_smoke_protocol_outputs(smoke_run):
     assert (run / "success.png").exists() and (run / "checkpoints.png").exists()
     on_disk = json.loads((run / "results.json").read_text())
     assert 0.0 <= on_disk["methods"]["sgr"]["splits"]["seen"]["mean"] <= 100.0
+    # where the time went: every phase the run passed through, adding up to (under) its seconds
+    phases = on_disk["phases"]
+    expected = {"demos", "dataset rendering", "point cache", "feature cache", "training sgr seed 0"}
+    assert expected | {"selection episodes", "final episodes"} == set(phases), phases
+    assert all(v >= 0 for v in phases.values()) and sum(phases.values()) <= on_disk["seconds"] + 0.5
+    assert phases["final episodes"] > 0 and phases["training sgr seed 0"] > 0
 
 
 @pytest.mark.e2e
@@ -197,6 +203,17 @@ def test_a_second_protocol_on_the_same_out_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and f"--out {run} is in use by another process" in err[0], err
     assert [p.name for p in run.iterdir()] == [".lock"]  # nothing written
+
+
+@pytest.mark.parametrize("seeds, needle", [(["0", "0"], "a seed given twice"), (["-1"], "a training seed is >= 0")])
+def test_duplicate_and_negative_seeds_are_refused_before_any_demo(tmp_path, capsys, seeds, needle):
+    from eval.protocol import main
+
+    run = tmp_path / "run"
+    rc = main(["--task", "ReachShape", "--preset", "smoke", "--methods", "sgr", "--seeds", *seeds, "--out", str(run)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and needle in err[0], err
+    assert not run.exists()
 
 
 def test_a_negative_loss_weight_is_refused_before_any_demo(tmp_path, capsys):

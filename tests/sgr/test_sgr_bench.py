@@ -51,3 +51,52 @@ def test_bench_times_sgrv2_with_its_grounding_attention(capsys):
         assert main([*bad, *small]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--method sgrv2 --language" in err[0], err
+
+
+def test_bench_prints_the_roofline_of_the_step_in_its_precision(capsys):
+    """The counted GFLOP, the achieved rate and this machine's matrix-product rates, measured in the same
+    invocation: the fraction is the achieved rate over the rate of the step's own precision."""
+    from sgr.bench import main
+
+    small = ["--method", "pointnext-lfs", "--batch", "2", "--points", "256", "--iters", "1", "--warmup", "0"]
+    assert main([*small, "--encoder", "random", "--threads", "1", "--precision", "bf16"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    got = dict(ln.split("=", 1) for ln in lines if "=" in ln and " " not in ln)
+    assert "precision=bf16" in lines[1]
+    gflop, achieved, step = float(got["gflop_step"]), float(got["achieved_gflops"]), float(got["step_s"])
+    assert gflop > 0 and abs(achieved - gflop / step) <= 0.05 * achieved + 0.1  # step_s is printed to 1 ms
+    assert float(got["matmul_gflops_fp32"]) > 0 and float(got["matmul_gflops_bf16"]) > 0
+    assert abs(float(got["roofline_fraction"]) - achieved / float(got["matmul_gflops_bf16"])) < 0.01
+    assert lines[-2].startswith("step_s=") and lines[-1].startswith("peak_mem_mb=")
+
+
+@pytest.mark.parametrize(
+    "bad, needle",
+    [
+        (["--threads", "-1"], "--threads must be at least 0"),
+        (["--warmup", "-1"], "--warmup must be at least 0"),
+        (["--naive", "missing.py"], "--naive missing.py: no such file"),
+        (["--precision", "fp8"], "invalid choice"),
+    ],
+)
+def test_bench_refuses_bad_arguments_before_any_step(bad, needle, capsys):
+    from sgr.bench import main
+
+    try:
+        rc = main(["--batch", "2", "--points", "256", "--iters", "1", "--encoder", "random", *bad])
+    except SystemExit as e:  # argparse's own refusals
+        rc = e.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and needle in err[-1] and "Traceback" not in "\n".join(err), err
+
+
+def test_bench_refuses_cuda_without_a_gpu(capsys):
+    import torch
+
+    from sgr.bench import main
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    assert main(["--device", "cuda", "--batch", "2", "--points", "256", "--encoder", "random"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no CUDA device here" in err[0]

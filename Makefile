@@ -42,9 +42,12 @@ test-all: setup
 # The main job on the embedded defaults: the paper's protocol on ReachShape, cpu preset,
 # SGRv2 against the PointNeXt-from-scratch baseline, offline encoder, with the planner's
 # keyframes as the oracle row; prints the leaderboard.
+# bf16 where this CPU multiplies it in hardware (avx512_bf16 or amx_bf16), fp32 elsewhere: the same
+# success, about half the training time (docs/results.md#mixed-precision).
 DEMO_OUT ?= runs/demo-ReachShape
+DEMO_PRECISION ?= $(shell grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo 2>/dev/null && echo bf16 || echo fp32)
 demo: setup
-	$(PY) -m eval.protocol --task ReachShape --preset cpu --methods sgrv2 pointnext-lfs --workers 2 --out $(DEMO_OUT)
+	$(PY) -m eval.protocol --task ReachShape --preset cpu --methods sgrv2 pointnext-lfs --workers 2 --precision $(DEMO_PRECISION) --out $(DEMO_OUT)
 
 # Lint needs only ruff (its own small venv, the version constraints.txt pins), not the project.
 LINT_VENV := .venv-lint

@@ -155,11 +155,15 @@ def newest_readable(run: str | os.PathLike, *, warn=None) -> tuple[int, Path, di
 
 
 def load_policy(
-    path: str | os.PathLike, device: str | torch.device = "cpu", precision: str | None = None
+    path: str | os.PathLike,
+    device: str | torch.device = "cpu",
+    precision: str | None = None,
+    compile: bool = False,
 ) -> KeyframePolicy:
     """A trained policy from a checkpoint file (eval mode), ready for ``predict_action``; it acts in
     ``precision`` (``fp32``, ``bf16``, ``fp16``; default: the run's ``train.precision``), its
-    weights float32 whatever it trained in. Raises :class:`CheckpointError` for a file that cannot be used."""
+    weights float32 whatever it trained in; ``compile``: its encoder under ``torch.compile``
+    (:mod:`sgr.nn.compiled`). Raises :class:`CheckpointError` for a file that cannot be used."""
     from sgr.config import RunConfig
     from sgr.policies import build_policy, get_method
 
@@ -197,7 +201,12 @@ def load_policy(
 
         autocast_dtype(precision)  # ValueError naming the choices
         policy.precision = precision
-    return policy.to(device).eval()
+    policy = policy.to(device).eval()
+    if compile:
+        from sgr.nn.compiled import compile_encoder
+
+        compile_encoder(policy, "load_policy")
+    return policy
 
 
 __all__ = [

@@ -218,6 +218,8 @@ class TrainConfig:
     precision: str = "fp32"
     """``fp32``, or ``bf16`` / ``fp16``: the encoders' products under ``torch.autocast``, weights,
     optimizer and checkpoints in float32 (:mod:`sgr.nn.precision`)."""
+    compile: bool = False
+    """run the policy's encoder under ``torch.compile`` (:mod:`sgr.nn.compiled`; eager where it cannot)"""
 
     def __post_init__(self) -> None:
         check(self.preset in PRESETS, f"unknown preset {self.preset!r}; choose from {PRESETS}")

@@ -35,6 +35,7 @@ from sgr.config import RunConfig
 from sgr.data.caches import cache_fingerprint, ensure_caches
 from sgr.data.dataset import SGRDataset, StepSampler, collate
 from sgr.data.files import DatasetError
+from sgr.nn.compiled import compile_encoder
 from sgr.nn.encoders import EncoderUnavailable, build_encoder
 from sgr.nn.precision import cpu_support, grad_scaler
 from sgr.policies import WeightsUnavailable, build_policy, check_weights, get_method
@@ -145,6 +146,8 @@ def train(
     else:
         policy.load_checkpoint_state(resume_state["model"])
     policy.to(device)
+    if cfg.train.compile:
+        compile_encoder(policy, "sgr.train")
     params = policy.trainable_parameters()
     opt = torch.optim.AdamW(params, lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(cfg.train.warmup, cfg.train.iters))

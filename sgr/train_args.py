@@ -70,6 +70,12 @@ def _train_options() -> dict[str, dict[str, Any]]:
             "optimizer and checkpoints in float32 (train.precision); bf16 pays on GPUs and on CPUs with bf16 "
             "units (avx512_bf16, amx_bf16)",
         ),
+        "compile": dict(
+            action="store_true",
+            default=None,
+            help="run the policy's encoder under torch.compile (train.compile): the first step compiles "
+            "(about a minute on a 2-core CPU), later ones are faster; eager, with one line, where it cannot",
+        ),
         "yaw": dict(
             type=finite_float,
             help="yaw augmentation range, +- degrees about the keyframe in 5 degree "
@@ -142,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--workers", type=int, help="DataLoader workers")
     ap.add_argument("--log-every", type=int)
-    add_train_options(ap, "precision")
+    add_train_options(ap, "precision", "compile")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -185,6 +191,7 @@ class TrainArgs:
     workers: int | None = None
     log_every: int | None = None
     precision: str | None = None
+    compile: bool | None = None
     threads: int = 0
     no_progress: bool = False
 
@@ -314,6 +321,7 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         t.log_every = a.log_every
     t.seed, t.device = a.seed, a.device
     t.precision = a.precision or "fp32"
+    t.compile = bool(a.compile)
     # re-validate everything after the edits
     return RunConfig.from_dict(cfg.to_dict())
 
@@ -325,6 +333,7 @@ RESUMABLE_CHANGES = frozenset(
         "train.save_every",
         "train.log_every",
         "train.device",
+        "train.compile",  # the same computation, to float rounding
         "data.num_workers",
         "model.encoder_fingerprint",
         "data.camera_size",
@@ -391,4 +400,5 @@ def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Pa
     if a.vote_radius is not None:
         cfg.model.sgrv2.vote_radius = a.vote_radius
     cfg.train.device = a.device
+    cfg.train.compile = bool(a.compile)
     return RunConfig.from_dict(cfg.to_dict())

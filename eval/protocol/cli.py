@@ -55,6 +55,7 @@ def main(argv=None) -> int:
         "rotation-pool",
         "loss-rot",
         "precision",
+        "compile",
     )  # as sgr.train has them
     parser.add_argument("--out", default=None, help="run directory (default runs/<task>-<preset>)")
     parser.add_argument(
@@ -147,6 +148,7 @@ def main(argv=None) -> int:
         videos=args.videos,
         oracle=args.oracle,
         obstacles=args.obstacles,
+        compile=bool(args.compile),
         train_options=dict(
             encoder=args.encoder,
             encoder_size=args.encoder_size,

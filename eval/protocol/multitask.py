@@ -110,7 +110,7 @@ class MultiTaskProtocol:
             ]
             ckpts = {
                 (m, s): ensure_trained(
-                    self.run, datasets, m, s, p, first.device, first.cameras, first.train_options, first.progress
+                    self.run, datasets, m, s, p, first.device, first.cameras, first.trainer_options(), first.progress
                 )
                 for m in self.methods
                 for s in p.seeds

@@ -46,6 +46,7 @@ class Protocol:
         train_options: dict[str, str] | None = None,
         obstacles: str = "robot",
         train_root: Path | None = None,
+        compile: bool = False,
     ):
         from maniskill_tasks import GENERALIZATION_TASKS
         from maniskill_tasks.base import CAMERAS
@@ -63,6 +64,8 @@ class Protocol:
         self.train_root = Path(train_root) if train_root is not None else self.run
         """where ``train/<method>/seed<s>`` lies: the run itself, or a multi-task run's root"""
         self.oracle = oracle
+        self.compile = compile
+        """``sgr.train --compile`` for every training (not part of the run's identity: the same computation)"""
         given = {k: v for k, v in (train_options or {}).items() if v is not None}
         self.train_options = {"grounding": "auto", **given}
         """``sgr.train`` options beyond the preset: ``encoder``, ``clip_weights``, ``weights``,
@@ -101,6 +104,10 @@ class Protocol:
                 bar.update(1)
                 bar.set_postfix(success=f"{100 * wins / max(n, 1):.0f}%")
         bar.close()
+
+    def trainer_options(self) -> dict:
+        """What every training of the run gets beyond the preset: the recorded options, and ``compile``."""
+        return {**self.train_options, **({"compile": True} if self.compile else {})}
 
     def identity(self) -> dict:
         """What makes this run's records comparable: task, preset (but its seeds), cameras, splits,
@@ -180,7 +187,7 @@ class Protocol:
             )
             ckpts = {
                 (m, s): ensure_trained(
-                    self.run, [ds], m, s, p, self.device, self.cameras, self.train_options, self.progress
+                    self.run, [ds], m, s, p, self.device, self.cameras, self.trainer_options(), self.progress
                 )
                 for m in self.methods
                 for s in p.seeds

@@ -76,6 +76,8 @@ def feature_cache_path(ds: Path, cfg: RunConfig, dense: bool = True) -> Path:
             "weights": weights,
             "text_only": True,
         }
+    if cfg.train.precision != "fp32":  # features as the policy computes them when it acts (fp32 keys unchanged)
+        key["precision"] = cfg.train.precision
     prefix = keys.FEATURE_CACHE_PREFIX if dense else keys.TEXT_CACHE_PREFIX
     return ds / f"{prefix}-{e.name}-{_digest(key)}.h5"
 
@@ -160,11 +162,16 @@ def build_feature_cache(
     (``dense=False``: the instruction embeddings only)."""
     from tqdm import tqdm
 
+    from sgr.nn.precision import autocast
+
     lang = cfg.model.language or not dense
     cams = cfg.data.cameras
     tmp = interrupt.scratch(out.with_name(f".{out.name}.tmp-{os.getpid()}"))
     dev = encoder.mean.device
-    with h5py.File(ds / keys.SAMPLES_FILE, "r") as src, h5py.File(tmp, "w") as dst:
+    # in the run's precision: the features a policy computes itself when it acts come from its
+    # encoder under the same autocast (KeyframePolicy.encode_amp); bf16 also builds it faster
+    amp = autocast(dev.type, cfg.train.precision)
+    with h5py.File(ds / keys.SAMPLES_FILE, "r") as src, h5py.File(tmp, "w") as dst, amp:
         s_total = int(src[keys.ACTION_POS].shape[0])
         c = encoder.dense_dim(lang)
         fh, fw = encoder.feature_hw(encoder.image_size)

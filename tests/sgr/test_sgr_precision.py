@@ -134,3 +134,16 @@ def test_cpu_support_names_the_units_or_says_it_is_emulated(monkeypatch):
     assert not ok and "emulated" in line and "\n" not in line
     assert precision.cpu_support("fp32") == (True, "fp32")
     assert precision.autocast_dtype("fp16") is torch.float16 and precision.autocast_dtype("fp32") is None
+
+
+def test_a_reduced_precision_run_has_a_feature_cache_of_its_own(synth_ds):
+    """Built under the run's autocast (what its policy computes when it acts), so its own file; fp32
+    runs keep the name their caches always had."""
+    from sgr.data.caches import feature_cache_path
+
+    cfg = small_cfg()
+    fp32 = feature_cache_path(synth_ds, cfg)
+    cfg.train.precision = "bf16"
+    bf16 = feature_cache_path(synth_ds, RunConfig.from_dict(cfg.to_dict()))
+    assert fp32 != bf16 and fp32.parent == bf16.parent
+    assert feature_cache_path(synth_ds, small_cfg()) == fp32

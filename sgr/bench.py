@@ -36,6 +36,7 @@ import sys
 import tempfile
 import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Sequence
 
 import torch
@@ -120,6 +121,40 @@ def roofline(cfg: RunConfig, batch_size: int, device: torch.device, step_s: floa
         peak = out[f"matmul_gflops_{prec}"] = matmul_gflops(prec, device=device)
     out["roofline_fraction"] = out["achieved_gflops"] / peak
     return out
+
+
+def feature_cache_main(a: argparse.Namespace, device: torch.device) -> int:
+    """``--feature-cache DS``: build DS's feature cache (the trainer's, for ``--method``) in fp32 and in
+    ``--precision`` into a temporary directory, one after the other in this process; prints the
+    seconds of each and their ratio (the cache is what a run spends before its first step)."""
+    from sgr.data.caches import build_feature_cache
+    from sgr.nn.encoders import build_encoder
+    from sgr.train_args import TrainArgs, UserError, config_from_args
+
+    try:
+        cfg = config_from_args(
+            TrainArgs(dataset=(a.feature_cache,), out="unused", method=a.method, preset=a.preset, encoder=a.encoder)
+        )
+    except (UserError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    e = cfg.model.encoder
+    encoder = build_encoder(e.name, e.image_size, e.clip_weights).to(device).eval()
+    print(machine_line(device))
+    from sgr.data.files import dataset_info
+
+    print(f"dataset={a.feature_cache} samples={dataset_info(a.feature_cache).num_samples} encoder={e.name}")
+    seconds = {}
+    with tempfile.TemporaryDirectory(prefix="sgr-bench-cache-") as tmp:
+        for prec in dict.fromkeys(("fp32", a.precision)):
+            cfg.train.precision = prec
+            t = time.perf_counter()
+            build_feature_cache(Path(a.feature_cache), cfg, Path(tmp) / f"features-{prec}.h5", encoder)
+            seconds[prec] = time.perf_counter() - t
+            print(f"feature_cache_s_{prec}={seconds[prec]:.3f}", flush=True)
+    if a.precision != "fp32":
+        print(f"speedup={seconds['fp32'] / seconds[a.precision]:.2f}")
+    return 0
 
 
 def count_main(cfg: RunConfig, a: argparse.Namespace, device: torch.device) -> int:
@@ -235,6 +270,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--weights", help="local pretrained checkpoint for r3m / pointnext-ulip")
     ap.add_argument("--naive", metavar="PATH", help="also time the naive reference script at the same sizes")
     ap.add_argument(
+        "--feature-cache",
+        metavar="DS",
+        help="instead of a step: time building dataset DS's feature cache in fp32 and in --precision",
+    )
+    ap.add_argument(
         "--no-roofline",
         action="store_true",
         help="skip the roofline lines (the counted GFLOP, the achieved rate, this machine's 2048 x 2048 "
@@ -308,6 +348,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if a.threads:
         torch.set_num_threads(a.threads)
+    if a.feature_cache:
+        return feature_cache_main(
+            a, torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else "cpu")
+        )
     dev_name = (
         "cuda" if (a.device == "auto" and torch.cuda.is_available()) else ("cpu" if a.device == "auto" else a.device)
     )

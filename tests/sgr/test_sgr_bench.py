@@ -100,3 +100,15 @@ def test_bench_refuses_cuda_without_a_gpu(capsys):
     assert main(["--device", "cuda", "--batch", "2", "--points", "256", "--encoder", "random"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no CUDA device here" in err[0]
+
+
+def test_bench_times_the_feature_cache_in_fp32_and_the_reduced_precision(synth_ds, capsys):
+    from sgr.bench import main
+
+    assert main(["--feature-cache", str(synth_ds), "--encoder", "random", "--precision", "bf16", "--threads", "1"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    got = dict(ln.split("=", 1) for ln in out if "=" in ln and " " not in ln)
+    assert float(got["feature_cache_s_fp32"]) > 0 and float(got["feature_cache_s_bf16"]) > 0
+    fp32, bf16 = float(got["feature_cache_s_fp32"]), float(got["feature_cache_s_bf16"])
+    assert abs(float(got["speedup"]) - fp32 / bf16) <= 0.05 * fp32 / bf16 + 0.01  # the seconds are printed to 1 ms
+    assert not [p for p in synth_ds.iterdir() if p.name.startswith("features-") and "bf16" in p.name]

@@ -184,3 +184,19 @@ def test_dataset_and_predict_action_give_identical_network_inputs(synth_ds, meth
         assert torch.allclose(a[k], b[k], atol=1e-6), k
     if a["image_feats"] is not None:
         assert torch.allclose(a["image_feats"], b["image_feats"], atol=2e-2)  # the cache stores float16
+
+
+def test_the_loaders_neighbour_order_is_transpose_order_exactly():
+    import numpy as np
+    import torch
+
+    from sgr.data.dataset import neighbour_order
+    from sgr.nn.grouped_mlp import transpose_order
+
+    rng = np.random.default_rng(0)
+    for dtype, n in ((np.int16, 1024), (np.int32, 70_000)):
+        nbr = rng.integers(0, n, (256, 32)).astype(dtype)
+        nbr[:, -4:] = nbr[:, :1]  # ball query's padding: repeated indices, where stability matters
+        want = transpose_order(torch.from_numpy(nbr.astype(np.int64))[None])[0]
+        got = neighbour_order(nbr)
+        assert got.dtype == torch.int64 and torch.equal(got, want)

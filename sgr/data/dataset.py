@@ -18,6 +18,10 @@ from sgr.data.augment import apply_se3, se3_perturbation
 from sgr.data.files import DatasetError, check_dataset_dir, read_strings
 from sgr.policies import MethodSpec
 
+IN_MEMORY_BYTES = 1 << 30
+"""a cache file (points, features, text) up to this size is read into memory when a dataset first
+needs it; a larger one is read sample by sample"""
+
 
 def neighbour_order(nbr: np.ndarray) -> torch.Tensor:
     """:func:`sgr.nn.grouped_mlp.transpose_order` of one cloud's (M, k) neighbour indices, as numpy's
@@ -98,7 +102,11 @@ class SGRDataset(Dataset):
         key = (d, kind)
         if key not in self._files:
             path = self.paths[d] / keys.SAMPLES_FILE if kind == "samples" else self.caches[d][kind]
-            self._files[key] = h5py.File(path, "r")
+            if kind != "samples" and Path(path).stat().st_size <= IN_MEMORY_BYTES:
+                with h5py.File(path, "r") as f:  # read once: an h5py read costs about 50 us, a sample makes 14
+                    self._files[key] = {n: f[n][()] for n in f if isinstance(f[n], h5py.Dataset)}
+            else:
+                self._files[key] = h5py.File(path, "r")
         return self._files[key]
 
     def proprio_stats(self) -> tuple[np.ndarray, np.ndarray]:
@@ -149,7 +157,7 @@ class SGRDataset(Dataset):
             out[keys.B_COLORS] = torch.from_numpy(np.ascontiguousarray(colors, dtype=np.float32))
         if self.spec.image_features:
             fc = self._file(d, "features")
-            out[keys.B_IMAGE_FEATS] = torch.from_numpy(fc["dense"][i].astype(np.float32))
+            out[keys.B_IMAGE_FEATS] = torch.from_numpy(fc["dense"][i]).float()  # torch converts float16 23x faster
         if self.cfg.model.language and (self.spec.image_features or self.caches[d].get("text") is not None):
             fc = self._file(d, "features" if self.spec.image_features else "text")
             out[keys.B_TEXT_EMB] = torch.from_numpy(fc["text"][int(fc["text_index"][i])])

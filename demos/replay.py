@@ -27,8 +27,33 @@ def check_trajectory(path: str) -> None:
             pass
     except OSError as e:
         raise ValueError(f"--traj-path {p}: not a readable HDF5 file ({e}); record it again (demos.generate)") from None
-    if not p.with_suffix(".json").is_file():
-        raise ValueError(f"--traj-path {p}: no {p.with_suffix('.json').name} beside it (demos.generate writes both)")
+    meta_path = p.with_suffix(".json")
+    if not meta_path.is_file():
+        raise ValueError(f"--traj-path {p}: no {meta_path.name} beside it (demos.generate writes both)")
+    import json
+
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{meta_path}: not valid JSON ({e}); record the demos again (demos.generate)") from None
+    env_id = meta.get("env_info", {}).get("env_id") if isinstance(meta, dict) else None
+    episodes = meta.get("episodes") if isinstance(meta, dict) else None
+    if not isinstance(env_id, str) or not isinstance(episodes, list):
+        raise ValueError(
+            f"{meta_path}: not ManiSkill trajectory metadata (no env_info.env_id and episodes); "
+            "record the demos again (demos.generate)"
+        )
+    if env_id not in maniskill_tasks.TASKS and env_id not in _registered():
+        raise ValueError(f"{meta_path}: env {env_id!r} is not registered; choose a file of one of this project's tasks")
+    bad = [i for i, ep in enumerate(episodes) if not isinstance(ep, dict) or "episode_id" not in ep]
+    if bad:
+        raise ValueError(f"{meta_path}: episode entries {bad[:3]} have no episode_id; record the demos again")
+
+
+def _registered() -> set[str]:
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    return set(REGISTERED_ENVS)
 
 
 def main(argv=None) -> int:

@@ -203,3 +203,39 @@ def test_two_generations_on_one_out_lose_nothing(tmp_path):
     assert summary["succeeded"] == 12 and len(_recorded(out / "ReachTarget-v1")[0]) == 12
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "nothing to do" in again.stdout, again.stderr
+
+
+@pytest.mark.parametrize(
+    "damage, needle",
+    [
+        ("truncated", "not valid JSON"),
+        ("a list", "not ManiSkill trajectory metadata"),
+        ("no episode_id", "have no episode_id"),
+        ("unknown env", "is not registered"),
+    ],
+)
+def test_replay_refuses_a_truncated_or_malformed_trajectories_json_in_one_line(
+    demo_root, tmp_path, capsys, damage, needle
+):
+    import shutil
+
+    from demos import replay
+
+    src = tmp_path / "ReachShape-v1"
+    shutil.copytree(demo_root / "ReachShape-v1", src)
+    meta_path = src / "trajectories.json"
+    text = meta_path.read_text()
+    meta = json.loads(text)
+    if damage == "truncated":
+        meta_path.write_text(text[: len(text) // 2])
+    elif damage == "a list":
+        meta_path.write_text("[1, 2, 3]")
+    elif damage == "no episode_id":
+        meta["episodes"][0].pop("episode_id")
+        meta_path.write_text(json.dumps(meta))
+    else:
+        meta["env_info"]["env_id"] = "NoSuchTask-v9"
+        meta_path.write_text(json.dumps(meta))
+    assert replay.main(["--traj-path", str(src / "trajectories.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0], err

@@ -92,13 +92,14 @@ def measure(
 
 
 def summarize(rows: list[dict]) -> list[dict]:
-    """Per worker count (in first-seen order): medians over repeats and speed-ups over the first count."""
+    """Per (precision, worker count), in first-seen order: medians over repeats and speed-ups over the first."""
     out = []
-    for w in dict.fromkeys(r["workers"] for r in rows):
-        mine = [r for r in rows if r["workers"] == w]
+    for prec, w in dict.fromkeys((r.get("precision", "trained"), r["workers"]) for r in rows):
+        mine = [r for r in rows if r["workers"] == w and r.get("precision", "trained") == prec]
         steady = [r["steady_episodes_per_minute"] for r in mine if r["steady_episodes_per_minute"] is not None]
         out.append(
             dict(
+                precision=prec,
                 workers=w,
                 repeats=len(mine),
                 episodes_per_minute=round(statistics.median(r["episodes_per_minute"] for r in mine), 2),
@@ -133,6 +134,13 @@ def main(argv=None) -> int:
         "1 worker in-process with every core, N workers with cores/N each)",
     )
     ap.add_argument("--repeats", type=int, default=1, help="measure every count this many times, taking turns")
+    ap.add_argument(
+        "--precision",
+        nargs="+",
+        default=None,
+        choices=("fp32", "bf16", "fp16"),
+        help="the policy acts in each of these precisions in turn (default: the one it trained in)",
+    )
     ap.add_argument("--out", help="write the figures to this JSON file")
     a = ap.parse_args(argv)
     run = Path(a.run)
@@ -151,14 +159,27 @@ def main(argv=None) -> int:
         ):
             raise ValueError("--episodes, --repeats, --workers and --threads must be >= 1")
         rows = []
+        import os
+
+        from eval.protocol.executor import PRECISION_ENV
+
+        precisions = a.precision or [None]
         for rep in range(a.repeats):
-            for w in a.workers:
-                r = measure(run, a.method, a.seed, a.episodes, w, a.device, a.threads)
-                r["repeat"] = rep
+            for prec, w in ((p, w) for p in precisions for w in a.workers):
+                if prec is None:
+                    os.environ.pop(PRECISION_ENV, None)
+                else:
+                    os.environ[PRECISION_ENV] = prec  # read where the policy is loaded, worker processes too
+                try:
+                    r = measure(run, a.method, a.seed, a.episodes, w, a.device, a.threads)
+                finally:
+                    os.environ.pop(PRECISION_ENV, None)
+                r["repeat"], r["precision"] = rep, prec or "trained"
                 rows.append(r)
                 steady = r["steady_episodes_per_minute"]
+                label = f"{prec}, " if prec else ""
                 print(
-                    f"workers {w}: {r['episodes']} episodes in {r['wall_s']} s = {r['episodes_per_minute']} "
+                    f"{label}workers {w}: {r['episodes']} episodes in {r['wall_s']} s = {r['episodes_per_minute']} "
                     f"episodes/min (steady state {steady if steady is not None else '-'}), "
                     f"{r['seconds_per_episode']} s and {r['cores_per_episode']} cores an episode, "
                     f"{r['successes']} successes",
@@ -170,7 +191,8 @@ def main(argv=None) -> int:
     summary = summarize(rows)
     for s in summary:
         print(
-            f"median of {s['repeats']}, workers {s['workers']}: {s['episodes_per_minute']} episodes/min "
+            f"median of {s['repeats']}, {s['precision']}, workers {s['workers']}: "
+            f"{s['episodes_per_minute']} episodes/min "
             f"({s['speedup']}x), steady state {s['steady_episodes_per_minute']} ({s['steady_speedup']}x), "
             f"{s['cores_per_episode']} cores an episode"
         )

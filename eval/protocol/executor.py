@@ -10,6 +10,10 @@ from eval.protocol.presets import Unit
 
 _CACHE: dict = {}
 
+PRECISION_ENV = "SGR_EVAL_PRECISION"
+"""set (``fp32``, ``bf16``, ``fp16``) by ``eval.bench --precision``: the policies act in it instead of the
+precision they trained in; the protocol never sets it"""
+
 
 def _evaluate_unit(args) -> dict:
     """Run one episode (in a worker process; evaluators and policies are cached per process)."""
@@ -28,14 +32,17 @@ def _evaluate_unit(args) -> dict:
             _CACHE[key] = PlannerKeyframePolicy(env_id, split=unit.split)
         res = _CACHE[ev_key].run(_CACHE[key], unit.episode_seed)
         return {**asdict(unit), **res.to_dict()}
-    pol_key = ("pol", unit.method, unit.seed, unit.checkpoint)
+    import os
+
+    precision = os.environ.get(PRECISION_ENV) or None
+    pol_key = ("pol", unit.method, unit.seed, unit.checkpoint, precision)
     if pol_key not in _CACHE:
         for k in [k for k in _CACHE if k[0] == "pol"]:
             del _CACHE[k]  # keep one policy in memory
         from sgr.checkpoint import checkpoint_paths
 
         path = dict(checkpoint_paths(train_dir(Path(run), unit.method, unit.seed)))[unit.checkpoint]
-        _CACHE[pol_key] = load_policy(path, device=device)
+        _CACHE[pol_key] = load_policy(path, device=device, precision=precision)
     res = _CACHE[ev_key].run(_CACHE[pol_key], unit.episode_seed)
     return {**asdict(unit), **res.to_dict()}
 

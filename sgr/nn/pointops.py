@@ -30,9 +30,38 @@ def furthest_point_sample(p: torch.Tensor, m: int, start: int | torch.Tensor = 0
     else:
         far0 = torch.full((b,), int(start), dtype=torch.long)
     if p.device.type == "cpu":
-        # numpy has far less per-call overhead than torch for this sequential loop
-        return torch.from_numpy(_fps_numpy(p.detach().float().numpy(), m, far0.cpu().numpy()))
+        # numpy has far less per-call overhead than torch for this sequential loop; one cloud (an
+        # observation a policy acts on) takes a loop of scalars, 2.4 times as fast again
+        pn = p.detach().float().numpy()
+        if b == 1:
+            return torch.from_numpy(_fps_numpy_one(pn[0], m, int(far0[0]))[None])
+        return torch.from_numpy(_fps_numpy(pn, m, far0.cpu().numpy()))
     return _fps_torch(p.detach().float(), m, far0.to(p.device))
+
+
+def _fps_numpy_one(p: np.ndarray, m: int, far: int) -> np.ndarray:
+    """:func:`_fps_numpy` of one (N, 3) cloud: 1-D arrays and a scalar centre, the same indices."""
+    n = p.shape[0]
+    x, y, z = (np.ascontiguousarray(p[:, i]) for i in range(3))
+    dist = np.full(n, np.inf, np.float32)
+    d = np.empty(n, np.float32)
+    t = np.empty(n, np.float32)
+    idx = np.empty(m, np.int64)
+    sub, mul, low = np.subtract, np.multiply, np.minimum
+    for i in range(m):
+        idx[i] = far
+        cx, cy, cz = x[far], y[far], z[far]
+        sub(x, cx, out=d)
+        mul(d, d, out=d)
+        sub(y, cy, out=t)
+        mul(t, t, out=t)
+        d += t
+        sub(z, cz, out=t)
+        mul(t, t, out=t)
+        d += t
+        low(dist, d, out=dist)
+        far = int(dist.argmax())
+    return idx
 
 
 def _fps_numpy(p: np.ndarray, m: int, far: np.ndarray) -> np.ndarray:

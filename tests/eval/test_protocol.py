@@ -252,6 +252,24 @@ def test_two_workers(smoke_run, tmp_path, executor):
     assert {r["phase"] for r in recs} == {"select", "final"}
 
 
+def test_bench_measures_the_policy_in_each_precision_taking_turns(smoke_run, tmp_path, capsys):
+    import os
+
+    from eval import bench
+    from eval.protocol.executor import PRECISION_ENV
+
+    run, _ = smoke_run
+    out = tmp_path / "bench.json"
+    args = ["--run", str(run), "--episodes", "1", "--workers", "1", "--precision", "fp32", "bf16", "--out", str(out)]
+    assert bench.main(args) == 0
+    figures = json.loads(out.read_text())
+    assert [(r["precision"], r["workers"]) for r in figures["measurements"]] == [("fp32", 1), ("bf16", 1)]
+    assert [m["precision"] for m in figures["medians"]] == ["fp32", "bf16"]
+    assert PRECISION_ENV not in os.environ  # set only while its measurement runs
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("fp32, workers 1:") and lines[1].startswith("bf16, workers 1:")
+
+
 @pytest.mark.e2e
 def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tmp_path, capsys):
     from eval import bench, protocol

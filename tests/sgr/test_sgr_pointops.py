@@ -34,6 +34,10 @@ def test_fps_cpu_paths_agree_and_start_index():
     assert s[:, 0].tolist() == [5, 7]
     with pytest.raises(ValueError):
         pointops.furthest_point_sample(p, 501)
+    for i in range(2):  # one cloud (a policy acting) takes its own loop: the same indices, and its start
+        one = pointops.furthest_point_sample(p[i : i + 1], 64, start=3 + i)
+        assert torch.equal(one, pointops._fps_torch(p[i : i + 1], 64, torch.tensor([3 + i])))
+        assert torch.equal(pointops.furthest_point_sample(p[i : i + 1], 64)[0], b[i])
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

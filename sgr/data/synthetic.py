@@ -293,16 +293,18 @@ def synthetic_batch(
         keys.B_TASK_ID: torch.zeros(batch_size, dtype=torch.long),
         keys.B_IMAGE_HW: image_hw,
     }
+    enc = encoder_class(cfg.model.encoder.name)
     if spec.image_features:
-        enc = encoder_class(cfg.model.encoder.name)
         fh, fw = enc.feature_hw(cfg.model.encoder.image_size)
         batch[keys.B_IMAGE_FEATS] = torch.randn(
             batch_size, k, enc.dense_dim(cfg.model.language), fh, fw, generator=g
         ).abs()
-        if cfg.model.language:
-            batch[keys.B_TEXT_EMB] = torch.nn.functional.normalize(
-                torch.randn(batch_size, enc.text_dim, generator=g), dim=-1
-            )
+    if cfg.model.language and (spec.image_features or spec.points):
+        # the sentence embeddings a training batch carries from its feature or text cache
+        # (a method without image features reads them from the text cache: pointnext-lfs)
+        batch[keys.B_TEXT_EMB] = torch.nn.functional.normalize(
+            torch.randn(batch_size, enc.text_dim, generator=g), dim=-1
+        )
     if spec.images:
         batch[keys.B_RGB] = torch.randint(0, 256, (batch_size, k, h, w, 3), generator=g, dtype=torch.uint8)
         batch["depth"] = 0.5 + torch.rand(batch_size, k, h, w, generator=g)

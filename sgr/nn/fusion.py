@@ -15,8 +15,8 @@ from typing import Protocol
 import torch
 import torch.nn as nn
 
-from sgr.config import PointNetConfig
 from sgr.nn import pointops
+from sgr.nn.config import PointNetConfig
 from sgr.nn.pointnext import PointNeXtEncoder
 
 

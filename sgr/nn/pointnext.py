@@ -29,9 +29,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sgr.config import PointNetConfig
 from sgr.data import keys
 from sgr.nn import pointops
+from sgr.nn.config import PointNetConfig
 from sgr.nn.grouped_mlp import grouped_mlp_max, transpose_order
 
 #: Elements of the second layer's output per chunk of :func:`grouped_mlp_max`

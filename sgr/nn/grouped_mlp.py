@@ -6,6 +6,13 @@ statistics from sparse adjacency products, BN2 commuted with the max, BN1's back
 through two sparse products); :class:`sgr.nn.pointnext.SetAbstraction` uses it and keeps the
 plain computation as its ``fused=False`` reference. :func:`transpose_order` is the
 index-only preprocessing its backward needs, computed by the data pipeline outside the step.
+
+Under ``torch.autocast`` (``--precision bf16|fp16``) the two large products (the second layer's
+``y W2^T`` and its backward's) run in the autocast type, with the ReLU output stored in it; the
+BatchNorm statistics, the sparse products and the returned gradients stay float32 (float64 where
+the sums need it). The backward takes each (centre, channel)'s max neighbour from the forward
+and the statistics' part of the gradient from the forward's moments of ``y`` (``y_sum``, its Gram
+matrix), so it never recomputes the second product.
 """
 
 from __future__ import annotations

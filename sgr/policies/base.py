@@ -151,7 +151,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
         """:meth:`encode` under the autocast of :attr:`precision`, its tensors given back in float32:
         the networks' products run in the reduced type, the pooling, decoding and losses after
         them in float32 (:mod:`sgr.nn.precision`)."""
-        if self.precision == "fp32" or self.centre.device.type not in ("cpu", "cuda"):
+        if self.precision == "fp32":
             return self.encode(batch)
         with autocast(self.centre.device.type, self.precision):
             enc = self.encode(batch)

@@ -135,18 +135,63 @@ def render_failures(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def render_selection(runs: list[str], names: list[str] | None = None) -> str:
+    """What the selection episodes said of each run, the scenes a design is chosen on (never the final
+    ones): per run, method and seed, each scored checkpoint's selection successes, the one chosen,
+    and its final success beside. ``names``: how the table names the runs (default: as given)."""
+    from eval.protocol.records import load_episodes
+
+    rows = [
+        "| run | task | method | seed | selection successes by checkpoint | chosen | final |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for run, name in zip(runs, names or runs):
+        paths = [Path(run) / "episodes.jsonl", *sorted(Path(run).glob("tasks/*/episodes.jsonl"))]
+        recs = [r for path in paths if path.is_file() for r in load_episodes(path) if not r.get("error")]
+        for task, m, seed in sorted(
+            {(r.get("task", ""), r["method"], r["seed"]) for r in recs if r["phase"] == "select"}
+        ):
+            mine = [r for r in recs if (r.get("task", ""), r["method"], r["seed"]) == (task, m, seed)]
+            sel = {}
+            for r in (r for r in mine if r["phase"] == "select"):
+                won, n = sel.get(r["checkpoint"], (0, 0))
+                sel[r["checkpoint"]] = (won + bool(r["success"]), n + 1)
+            finals = [r for r in mine if r["phase"] == "final"]
+            steps = sorted({r["checkpoint"] for r in finals})
+            won = sum(bool(r["success"]) for r in finals)
+            final = f"{100 * won / len(finals):.1f} ({won}/{len(finals)})" if finals else "-"
+            scored = ", ".join(f"{st}: {w}/{n}" for st, (w, n) in sorted(sel.items()))
+            chosen = ", ".join(map(str, steps)) or "-"
+            rows.append(f"| {name} | {task.removesuffix('-v1')} | {m} | {seed} | {scored} | {chosen} | {final} |")
+    return "\n".join(rows) + "\n"
+
+
 def table_file(
-    runs: list[str], out: str, root: Path = Path("."), paper: tuple[str, ...] = (), failures: bool = False
+    runs: list[str],
+    out: str,
+    root: Path = Path("."),
+    paper: tuple[str, ...] = (),
+    failures: bool = False,
+    selection: bool = False,
 ) -> str:
     """What ``--out`` writes: the :data:`HEADER` line, then the markdown of ``runs`` (read under ``root``)."""
     paths = [str(root / r) for r in runs]
-    args = " ".join([*runs, *(["--paper", *paper] if paper else []), *(["--failures"] if failures else [])])
+    args = " ".join(
+        [
+            *runs,
+            *(["--paper", *paper] if paper else []),
+            *(["--failures"] if failures else []),
+            *(["--selection"] if selection else []),
+        ]
+    )
     loaded = load_runs(paths)
     names = dict(zip(paths, runs))  # as the header names them, wherever ``root`` is
     sources = [names[run] for run, _ in loaded]
     text = HEADER.format(runs=args, out=out) + "\n" + render_markdown([r for _, r in loaded], paper, sources)
     if failures:
         text += "\n" + render_failures(load_episode_records(paths, shown_runs(loaded)))
+    if selection:
+        text += "\n" + render_selection(paths, runs)
     return text
 
 
@@ -165,9 +210,11 @@ def header_command(table: Path, header: str = HEADER) -> tuple[str, str, str]:
 def regenerate(table: Path, root: Path = Path(".")) -> tuple[str, str]:
     """(what ``table`` holds, what its header's command writes today), the runs read under ``root``."""
     text, args, out = header_command(table)
+    selection = args.endswith(" --selection")
+    args = args.removesuffix(" --selection")
     failures = args.endswith(" --failures")
     runs, _, paper = args.removesuffix(" --failures").partition(" --paper ")
-    return text, table_file(runs.split(), out, root, tuple(paper.split()), failures)
+    return text, table_file(runs.split(), out, root, tuple(paper.split()), failures, selection)
 
 
 def average_seen(results: list[dict]) -> dict[str, float]:
@@ -360,6 +407,11 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--failures", action="store_true", help="add why the final episodes failed, per task and method"
     )
+    parser.add_argument(
+        "--selection",
+        action="store_true",
+        help="add each run's selection successes by checkpoint (the episodes that choose a design)",
+    )
     args = parser.parse_args(argv)
     from sgr.utils.paths import check_out_file
 
@@ -392,9 +444,13 @@ def main(argv=None) -> int:
     md = render_markdown(results, paper, [run for run, _ in loaded])
     if args.failures:
         md += "\n" + render_failures(load_episode_records(args.runs, shown_runs(loaded)))
+    if args.selection:
+        md += "\n" + render_selection(args.runs)
     print(md)
     if args.out:
-        Path(args.out).write_text(table_file(args.runs, args.out, paper=paper, failures=args.failures))
+        Path(args.out).write_text(
+            table_file(args.runs, args.out, paper=paper, failures=args.failures, selection=args.selection)
+        )
     if args.plot:
         plot_success(results, Path(args.plot))
     return 0

@@ -47,6 +47,7 @@ class Protocol:
         obstacles: str = "robot",
         train_root: Path | None = None,
         compile: bool = False,
+        final_start: int = FINAL_SEED_START,
     ):
         from maniskill_tasks import GENERALIZATION_TASKS
         from maniskill_tasks.base import CAMERAS
@@ -65,6 +66,11 @@ class Protocol:
         """where ``train/<method>/seed<s>`` lies: the run itself, or a multi-task run's root"""
         self.oracle = oracle
         self.compile = compile
+        if final_start < 0:
+            raise ValueError(f"final_start={final_start}: an episode seed is >= 0")
+        self.final_start = final_start
+        """the first final episode seed (``FINAL_SEED_START``; another for a run re-scored on scenes of its
+        own, ``eval.rescore``)"""
         """``sgr.train --compile`` for every training (not part of the run's identity: the same computation)"""
         given = {k: v for k, v in (train_options or {}).items() if v is not None}
         self.train_options = {"grounding": "auto", **given}
@@ -123,6 +129,7 @@ class Protocol:
                     splits=self.splits,
                     train_options=self.train_options,
                     obstacles=self.obstacles,
+                    final_start=self.final_start,
                 )
             )
         )
@@ -149,12 +156,13 @@ class Protocol:
             splits=old.get("splits"),
             train_options=_recorded_options(options, old.get("env_id")),
             obstacles=old.get("obstacles", "robot"),  # runs before the option planned around the robot only
+            final_start=recorded_final_start(old),
         )
         new_id = self.identity()
         return (
             differences(old_id, new_id, ["env_id"])
             + differences(old_id["preset"], new_id["preset"])
-            + differences(old_id, new_id, ["cameras", "splits", "train_options", "obstacles"])
+            + differences(old_id, new_id, ["cameras", "splits", "train_options", "obstacles", "final_start"])
         )
 
     def execute(self, overwrite: bool = False) -> dict:
@@ -259,7 +267,7 @@ class Protocol:
         if p.scenes == "demos":
             summary = self.train_root / "demos" / self.env_id / "summary.json"
             return json.loads(summary.read_text())["seeds"][:n] if summary.exists() else []
-        start = SELECT_SEED_START if phase == "select" else FINAL_SEED_START
+        start = SELECT_SEED_START if phase == "select" else self.final_start
         return [start + i for i in range(n)]
 
     def recorded_episode_seeds(self) -> dict:
@@ -270,7 +278,7 @@ class Protocol:
             return dict(select_episode_seeds=where, final_episode_seeds=where)
         return dict(
             select_episode_seeds=[SELECT_SEED_START, SELECT_SEED_START + p.select_episodes],
-            final_episode_seeds=[FINAL_SEED_START, FINAL_SEED_START + p.final_episodes],
+            final_episode_seeds=[self.final_start, self.final_start + p.final_episodes],
         )
 
     def select(self, ckpts: dict) -> list[dict]:
@@ -396,9 +404,16 @@ class Protocol:
                     video_dir=str(self.run / "videos" / m),
                     obstacles=self.obstacles,
                 )
-                for i in range(self.videos):
-                    ev.run(policy, FINAL_SEED_START + i, video_name=f"{split}_seed{FINAL_SEED_START + i}")
+                for seed in self.episode_seeds("final")[: self.videos]:
+                    ev.run(policy, seed, video_name=f"{split}_seed{seed}")
                 ev.close()
+
+
+def recorded_final_start(protocol: dict) -> int:
+    """The first final episode seed a ``protocol.json`` records (``FINAL_SEED_START`` for a run that scores
+    its demos' scenes, and for one recorded before the field)."""
+    seeds = protocol.get("final_episode_seeds")
+    return int(seeds[0]) if isinstance(seeds, list) and seeds else FINAL_SEED_START
 
 
 def choose(rates: dict[int, float], preset: ProtocolPreset) -> list[int]:

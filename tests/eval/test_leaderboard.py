@@ -205,3 +205,42 @@ def test_an_unknown_paper_method_is_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--paper nope: the paper reports no such method" in err[0] and "peract" in err[0]
     assert main([str(tmp_path / "run"), "--paper", "sgr", "peract"]) == 0
+
+
+def test_the_selection_table_shows_what_chose_each_checkpoint_and_regenerates(tmp_path):
+    """``--selection``: per run, the selection successes of each scored checkpoint (the scenes a design
+    is chosen on), the checkpoint the final episodes scored, and its final success; the table's header
+    command writes it again."""
+    from eval.leaderboard import main, regenerate
+
+    def rec(phase, ckpt, seed, success):
+        return dict(
+            task="PhoneOnBase-v1",
+            method="sgrv2",
+            seed=0,
+            checkpoint=ckpt,
+            split="seen",
+            phase=phase,
+            episode_seed=seed,
+            success=success,
+            decisions=1,
+            failure_reason=None,
+            error=None,
+        )
+
+    for run, wins in (("budget", (5, 3)), ("short", (1, 0))):
+        r = _results("PhoneOnBase-v1", ["seen"], ["sgrv2"])
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "results.json").write_text(json.dumps(r))
+        recs = [rec("select", 2750, s, s < wins[0]) for s in range(8)]
+        recs += [rec("select", 3000, s, s < wins[1]) for s in range(8)]
+        recs += [rec("final", 2750, 100 + s, s < 19) for s in range(24)]
+        recs.append(dict(rec("select", 3000, 99, True), error="simulator"))  # an error counts in no rate
+        (tmp_path / run / "episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in recs))
+    out = tmp_path / "t.md"
+    assert main([str(tmp_path / "budget"), str(tmp_path / "short"), "--selection", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert f"| {tmp_path / 'budget'} | PhoneOnBase | sgrv2 | 0 | 2750: 5/8, 3000: 3/8 | 2750 | 79.2 (19/24) |" in text
+    assert f"| {tmp_path / 'short'} | PhoneOnBase | sgrv2 | 0 | 2750: 1/8, 3000: 0/8 | 2750 |" in text
+    held, fresh = regenerate(out, Path("/"))
+    assert held == fresh

@@ -670,3 +670,77 @@ def test_a_killed_invocations_seconds_are_kept_by_the_run_clock(tmp_path):
     assert not clock.path.exists() and seconds_before(summary) >= left
     with RunClock(summary, every_s=60) as clock:  # no clock file: the summary alone
         assert clock.before == seconds_before(summary)
+
+
+def test_a_rescore_scores_the_chosen_checkpoints_on_new_scenes_and_leaves_the_run_alone(smoke_run, tmp_path, capsys):
+    """``eval.rescore RUN``: the checkpoints the selection chose, on the final scenes after the run's own,
+    in a directory of its own that the leaderboard reads; a rerun repeats nothing."""
+    from eval.leaderboard import load_results
+    from eval.protocol.presets import FINAL_SEED_START
+    from eval.rescore import main
+
+    run, results = smoke_run
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    out = tmp_path / "rescored"
+    assert main([str(run), "--out", str(out), "--no-oracle"]) == 0
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before  # the run is only read
+    n = PRESETS["smoke"].final_episodes
+    recs = load_episodes(out / "episodes.jsonl")
+    assert {r["episode_seed"] for r in recs} == set(range(FINAL_SEED_START + n, FINAL_SEED_START + 2 * n))
+    assert {(r["method"], r["seed"], r["checkpoint"], r["phase"]) for r in recs} == {
+        ("sgr", 0, results["methods"]["sgr"]["chosen_checkpoints"]["0"][0], "final")
+    }
+    assert {r["split"] for r in recs} == {"seen", "unseen"} and len(recs) == 2 * n
+    proto = json.loads((out / "protocol.json").read_text())
+    assert proto["rescore_of"] == str(run) and proto["final_episode_seeds"] == [
+        FINAL_SEED_START + n,
+        FINAL_SEED_START + 2 * n,
+    ]
+    rescored = json.loads((out / "results.json").read_text())
+    assert rescored["methods"]["sgr"]["chosen_checkpoints"] == results["methods"]["sgr"]["chosen_checkpoints"]
+    assert rescored["rescore_of"] == str(run) and "final episodes" in rescored["phases"]
+    assert load_results([str(out)])[0]["methods"].keys() == {"sgr"}
+    assert f"final seeds {FINAL_SEED_START + n}-" in capsys.readouterr().out
+    assert main([str(run), "--out", str(out), "--no-oracle"]) == 0  # resumed: nothing to run again
+    assert len(load_episodes(out / "episodes.jsonl")) == 2 * n
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--final-start", "2000000"], "meet the run's final seeds"),
+        (["--final-start", "1000000"], "meet the run's selection seeds"),
+        (["--final-start", "0"], "meet the run's demo seeds"),
+        (["--final-episodes", "0"], "must be >= 1"),
+        (["--workers", "0"], "must be >= 1"),
+    ],
+)
+def test_a_rescore_onto_the_runs_own_seeds_is_refused_in_one_line(smoke_run, tmp_path, capsys, args, needle):
+    from eval.rescore import main
+
+    run, _ = smoke_run
+    out = tmp_path / "rescored"
+    assert main([str(run), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "\n" not in err and not out.exists()
+
+
+def test_a_run_that_cannot_be_rescored_is_refused_in_one_line(smoke_run, tmp_path, capsys):
+    from eval.protocol import train_dir
+    from eval.rescore import main
+    from sgr.checkpoint import checkpoint_paths
+
+    run, results = smoke_run
+    assert main([str(tmp_path / "nothing")]) == 2
+    assert "protocol.json is missing" in capsys.readouterr().err
+    unfinished = _fresh_copy(run, tmp_path / "unfinished", keep=lambda r: True)
+    assert main([str(unfinished)]) == 2
+    assert "has not finished" in capsys.readouterr().err
+    gone = tmp_path / "gone"
+    shutil.copytree(run, gone)
+    step = results["methods"]["sgr"]["chosen_checkpoints"]["0"][0]
+    dict(checkpoint_paths(train_dir(gone, "sgr", 0)))[step].unlink()
+    assert main([str(gone)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"lacks the chosen checkpoint(s) [{step}]" in err and "\n" not in err
+    assert not (tmp_path / f"gone-final{2_000_000 + PRESETS['smoke'].final_episodes}").exists()

@@ -45,6 +45,7 @@ def measure(
 ) -> dict:
     """Evaluate ``episodes`` episodes of ``method``'s last checkpoint with ``workers`` workers."""
     from eval import protocol
+    from eval.protocol import executor
     from sgr.checkpoint import checkpoint_paths, read_checkpoint
 
     meta = json.loads((run / "protocol.json").read_text())
@@ -59,7 +60,7 @@ def measure(
             "the run directory of that method"
         )
     units = [protocol.Unit(method, seed, step, "seen", BENCH_SEED_START + i, "bench") for i in range(episodes)]
-    protocol._CACHE.clear()  # every count pays its own start-up
+    executor._CACHE.clear()  # every count pays its own start-up
     runner = protocol.Runner("local", workers, None, threads)
     t0 = time.perf_counter()
     done, seconds, cpu, successes = [], [], [], 0
@@ -190,11 +191,12 @@ def main(argv=None) -> int:
         return 2
     summary = summarize(rows)
     for s in summary:
+        label = "" if s["precision"] == "trained" else f"{s['precision']}, "  # as each measurement's line
+        steady = s["steady_episodes_per_minute"]
+        steady = "-" if steady is None else f"{steady} ({s['steady_speedup']}x)"
         print(
-            f"median of {s['repeats']}, {s['precision']}, workers {s['workers']}: "
-            f"{s['episodes_per_minute']} episodes/min "
-            f"({s['speedup']}x), steady state {s['steady_episodes_per_minute']} ({s['steady_speedup']}x), "
-            f"{s['cores_per_episode']} cores an episode"
+            f"median of {s['repeats']}, {label}workers {s['workers']}: {s['episodes_per_minute']} episodes/min "
+            f"({s['speedup']}x), steady state {steady}, {s['cores_per_episode']} cores an episode"
         )
     if a.out:
         Path(a.out).write_text(json.dumps(dict(measurements=rows, medians=summary), indent=2))

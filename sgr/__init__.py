@@ -14,3 +14,15 @@ Add a method: one folder ``sgr/policies/<name>/`` whose ``__init__.py`` declares
 ``sgr/nn/encoders/<name>.py`` with a ``FrozenEncoder`` subclass decorated ``@register_encoder``.
 Both are discovered; nothing else is edited.
 """
+
+
+def _discover_methods() -> None:
+    """Fill :mod:`sgr.config`'s policy configuration registry: discover the policy folders."""
+    from sgr.policies import method_names
+
+    method_names()
+
+
+from sgr.utils import providers as _providers  # noqa: E402  (after the docstring and the provider)
+
+_providers.provide("methods", _discover_methods)

@@ -196,9 +196,10 @@ PAPER_POINTS, PAPER_VOXELS = 4096, 100
 
 def _sized(base: RunConfig, method: str, points: int, voxels: int, weights: str | None) -> RunConfig:
     cfg = RunConfig.from_dict(base.to_dict())
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.data.num_points = points
-    cfg.model.peract.voxel_size = voxels
+    if hasattr(cfg.model.policy, "voxel_size"):
+        cfg.model.policy.voxel_size = voxels
     cfg.model.pretrained_weights = weights if get_method(method).weights else None
     return RunConfig.from_dict(cfg.to_dict())
 
@@ -357,13 +358,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     device = torch.device(dev_name)
     try:
-        cfg = preset(a.preset)
-        cfg.model.method = a.method
+        cfg = preset(a.preset, a.method)
         cfg.model.encoder.name = a.encoder
         cfg.model.language = a.language
-        cfg.model.sgrv2.grounding = a.grounding
+        own = cfg.model.policy  # the method's own settings, where it has these
+        if hasattr(own, "grounding"):
+            own.grounding = a.grounding
         cfg.data.num_points = a.points
-        cfg.model.peract.voxel_size = a.voxels
+        if hasattr(own, "voxel_size"):
+            own.voxel_size = a.voxels
         cfg.model.pretrained_weights = a.weights
         cfg.train.batch_size = a.batch
         cfg.train.precision = a.precision
@@ -388,7 +391,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if not a.no_roofline:
         for key, value in roofline(cfg, a.batch, device, res["step_s"]).items():
-            print(f"{key}={value:.3f}" if key in ("roofline_fraction", "gflop_step") else f"{key}={value:.1f}")
+            # three decimals below 10 (a CPU without bf16 units emulates it at a fraction of a GFLOP/s)
+            small = key in ("roofline_fraction", "gflop_step") or abs(value) < 10
+            print(f"{key}={value:.3f}" if small else f"{key}={value:.1f}")
     if a.naive:
         naive = run_naive(a.naive, a.batch, a.points, a.iters, a.threads)
         print(f"naive_step_s={naive:.3f}")

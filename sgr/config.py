@@ -3,8 +3,15 @@
 Every dataclass validates itself in ``__post_init__`` and raises ``ValueError``
 quoting the bad value. :class:`RunConfig` is what ``python -m sgr.train``
 resolves from a preset plus command-line overrides; it round-trips through
-JSON (``RUN/config.json`` and every checkpoint carry it). A method's own sizes sit beside its
-model (``sgr/policies/<name>/configuration_<name>.py``); the point network's in :mod:`sgr.nn.config`.
+JSON (``RUN/config.json`` and every checkpoint carry it).
+
+A method's own settings are one entry, ``model.policy``, of the class its folder declares
+(``sgr/policies/<name>/configuration_<name>.py``, named by its ``METHOD.config``; LeRobot's
+``configuration_<name>.py``): the entry's type is chosen by ``model.method``. A method with no
+settings of its own takes :class:`PointPolicyConfig` (the shared point network, in
+:mod:`sgr.nn.config`). The classes are looked up in a registry that the method registry
+(:mod:`sgr.policies`) fills when it discovers the folders (:mod:`sgr.utils.providers`): this module
+imports no policy.
 """
 
 from __future__ import annotations
@@ -18,8 +25,7 @@ from typing import Any
 
 from sgr.nn.config import PointNetConfig
 from sgr.nn.precision import PRECISIONS
-from sgr.policies.peract.configuration_peract import PERACT_PRESETS, PerActConfig
-from sgr.policies.sgrv2.configuration_sgrv2 import SGRv2Config, sgrv2_preset
+from sgr.utils import providers
 from sgr.utils.checks import check, positive_int, probability
 
 #: Default workspace box (x0, y0, z0, x1, y1, z1), metres, world frame: a 1 m cube over the
@@ -57,17 +63,84 @@ class EncoderConfig:
         )
 
 
+DEFAULT_HEAD: tuple[int, ...] = (512, 256)
+"""Hidden sizes of the shared global action head (:class:`~sgr.policies.base.KeyframePolicy`)."""
+
+
+@dataclass
+class PolicyConfig:
+    """A method's own settings (``model.policy``): the base of every method's configuration class.
+
+    A subclass is a dataclass that validates itself, declared in its method's folder and named by its
+    ``METHOD.config``; :meth:`preset` gives its sizes at each ``sgr.train --preset``."""
+
+    def point_net(self) -> PointNetConfig | None:
+        """The point network the method runs (the sampling plans and the point cache follow it); None: none."""
+        return None
+
+    def head_sizes(self) -> tuple[int, ...]:
+        """Hidden sizes of the shared global action head, for a method that uses it."""
+        return DEFAULT_HEAD
+
+    @classmethod
+    def preset(cls, name: str) -> PolicyConfig:
+        """The method's settings at ``sgr.train --preset name`` (here: the class defaults)."""
+        return cls()
+
+
+@dataclass
+class PointPolicyConfig(PolicyConfig):
+    """The settings of a method with none of its own: the shared PointNeXt-S geometric branch and
+    the global head's sizes (``sgr``, ``sgr-rgb-points``, ``pointnext-lfs``, ``pointnext-ulip``,
+    ``densefusion``; the 2D methods read its proprioception width and head)."""
+
+    pointnet: PointNetConfig = field(default_factory=PointNetConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.pointnet, dict):
+            self.pointnet = PointNetConfig(**self.pointnet)
+        check(
+            isinstance(self.pointnet, PointNetConfig),
+            f"model.policy.pointnet must be a PointNetConfig, got {self.pointnet!r}",
+        )
+
+    def point_net(self) -> PointNetConfig:
+        return self.pointnet
+
+    def head_sizes(self) -> tuple[int, ...]:
+        return self.pointnet.head_mlps
+
+
+_POLICY_CONFIGS: dict[str, type[PolicyConfig]] = {}
+"""method name -> its configuration class, filled by :func:`register_policy_config`"""
+
+
+def register_policy_config(method: str, cls: type[PolicyConfig]) -> None:
+    """Record ``cls`` as ``method``'s configuration class (the method registry does, for every folder)."""
+    if not (isinstance(cls, type) and issubclass(cls, PolicyConfig) and dataclasses.is_dataclass(cls)):
+        raise ValueError(f"method {method!r}: its config must be a PolicyConfig dataclass, got {cls!r}")
+    _POLICY_CONFIGS[method] = cls
+
+
+def policy_config_class(method: str) -> type[PolicyConfig]:
+    """The configuration class of ``method``: its folder's ``METHOD.config``, or :class:`PointPolicyConfig`
+    for a method without one (and for a name no folder declares: the policy build refuses it)."""
+    if method not in _POLICY_CONFIGS:
+        providers.require("methods")  # discover the policy folders (sgr/__init__.py names the provider)
+    return _POLICY_CONFIGS.get(method, PointPolicyConfig)
+
+
 @dataclass
 class ModelConfig:
-    """The policy: method, encoder, branches, head and loss."""
+    """The policy: method, its own settings, encoder, semantic branch, bounds and loss weights."""
 
     method: str = "sgr"
     """Method registry name (:mod:`sgr.policies`; checked when the policy is built, so that a
     configuration validates without importing every model)."""
+    policy: PolicyConfig | None = None
+    """The method's own settings, an instance of :func:`policy_config_class` of ``method`` (a dict is
+    read as one; None: the class's defaults)."""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
-    pointnet: PointNetConfig = field(default_factory=PointNetConfig)
-    peract: PerActConfig = field(default_factory=PerActConfig)
-    sgrv2: SGRv2Config = field(default_factory=SGRv2Config)
     pretrained_weights: str | None = None
     """Local checkpoint of a method's pretrained backbone (``r3m``: R3M's ``model.pt``; ``pointnext-ulip``)."""
     semantic_dim: int = 128
@@ -86,12 +159,6 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if isinstance(self.encoder, dict):
             self.encoder = EncoderConfig(**self.encoder)
-        if isinstance(self.pointnet, dict):
-            self.pointnet = PointNetConfig(**self.pointnet)
-        if isinstance(self.peract, dict):
-            self.peract = PerActConfig(**self.peract)
-        if isinstance(self.sgrv2, dict):
-            self.sgrv2 = SGRv2Config(**self.sgrv2)
         check(
             self.pretrained_weights is None or isinstance(self.pretrained_weights, str),
             f"model.pretrained_weights must be a path or None, got {self.pretrained_weights!r}",
@@ -99,6 +166,21 @@ class ModelConfig:
         check(
             isinstance(self.method, str) and self.method != "",
             f"model.method must be a method name, got {self.method!r}",
+        )
+        cls = policy_config_class(self.method)
+        if self.policy is None:
+            self.policy = cls()
+        elif isinstance(self.policy, dict):
+            unknown = sorted(set(self.policy) - {f.name for f in dataclasses.fields(cls)})
+            check(
+                not unknown,
+                f"model.policy: {self.method}'s {cls.__name__} has no field(s) {', '.join(unknown)}",
+            )
+            self.policy = cls(**self.policy)
+        check(
+            type(self.policy) is cls,
+            f"model.policy is a {type(self.policy).__name__}; method {self.method!r} takes a {cls.__name__} "
+            "(switch methods with ModelConfig.set_method, which takes the method's own settings too)",
         )
         positive_int("model.semantic_dim", self.semantic_dim)
         self.bounds = tuple(float(b) for b in self.bounds)
@@ -112,9 +194,15 @@ class ModelConfig:
             v = getattr(self, name)
             check(isinstance(v, (int, float)) and v >= 0, f"model.{name} must be >= 0, got {v!r}")
 
-    def point_net(self) -> PointNetConfig:
-        """The point network configuration the method uses (sampling plans and caches follow it)."""
-        return self.sgrv2.pointnet if self.method == "sgrv2" else self.pointnet
+    def point_net(self) -> PointNetConfig | None:
+        """The point network configuration the method uses (sampling plans and caches follow it); None
+        for a method without one."""
+        return self.policy.point_net()
+
+    def set_method(self, method: str, preset: str = "cpu") -> None:
+        """Make this the configuration of ``method``, with that method's own settings at ``preset``."""
+        self.method = method
+        self.policy = policy_config_class(method).preset(preset)
 
 
 @dataclass
@@ -252,10 +340,15 @@ class TrainConfig:
         )
 
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """The version of :class:`RunConfig`'s stored form. 1: stored without a version, before
-``model.sgrv2.vote_radius`` (those runs pooled every vote); 2: the version recorded. A change
-that reads old run files differently adds a version and a step to :func:`migrate`."""
+``model.sgrv2.vote_radius`` (those runs pooled every vote); 2: the version recorded, every method's
+section in every run (``model.pointnet``, ``model.peract``, ``model.sgrv2``); 3: the run's method's
+own settings only, ``model.policy``. A change that reads old run files differently adds a version and
+a step to :func:`migrate`."""
+
+V2_SECTIONS = ("pointnet", "peract", "sgrv2")
+"""``model``'s per-method sections of schema versions 1 and 2"""
 
 
 def migrate(stored: dict[str, Any]) -> dict[str, Any]:
@@ -271,6 +364,21 @@ def migrate(stored: dict[str, Any]) -> dict[str, Any]:
         sgrv2 = (d.get("model") or {}).get("sgrv2")
         if isinstance(sgrv2, dict):
             sgrv2.setdefault("vote_radius", 0.0)
+    model = d.get("model")
+    if version < 3 and isinstance(model, dict) and "policy" not in model:
+        # every method's section -> the run's method's own: its section of the same name where it had one
+        # (peract, sgrv2), else the shared point network; a field the method's class has and its old
+        # section lacked (PerAct's head sizes, which v2 read from the point network's) comes from there
+        sections = {k: model.pop(k) for k in V2_SECTIONS if k in model}
+        method = model.get("method", "sgr")
+        pointnet = sections.get("pointnet") or {}
+        own = sections.get(method)
+        if isinstance(own, dict):
+            cls = policy_config_class(method)
+            fields = {f.name for f in dataclasses.fields(cls)}
+            model["policy"] = {**{k: v for k, v in pointnet.items() if k in fields and k != "pointnet"}, **own}
+        else:
+            model["policy"] = {"pointnet": pointnet} if pointnet else {}
     d["schema_version"] = SCHEMA_VERSION
     return d
 
@@ -302,10 +410,9 @@ class RunConfig:
         if isinstance(self.train, dict):
             self.train = TrainConfig(**self.train)
         pn = self.model.point_net()
-        stages = pn.stage_sizes(self.data.num_points)
         check(
-            min(stages) >= 1,
-            f"data.num_points={self.data.num_points!r} is too small for strides {pn.strides!r}",
+            pn is None or min(pn.stage_sizes(self.data.num_points)) >= 1,
+            f"data.num_points={self.data.num_points!r} is too small for strides {pn and pn.strides!r}",
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -328,19 +435,20 @@ class RunConfig:
         return cls.from_dict(migrate(d))
 
 
-def preset(name: str) -> RunConfig:
-    """The base configuration of a preset.
+def preset(name: str, method: str = "sgr") -> RunConfig:
+    """The base configuration of a preset for ``method`` (its own settings: its class's ``preset(name)``).
 
     * ``smoke``: seconds on a laptop CPU - 256 points, batch 2, 20 steps, tiny caches.
     * ``cpu``: the CPU-sized run - 1024 points, batch 8, 2000 steps.
     * ``paper``: the paper's single-task sizes - 4096 points, batch 32, 40 000 steps
       (GPU; several datasets switch lr to 1e-3 and colour drop to 0.4 in the trainer).
 
-    The ``peract`` grid follows the preset: 16^3 (smoke), 40^3 (cpu), PerAct's 100^3 (paper).
+    A method's own sizes follow the preset (``peract``'s grid: 16^3 smoke, 40^3 cpu, PerAct's 100^3
+    paper; ``sgrv2``'s network: PointNeXt-S, or the official XL at paper).
     """
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose from {PRESETS}")
-    model = ModelConfig(peract=PerActConfig(**PERACT_PRESETS[name]), sgrv2=sgrv2_preset(name))
+    model = ModelConfig(method=method, policy=policy_config_class(method).preset(name))
     if name == "smoke":
         return RunConfig(
             model=model,

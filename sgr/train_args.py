@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -40,14 +41,14 @@ def _train_options() -> dict[str, dict[str, Any]]:
         "grounding": dict(
             choices=("auto", "on", "off"),
             default="auto",
-            help="sgrv2: the grounding attention and relational offset (model.sgrv2.grounding); auto = on "
+            help="sgrv2: the grounding attention and relational offset (model.policy.grounding); auto = on "
             "where the instruction names what the action is relative to (meta.json's relational, "
             "SlideBlockToColorTarget), with language on and the object's position recorded; other methods have none",
         ),
         "rotation-pool": dict(
             choices=ROTATION_POOLS,
             help="sgrv2: pool rotation, gripper and collision by a learned weight (the official code's, the "
-            "default) or by nearness to the target position (model.sgrv2.rotation_pool); other methods have none",
+            "default) or by nearness to the target position (model.policy.rotation_pool); other methods have none",
         ),
         "loss-rot": dict(
             type=nonnegative_float,
@@ -124,6 +125,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_options(ap, "encoder", "encoder-size", "clip-weights", "weights")
     ap.add_argument("--voxels", type=int, help="peract: voxels per side of the grid (default: the preset's)")
     ap.add_argument(
+        "--policy",
+        nargs="+",
+        default=(),
+        metavar="FIELD=VALUE",
+        help="set a field of the method's own configuration (model.policy; dotted for a nested one: "
+        "pointnet.width=64, head_dim=256); VALUE is read as JSON, else as text",
+    )
+    ap.add_argument(
         "--language",
         choices=("auto", "on", "off"),
         default="auto",
@@ -135,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=finite_float,
         metavar="M",
         help="sgrv2, at inference: pool the translation votes within M metres of their heaviest mode "
-        "(model.sgrv2.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
+        "(model.policy.vote_radius, default 0.06); 0 = the mean of every vote, as the official code",
     )
     add_train_options(ap, "color-drop", "feat-drop", "yaw")
     ap.add_argument("--cameras", nargs="+", help="camera names (default: every camera the datasets record)")
@@ -178,6 +187,7 @@ class TrainArgs:
     clip_weights: str | None = None
     weights: str | None = None
     voxels: int | None = None
+    policy: tuple[str, ...] = ()
     language: str = "auto"
     grounding: str = "auto"
     rotation_pool: str | None = None
@@ -204,6 +214,10 @@ class TrainArgs:
             self.cameras = tuple(self.cameras)
         if self.bounds is not None:
             self.bounds = tuple(float(b) for b in self.bounds)
+        self.policy = tuple(self.policy or ())
+        malformed = [p for p in self.policy if "=" not in p or not p.split("=", 1)[0]]
+        if malformed:
+            raise UserError(f"--policy {' '.join(malformed)}: give FIELD=VALUE (for example pointnet.width=64)")
         if not self.dataset:
             raise UserError("give at least one --dataset")
         resolved = [str(Path(d).resolve()) for d in self.dataset]
@@ -233,7 +247,7 @@ class TrainArgs:
 
 def config_from_args(a: TrainArgs) -> RunConfig:
     """The resolved run configuration (preset + overrides + data-dependent defaults)."""
-    cfg = preset(a.preset)
+    cfg = preset(a.preset, get_method(a.method).name)  # an unknown name: ValueError naming the choices
     infos = [dataset_info(d) for d in a.dataset]
     multi = len(infos) > 1
     # a generalization dataset names one of several target attributes (ReachTarget's colours): its
@@ -270,7 +284,6 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     if a.workers is not None:
         d.num_workers = a.workers
     d.seed = a.seed
-    m.method = get_method(a.method).name  # an unknown name: ValueError naming the choices
     if a.encoder:
         m.encoder.name = a.encoder
     if a.encoder_size:
@@ -279,8 +292,9 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         m.encoder.clip_weights = a.clip_weights
     if a.weights:
         m.pretrained_weights = a.weights
-    if a.voxels:
-        m.peract.voxel_size = a.voxels
+    own = m.policy  # the method's own settings: the options below reach the methods that have them
+    if a.voxels and hasattr(own, "voxel_size"):
+        own.voxel_size = a.voxels
     if a.language == "auto":
         m.language = multi or any(i.distinct_instructions > 1 for i in infos)
     else:
@@ -290,13 +304,17 @@ def config_from_args(a: TrainArgs) -> RunConfig:
         # SlideBlockToColorTarget, 62.5% seen with it, 0% without) and every sample records where
         # that object is; off where the named object is the one reached (ReachTarget 83.3% with
         # it, 95.8% without; ReachShape 83.3% / 87.5%: docs/results.md, "The generalization tasks")
-        m.sgrv2.grounding = m.method == "sgrv2" and m.language and all(i.has_ground_pos and i.relational for i in infos)
+        grounding = m.language and all(i.has_ground_pos and i.relational for i in infos)
     else:
-        m.sgrv2.grounding = a.grounding == "on"
-    if a.rotation_pool is not None:
-        m.sgrv2.rotation_pool = a.rotation_pool
-    if a.vote_radius is not None:
-        m.sgrv2.vote_radius = a.vote_radius
+        grounding = a.grounding == "on"
+    if hasattr(own, "grounding"):
+        own.grounding = grounding
+    if a.rotation_pool is not None and hasattr(own, "rotation_pool"):
+        own.rotation_pool = a.rotation_pool
+    if a.vote_radius is not None and hasattr(own, "vote_radius"):
+        own.vote_radius = a.vote_radius
+    for item in a.policy:
+        set_policy_field(own, m.method, item)
     if a.loss_rot is not None:
         m.loss_rot = a.loss_rot
     aug.color_drop = a.color_drop if a.color_drop is not None else (0.4 if multi else 0.0 if generalization else 0.2)
@@ -326,6 +344,28 @@ def config_from_args(a: TrainArgs) -> RunConfig:
     return RunConfig.from_dict(cfg.to_dict())
 
 
+def set_policy_field(own: Any, method: str, item: str) -> None:
+    """``--policy FIELD=VALUE``: set a field of the method's own configuration (dotted: a nested one),
+    the value read as JSON where it parses (numbers, true/false, lists), else as text; :class:`UserError`
+    naming the fields for one the configuration has not. Validated with the rest of the run config."""
+    path, _, text = item.partition("=")
+    try:
+        value = json.loads(text)
+    except ValueError:
+        value = text
+    target, names = own, path.split(".")
+    for depth, name in enumerate(names):
+        fields = [f.name for f in dataclasses.fields(target)] if dataclasses.is_dataclass(target) else []
+        if name not in fields:
+            where = ".".join(names[:depth]) or type(own).__name__
+            raise UserError(
+                f"--policy {item}: {method}'s {where} has no field {name!r}; its fields: {', '.join(fields) or 'none'}"
+            )
+        if depth < len(names) - 1:
+            target = getattr(target, name)
+    setattr(target, names[-1], value)
+
+
 RESUMABLE_CHANGES = frozenset(
     {
         "train.iters",
@@ -337,7 +377,7 @@ RESUMABLE_CHANGES = frozenset(
         "data.num_workers",
         "model.encoder_fingerprint",
         "data.camera_size",
-        "model.sgrv2.vote_radius",  # inference only
+        "model.policy.vote_radius",  # sgrv2's, inference only
     }
 )
 
@@ -397,8 +437,8 @@ def resume_config(saved: dict[str, Any], a: TrainArgs, fresh: RunConfig, run: Pa
         cfg.train.log_every = a.log_every
     if a.workers is not None:
         cfg.data.num_workers = a.workers
-    if a.vote_radius is not None:
-        cfg.model.sgrv2.vote_radius = a.vote_radius
+    if a.vote_radius is not None and hasattr(cfg.model.policy, "vote_radius"):
+        cfg.model.policy.vote_radius = a.vote_radius
     cfg.train.device = a.device
     cfg.train.compile = bool(a.compile)
     return RunConfig.from_dict(cfg.to_dict())

@@ -33,6 +33,7 @@ EXTERNAL = ("pytest",)
 PARSER_SOURCES: dict[str, tuple[str, ...]] = {
     "sgr.train": ("sgr/train.py", "sgr/train_args.py"),
     "eval.protocol": ("eval/protocol/cli.py",),
+    "eval.curve": ("eval/curve/cli.py",),
     # ManiSkill's replay tool, with this project's tasks registered first
     "demos.replay": ("demos/replay.py", "tyro:mani_skill:trajectory/replay_trajectory.py"),
 }

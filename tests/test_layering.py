@@ -223,3 +223,79 @@ def test_the_camera_names_are_defined_once():
             if isinstance(n, ast.Constant) and n.value in names:
                 found.append(f"{path.relative_to(REPO)}:{n.lineno} {n.value!r}")
     assert not found, f"camera names spelled outside maniskill_tasks/base.py: {found}"
+
+
+FLOORS = (
+    ("sgr.utils", ()),
+    ("sgr.nn", ("sgr.utils",)),
+    ("sgr.config", ("sgr.utils", "sgr.nn")),
+    ("sgr.data", ("sgr.utils", "sgr.nn", "sgr.config")),
+    ("sgr.policies", ("sgr.utils", "sgr.nn", "sgr.config", "sgr.data")),
+)
+"""The floors inside ``sgr``, lowest first, each with the floors it may import (itself too): helpers,
+networks, the run configuration, data, policies; the commands (``sgr.train``, ``sgr.checkpoint``,
+``sgr.bench`` ...) and the package facade above them all. A floor that needs what a higher one
+supplies asks through :mod:`sgr.utils.providers` (the configuration's policy classes)."""
+
+
+def _floor(module: str) -> str | None:
+    return next((f for f, _ in FLOORS if module == f or _under(module, f)), None)
+
+
+@pytest.mark.parametrize("floor", [f for f, _ in FLOORS])
+def test_every_arrow_inside_sgr_points_down(floor):
+    """No module of a floor imports one of a higher floor, at module level, in a function or for type
+    checking only: ``sgr/nn`` nothing above it, ``sgr/data`` no policy."""
+    allowed = dict(FLOORS)[floor] + (floor,)
+    bad = {}
+    for name, path in MODULES.items():
+        if _floor(name) != floor:
+            continue
+        up = sorted(m for m in _imports(path, top_level_only=False, name=name) if m.startswith("sgr"))
+        up = [m for m in up if _floor(m) not in allowed and m != "sgr"]
+        if up:
+            bad[str(path.relative_to(REPO))] = up
+    assert not bad, f"{floor} may import only {allowed}: {bad}"
+
+
+def test_no_shared_module_branches_on_a_methods_name():
+    """A method's differences live in its folder: the configuration, networks and data say nothing of
+    a method by name (``method ==``)."""
+    found = [
+        f"{p.relative_to(REPO)}:{i}"
+        for p in [
+            REPO / "sgr" / "config.py",
+            *(REPO / "sgr" / "nn").rglob("*.py"),
+            *(REPO / "sgr" / "data").rglob("*.py"),
+        ]
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if "method ==" in line
+    ]
+    assert not found, found
+
+
+def _facades() -> list[Path]:
+    return sorted(p for pkg in PACKAGES for p in (REPO / pkg).rglob("__init__.py"))
+
+
+@pytest.mark.parametrize("path", _facades(), ids=lambda p: str(p.relative_to(REPO).parent))
+def test_a_package_facade_exports_no_private_name(path):
+    """A package's ``__init__`` neither lists a ``_name`` in ``__all__`` nor re-exports one from its
+    modules: tests and callers import a private name from the module that defines it."""
+    tree = ast.parse(path.read_text())
+    exported = [
+        e.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets)
+        for e in getattr(node.value, "elts", [])
+        if isinstance(e, ast.Constant)
+    ]
+    imported = [
+        a.asname or a.name
+        for node in tree.body
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in PACKAGES
+        for a in node.names
+        if a.name.startswith("_")
+    ]
+    private = sorted({n for n in exported if n.startswith("_")} | {n for n in imported if n.startswith("_")})
+    assert not private, f"{path.relative_to(REPO)} exports private names {private}"

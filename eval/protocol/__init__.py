@@ -28,7 +28,7 @@ several tasks, ``--tasks``) and :mod:`~eval.protocol.cli`.
 """
 
 from eval.protocol.cli import cli, main
-from eval.protocol.executor import _CACHE, Runner, _evaluate_unit
+from eval.protocol.executor import Runner
 from eval.protocol.pipeline import ORACLE, TrainingFailed, ensure_dataset, ensure_trained, train_dir
 from eval.protocol.presets import (
     DEMO_SEED_START,
@@ -39,7 +39,7 @@ from eval.protocol.presets import (
     ProtocolPreset,
     Unit,
 )
-from eval.protocol.records import _rate, _recorded_options, latest_episodes, load_episodes
+from eval.protocol.records import latest_episodes, load_episodes
 from eval.protocol.run import Protocol, ProtocolMismatch, check_train_options
 
 __all__ = [
@@ -63,8 +63,4 @@ __all__ = [
     "load_episodes",
     "main",
     "train_dir",
-    "_CACHE",
-    "_evaluate_unit",
-    "_rate",
-    "_recorded_options",
 ]

@@ -454,8 +454,8 @@ def check_train_options(
             build_encoder(encoder, clip_weights=clip_weights)
         for m in methods:
             if get_method(m).weights:
-                cfg = preset("smoke")
-                cfg.model.method, cfg.model.pretrained_weights = m, weights
+                cfg = preset("smoke", m)
+                cfg.model.pretrained_weights = weights
                 cfg.data.cameras = CAMERAS
                 build_policy(RunConfig.from_dict(cfg.to_dict()))
     except (EncoderUnavailable, WeightsUnavailable) as e:

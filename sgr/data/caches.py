@@ -16,8 +16,8 @@ import torch
 from sgr.config import RunConfig
 from sgr.data import keys, pointcloud
 from sgr.data.files import DatasetError, check_dataset_dir, read_strings
+from sgr.data.needs import BatchNeeds
 from sgr.nn.pointnext import build_plan
-from sgr.policies import MethodSpec
 from sgr.utils import interrupt
 from sgr.utils.phases import phase
 
@@ -211,7 +211,7 @@ def build_feature_cache(
 def ensure_caches(
     datasets: Sequence[str | os.PathLike],
     cfg: RunConfig,
-    spec: MethodSpec,
+    spec: BatchNeeds,
     encoder_factory: Callable[[], Any],
     *,
     build: bool = True,

@@ -16,7 +16,7 @@ from sgr.data import action as act
 from sgr.data import keys, pointcloud
 from sgr.data.augment import apply_se3, se3_perturbation
 from sgr.data.files import DatasetError, check_dataset_dir, read_strings
-from sgr.policies import MethodSpec
+from sgr.data.needs import BatchNeeds
 
 IN_MEMORY_BYTES = 1 << 30
 """a cache file (points, features, text) up to this size is read into memory when a dataset first
@@ -48,7 +48,7 @@ class SGRDataset(Dataset):
         datasets: Sequence[str | os.PathLike],
         caches: Sequence[dict[str, Path | None]],
         cfg: RunConfig,
-        spec: MethodSpec,
+        spec: BatchNeeds,
         training: bool = True,
     ) -> None:
         self.cfg, self.spec, self.training = cfg, spec, training

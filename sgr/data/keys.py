@@ -32,6 +32,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+# the sampling plan's keys (fps_<s>, nbr_<s>, nbrt_<s>) are the point network's (sgr.nn.plan_keys)
+from sgr.nn.plan_keys import B_FPS_PREFIX, B_NBR_PREFIX, B_ORDER_PREFIX, fps_key, nbr_key, order_key  # noqa: F401
+
 # --------------------------------------------------------------------------- files
 SAMPLES_FILE = "samples.h5"
 META_FILE = "meta.json"
@@ -143,27 +146,9 @@ B_TEXT_EMB = "text_emb"  # (B, D_text) float32 frozen sentence embedding (cached
 B_RGB = "rgb"  # (B, K, H, W, 3) uint8, only when features are not cached
 B_INSTRUCTION = "instruction"  # list[str] of length B
 B_IMAGE_HW = "image_hw"  # (H, W) camera image size, python ints
-B_FPS_PREFIX = "fps_"  # fps_<s>: (B, M_s) int64 indices into the stage s-1 points
-B_NBR_PREFIX = "nbr_"  # nbr_<s>: (B, M_s, k) int64 ball-query neighbours in stage s-1
-B_ORDER_PREFIX = "nbrt_"  # nbrt_<s>: (B, M_s*k) int64 stable argsort of the flattened nbr_<s>
 B_TASK_ID = "task_id"  # (B,) int64 index of the dataset a sample came from
 B_GROUND_POS = "ground_pos"  # (B, 3) float32 position of the instructed object (augmented; NaN: unknown)
 B_ACT_POS = "act_pos"  # (B, 3) float32 target TCP position (augmented)
 B_ACT_ROT_BINS = "act_rot_bins"  # (B, 3) int64 target rotation bins (augmented)
 B_ACT_OPEN = "act_open"  # (B,) int64
 B_ACT_COLLIDE = "act_ignore_collisions"  # (B,) int64
-
-
-def fps_key(stage: int) -> str:
-    """Batch key of the FPS indices produced by point-network stage ``stage``."""
-    return f"{B_FPS_PREFIX}{stage}"
-
-
-def nbr_key(stage: int) -> str:
-    """Batch key of the ball-query neighbour indices used by point-network stage ``stage``."""
-    return f"{B_NBR_PREFIX}{stage}"
-
-
-def order_key(stage: int) -> str:
-    """Batch key of the transposed-neighbour order (see ``sgr.nn.grouped_mlp.transpose_order``) of ``stage``."""
-    return f"{B_ORDER_PREFIX}{stage}"

@@ -15,8 +15,8 @@ import torch
 from sgr.config import RunConfig
 from sgr.data import action as act
 from sgr.data import keys, pointcloud
+from sgr.data.needs import BatchNeeds
 from sgr.nn.pointnext import build_plan
-from sgr.policies import MethodSpec
 from sgr.utils import interrupt
 
 #: The synthetic scene's cameras: three fixed views and one above the target (a wrist view). Also the
@@ -244,7 +244,7 @@ def write_synthetic_dataset(
 
 def synthetic_batch(
     cfg: RunConfig,
-    spec: MethodSpec,
+    spec: BatchNeeds,
     batch_size: int,
     *,
     seed: int = 0,

@@ -29,7 +29,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sgr.data import keys
+from sgr.nn import plan_keys as keys
 from sgr.nn import pointops
 from sgr.nn.config import PointNetConfig
 from sgr.nn.grouped_mlp import grouped_mlp_max, transpose_order
@@ -217,7 +217,7 @@ class PointFeatures(nn.Module):
         self,
         rgb_dim: int,
         proprio_dim: int,
-        proprio_in: int = keys.PROPRIO_DIM,
+        proprio_in: int,
         text_dim: int = 0,
         lang_dim: int = 0,
     ) -> None:

@@ -3,7 +3,8 @@
 A policy is a folder ``sgr/policies/<name>/``: its ``__init__.py`` declares ``METHOD``, a
 :class:`~sgr.policies.spec.MethodSpec` (the CLI name, a builder ``RunConfig -> KeyframePolicy``,
 what its batches need from the data pipeline); ``modeling_<name>.py`` holds the model and, where
-the method has its own sizes, ``configuration_<name>.py`` their dataclass. All methods share
+the method has its own settings, ``configuration_<name>.py`` their dataclass (a
+:class:`~sgr.config.PolicyConfig`, named by ``METHOD.config``: ``model.policy`` of its runs). All methods share
 the dataset, caches, augmentation, action encoding, head, losses, trainer and benchmark
 (:mod:`sgr.policies.base` holds the shared :class:`~sgr.policies.base.KeyframePolicy`).
 
@@ -74,6 +75,10 @@ def _discover() -> None:
             if spec.name in found:
                 raise MethodImportError(f"policy {mod_name}: method name {spec.name!r} is declared twice")
             found[spec.name] = spec
+    from sgr.config import PointPolicyConfig, register_policy_config
+
+    for name, spec in found.items():  # what sgr.config reads model.policy as (sgr.utils.providers)
+        register_policy_config(name, spec.config or PointPolicyConfig)
     _REGISTRY.clear()
     _REGISTRY.update(found)
     _FOUND_IN = packages

@@ -114,7 +114,7 @@ class KeyframePolicy(nn.Module, abc.ABC):
         self.register_buffer("proprio_mean", torch.zeros(keys.PROPRIO_DIM))
         self.register_buffer("proprio_std", torch.ones(keys.PROPRIO_DIM))
         if feature_dim is not None:  # the global head (SGRv2 brings its own per-point head)
-            self.head = _mlp([feature_dim, *m.pointnet.head_mlps, HEAD_DIM])
+            self.head = _mlp([feature_dim, *m.policy.head_sizes(), HEAD_DIM])
         self.precision = cfg.train.precision
         """the autocast :meth:`encode_amp` runs the encoder under (``fp32``: none); not saved with the
         weights, so one checkpoint acts in any precision (:func:`sgr.checkpoint.load_policy`)"""

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
 if TYPE_CHECKING:
-    from sgr.config import RunConfig
+    from sgr.config import PolicyConfig, RunConfig
     from sgr.policies.base import KeyframePolicy
 
 Builder = Callable[["RunConfig"], "KeyframePolicy"]
@@ -31,6 +31,9 @@ class MethodSpec:
         weights: for methods built on pretrained weights that no package ships (``r3m``,
             ``pointnext-ulip``): the one-line message given when ``model.pretrained_weights``
             is not set; '' for methods that need none.
+        config: the method's own configuration class (``configuration_<name>.py`` of its folder, a
+            :class:`~sgr.config.PolicyConfig` dataclass: ``model.policy`` of its runs); None: the
+            shared :class:`~sgr.config.PointPolicyConfig`.
     """
 
     name: str
@@ -41,6 +44,7 @@ class MethodSpec:
     semantic_branch: bool = False
     description: str = ""
     weights: str = ""
+    config: type[PolicyConfig] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:

@@ -60,7 +60,7 @@ def test_the_table_has_a_row_per_method_and_budget():
 
 
 def test_a_budgets_failures_are_counted_by_why():
-    from eval.curve import _failures
+    from eval.curve.run import _failures
 
     recs = [
         {"success": False, "actions": [[0.0, 0.0, 0.2] + [0.0] * 6], "distractors": [[0.0, 0.0, 0.22]]},
@@ -165,7 +165,7 @@ def test_the_constant_predictors_error_is_the_targets_spread_with_the_augmentati
 
 
 def test_a_budgets_batch_error_averages_the_last_100_steps(tmp_path):
-    from eval.curve import _batch_error
+    from eval.curve.errors import _batch_error
 
     logs = [
         {"step": s, "trans_err_m": s / 1000, "rot_acc": 1.0, "loss": 1.0, "time_s": s / 10} for s in range(10, 301, 10)
@@ -293,7 +293,8 @@ def test_merge_refuses_mixed_runs_in_one_line_and_writes_nothing(tmp_path, capsy
 
 
 def test_one_method_trained_with_other_encoder_options_is_its_own_labelled_row(tmp_path):
-    from eval.curve import _chosen_options, merge_curves, method_label
+    from eval.curve import merge_curves, method_label
+    from eval.curve.run import _chosen_options
 
     assert _chosen_options({"grounding": "auto", "encoder": None}) == {}
     chosen = _chosen_options({"grounding": "auto", "encoder_size": 512, "encoder": "effnet-lite0-s16"})
@@ -352,7 +353,7 @@ def test_one_key_below_the_panels_names_each_method_once_and_each_line_style():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eval.curve import _key
+    from eval.curve.plots import _key
 
     methods = [f"m{i}" for i in range(7)]
     fig, axes = plt.subplots(1, 3, figsize=(12, 4.5))

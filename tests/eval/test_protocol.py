@@ -12,7 +12,8 @@ from dataclasses import replace
 
 import pytest
 
-from eval.protocol import PRESETS, Protocol, Runner, _recorded_options, load_episodes
+from eval.protocol import PRESETS, Protocol, Runner, load_episodes
+from eval.protocol.records import _recorded_options
 
 pytestmark = pytest.mark.render
 TASK = "ReachShape-v1"
@@ -272,7 +273,8 @@ def test_bench_measures_the_policy_in_each_precision_taking_turns(smoke_run, tmp
 
 @pytest.mark.e2e
 def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tmp_path, capsys):
-    from eval import bench, protocol
+    from eval import bench
+    from eval.protocol import executor
 
     run, _ = smoke_run
     before = (run / "episodes.jsonl").read_text()
@@ -297,12 +299,12 @@ def test_bench_measures_each_worker_count_without_touching_the_run(smoke_run, tm
     assert len(lines) == 6 and lines[1].startswith("workers 2: 2 episodes in")
     assert lines[5].startswith("median of 2, workers 2:")
     assert (run / "episodes.jsonl").read_text() == before
-    protocol._CACHE.clear()
+    executor._CACHE.clear()
     assert (
         bench.main(["--run", str(run), "--episodes", "1", "--workers", "1", "--threads", "1", "--out", str(out)]) == 0
     )
     assert json.loads(out.read_text())["measurements"][0]["threads"] == 1
-    assert not protocol._CACHE  # with --threads even one worker ran in a pool process, not here
+    assert not executor._CACHE  # with --threads even one worker ran in a pool process, not here
 
 
 def test_bench_refuses_what_it_cannot_measure_in_one_line(smoke_run, tmp_path, capsys):

@@ -65,7 +65,7 @@ def test_a_corrupt_cache_is_built_again_once_with_a_warning(synth_ds, tmp_path, 
     shutil.copytree(synth_ds, ds)
     cfg = small_cfg()
     cfg.data.datasets = (str(ds),)
-    cfg.model.method = "sgr"
+    cfg.model.set_method("sgr", cfg.train.preset)
     cfg.train.iters, cfg.train.warmup = 1, 0
     cfg = RunConfig.from_dict(cfg.to_dict())
     train(cfg, tmp_path / "a", progress=False)
@@ -87,7 +87,7 @@ def _checkpoint(tmp_path, method="sgr"):
     from sgr.policies import build_policy
 
     cfg = small_cfg()
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.model.language = True
     cfg = RunConfig.from_dict(cfg.to_dict())
     pol = build_policy(cfg)

@@ -18,12 +18,15 @@ TRAINABLE = [m for m in method_names() if not get_method(m).weights]
 
 def _tiny(method, ds=None, language=False):
     cfg = small_cfg(num_points=128)
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.model.language = language
     if ds is not None:
         cfg.data.datasets = (str(ds),)
-    pn = cfg.model.pointnet
-    pn.width, pn.nsample, pn.head_mlps = 8, 16, (64, 64)
+    pn = cfg.model.point_net()
+    if pn is not None:
+        pn.width, pn.nsample, pn.head_mlps = 8, 16, (64, 64)
+    if hasattr(cfg.model.policy, "head_mlps"):
+        cfg.model.policy.head_mlps = (64, 64)
     cfg.model.semantic_dim = 16
     cfg.train.iters, cfg.train.save_every, cfg.train.log_every, cfg.train.warmup = 2, 2, 1, 1
     return RunConfig.from_dict(cfg.to_dict())
@@ -113,7 +116,7 @@ def test_variants_differ_from_sgr_where_they_say():
     )
     pa = build_policy(_tiny("peract"))
     assert isinstance(pa, PerActPolicy)
-    v = _tiny("peract").model.peract.voxel_size
+    v = _tiny("peract").model.policy.voxel_size
     pb = synthetic_batch(_tiny("peract"), get_method("peract"), 2, image_hw=(64, 64))
     assert pa.encode(pb).shape == (2, pa.global_dim + v**3)
 
@@ -138,7 +141,7 @@ def test_voxelize_places_points_in_their_cells():
 def test_peract_translation_is_the_argmax_cell():
     cfg = _tiny("peract")
     pol = build_policy(cfg)
-    v = cfg.model.peract.voxel_size
+    v = cfg.model.policy.voxel_size
     pos = torch.tensor([[0.0, 0.1, 0.2], [-0.6, -0.45, 0.9]])
     cells = pol.target_cells(pos)
     centres = pol.cell_centres(cells)
@@ -185,9 +188,9 @@ def test_peract_training_shifts_scene_and_target_together():
 
 def test_peract_film_starts_as_peract_and_conditions_every_voxel_on_the_sentence():
     cfg = _tiny("peract", language=True)
-    assert cfg.model.peract.lang_film  # the smoke and cpu presets turn it on
+    assert cfg.model.policy.lang_film  # the smoke and cpu presets turn it on
     off = RunConfig.from_dict(cfg.to_dict())
-    off.model.peract.lang_film = False
+    off.model.policy.lang_film = False
     film, plain = build_policy(cfg), build_policy(off)
     assert plain.film is None
     plain.load_state_dict({k: v for k, v in film.state_dict().items() if not k.startswith("film.")})

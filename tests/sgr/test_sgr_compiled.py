@@ -15,7 +15,7 @@ TRAINABLE = [m for m in method_names() if not get_method(m).weights]
 
 def _policy_and_batch(method):
     cfg = small_cfg()
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.model.language = True
     cfg = RunConfig.from_dict(cfg.to_dict())
     torch.manual_seed(0)

@@ -21,9 +21,9 @@ BUILDABLE = [m for m in method_names() if m != "pointnext-ulip"]
 
 def _cfg(method: str, tmp_path, points: int = 1024, voxels: int = 20) -> RunConfig:
     cfg = with_synthetic_cameras(preset("cpu"))
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.data.num_points = points
-    cfg.model.peract.voxel_size = voxels
+    cfg.model.policy.voxel_size = voxels
     if get_method(method).weights:
         cfg.model.pretrained_weights = r3m_layout_weights(str(tmp_path))
     return RunConfig.from_dict(cfg.to_dict())

@@ -55,13 +55,18 @@ def test_point_cache_is_shared_by_networks_with_the_same_subsampling_plan(synth_
 
     def path(method, **pointnet):
         cfg = small_cfg()
-        cfg.model.method = method
+        cfg.model.set_method(method, cfg.train.preset)
         for k, v in pointnet.items():
             setattr(cfg.model.point_net(), k, v)
         return point_cache_path(synth_ds, RunConfig.from_dict(cfg.to_dict()))
 
     # pointnext-lfs ends in a global stage that sgrv2 has not; their subsampling stages are the same
-    assert small_cfg().model.pointnet.strides[:-1] == small_cfg().model.sgrv2.pointnet.strides
+    from sgr.config import preset
+
+    assert (
+        preset("smoke", "pointnext-lfs").model.point_net().strides[:-1]
+        == preset("smoke", "sgrv2").model.point_net().strides
+    )
     assert path("pointnext-lfs") == path("sgrv2")
     assert path("sgrv2", width=64) == path("sgrv2")  # the plan does not depend on the channels
     assert path("sgrv2", radius=0.2) != path("sgrv2")
@@ -158,7 +163,7 @@ def test_dataset_and_predict_action_give_identical_network_inputs(synth_ds, meth
     from sgr.policies import build_policy, get_method
 
     cfg = small_cfg()
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.model.language = True
     cfg.model.bounds = (-0.6, -0.45, 0.01, 0.25, 0.45, 0.6)  # a task box that cuts the table
     cfg.data.datasets = (str(synth_ds),)

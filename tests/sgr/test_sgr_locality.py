@@ -16,10 +16,10 @@ from sgr.policies.sgrv2.modeling_sgrv2 import DIST_DIM, NUM_WEIGHTS, SGRv2Policy
 
 def _cfg(language=True, **kw):
     cfg = small_cfg()
-    cfg.model.method = "sgrv2"
+    cfg.model.set_method("sgrv2", cfg.train.preset)
     cfg.model.language = language
     for k, v in kw.items():
-        setattr(cfg.model.sgrv2, k, v)
+        setattr(cfg.model.policy, k, v)
     from sgr.config import RunConfig
 
     return RunConfig.from_dict(cfg.to_dict())
@@ -90,7 +90,7 @@ def test_dense_losses_weight_points_near_the_target():
         enc = pol.encode(batch)
         pos = batch[keys.B_ACT_POS]
         pw = enc["p"] * pol.scale + pol.centre
-        a = torch.softmax(-(pw - pos[:, None]).norm(dim=-1) / cfg.model.sgrv2.temperature_trans, dim=1)
+        a = torch.softmax(-(pw - pos[:, None]).norm(dim=-1) / cfg.model.policy.temperature_trans, dim=1)
         tw = enc["point_trans"] * pol.scale + pol.centre
         want = (a * (tw - pos[:, None]).abs().mean(-1)).sum(1).mean()
         _, lg2 = pol(batch)
@@ -109,7 +109,7 @@ def test_grounding_attention_is_supervised_with_the_named_object():
     with torch.no_grad():
         g = batch[keys.B_GROUND_POS]
         pw = enc["p"] * pol.scale + pol.centre
-        q = torch.softmax(-(pw - g[:, None]).norm(dim=-1) / cfg.model.sgrv2.temperature_ground, dim=1)
+        q = torch.softmax(-(pw - g[:, None]).norm(dim=-1) / cfg.model.policy.temperature_ground, dim=1)
         want = -(q * enc["grounding"].log()).sum(1).mean()
     assert abs(logs["loss_ground"] - float(want)) < 1e-3
     loss.backward()
@@ -212,7 +212,7 @@ def test_vote_mode_lands_on_the_heavier_of_two_clusters():
 
 def test_eval_pools_the_translation_at_the_vote_mode_training_at_the_mean():
     cfg = _cfg(False)
-    assert cfg.model.sgrv2.vote_radius == 0.06
+    assert cfg.model.policy.vote_radius == 0.06
     pol = build_policy(cfg)
     batch = _batch(cfg)
     with torch.no_grad():
@@ -224,26 +224,26 @@ def test_eval_pools_the_translation_at_the_vote_mode_training_at_the_mean():
         assert torch.allclose(pol.head_outputs(enc)["trans"], mean, atol=1e-6)
         pol.eval()
         assert torch.allclose(pol.head_outputs(enc)["trans"], vote_mode(votes, w, 0.06), atol=1e-6)
-        pol.cfg.model.sgrv2.vote_radius = 0.0
+        pol.cfg.model.policy.vote_radius = 0.0
         assert torch.allclose(pol.head_outputs(enc)["trans"], mean, atol=1e-6)
 
 
 def test_a_configuration_stored_before_vote_radius_pools_every_vote():
     """Stored before schema versions (version 1, no vote_radius): the mean of every vote, as it
     acted then. Written by hand today without the field: the documented default."""
-    from sgr.config import SCHEMA_VERSION, RunConfig, migrate
+    from sgr.config import SCHEMA_VERSION, RunConfig
 
     d = _cfg(True).to_dict()
     assert d["schema_version"] == SCHEMA_VERSION
-    assert RunConfig.from_stored(d).model.sgrv2.vote_radius == 0.06
-    del d["model"]["sgrv2"]["vote_radius"]
-    assert RunConfig.from_dict(d).model.sgrv2.vote_radius == 0.06  # a hand-written config: today's default
-    old = {k: v for k, v in d.items() if k != "schema_version"}  # what a run stored before the version
-    assert RunConfig.from_stored(old).model.sgrv2.vote_radius == 0.0
-    assert migrate(old)["schema_version"] == SCHEMA_VERSION and "schema_version" not in old
+    assert RunConfig.from_stored(d).model.policy.vote_radius == 0.06
+    del d["model"]["policy"]["vote_radius"]
+    assert RunConfig.from_dict(d).model.policy.vote_radius == 0.06  # a hand-written config: today's default
+    old = {k: v for k, v in d.items() if k != "schema_version"}  # as version 1 stored it: every section
+    old["model"] = {**{k: v for k, v in d["model"].items() if k != "policy"}, "sgrv2": d["model"]["policy"]}
+    assert RunConfig.from_stored(old).model.policy.vote_radius == 0.0
     with pytest.raises(ValueError, match="newer than this code"):
         RunConfig.from_stored({**d, "schema_version": SCHEMA_VERSION + 1})
-    d["model"]["sgrv2"]["vote_radius"] = -0.01
+    d["model"]["policy"]["vote_radius"] = -0.01
     with pytest.raises(ValueError, match="vote_radius"):
         RunConfig.from_dict(d)
 
@@ -268,12 +268,12 @@ def test_paper_size_builds_pointnext_xl_blocks():
     from sgr.nn.pointnext import InvResMLP
 
     cfg = preset("paper")
-    cfg.model.method = "sgrv2"
+    cfg.model.set_method("sgrv2", cfg.train.preset)
     cfg.model.encoder.name = "random"
     cfg = RunConfig.from_dict(cfg.to_dict())
     pn = cfg.model.point_net()
     assert pn.blocks == (1, 4, 7, 4, 4) and pn.strides == (1, 4, 4, 4, 4) and pn.width == 64
-    assert cfg.model.sgrv2.head_dim == 256
+    assert cfg.model.policy.head_dim == 256
     pol = build_policy(cfg)
     n_blocks = sum(isinstance(m, InvResMLP) for m in pol.modules())
     assert n_blocks == 3 + 6 + 3 + 3
@@ -340,10 +340,10 @@ def test_target_pooling_takes_the_rotation_from_the_points_at_the_target():
         pol.eval()  # no target: around the translation the policy predicts
         out = pol.head_outputs(enc)
         assert torch.allclose(out["rot"], mixture(out["trans"]), atol=1e-5)
-        pol.cfg.model.sgrv2.rotation_pool = "learned"
+        pol.cfg.model.policy.rotation_pool = "learned"
         assert not torch.allclose(pol.head_outputs(enc)["rot"], out["rot"], atol=1e-3)
     pol.train()
-    pol.cfg.model.sgrv2.rotation_pool = "target"
+    pol.cfg.model.policy.rotation_pool = "target"
     loss, _ = pol(batch)
     loss.backward()
     assert torch.isfinite(loss)

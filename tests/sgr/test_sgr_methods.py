@@ -18,7 +18,7 @@ def test_every_registered_method_builds_a_different_network(language):
         if get_method(m).weights:  # r3m, pointnext-ulip: need weights no package ships
             continue
         cfg = small_cfg()
-        cfg.model.method = m
+        cfg.model.set_method(m, cfg.train.preset)
         cfg.model.language = language
         sigs[m] = _signature(build_policy(cfg))
     seen = {}
@@ -36,7 +36,7 @@ def test_semantic_branch_flag_is_what_each_method_builds():
         if get_method(m).weights:
             continue
         cfg = small_cfg()
-        cfg.model.method = m
+        cfg.model.set_method(m, cfg.train.preset)
         cfg.augment.feat_drop = 0.3 if get_method(m).semantic_branch else 0.0
         branches = [mod for mod in build_policy(cfg).modules() if isinstance(mod, SemanticBranch)]
         assert bool(branches) == get_method(m).semantic_branch, m
@@ -53,16 +53,16 @@ def test_semantic_branch_flag_is_what_each_method_builds():
 
 def test_sgr_is_the_papers_sgr_without_colour_in_the_points():
     cfg = small_cfg()
-    cfg.model.method = "sgr"
+    cfg.model.set_method("sgr", cfg.train.preset)
     pol = build_policy(cfg)
     assert pol.point_features.rgb is None
-    cfg.model.method = "sgr-rgb-points"
+    cfg.model.set_method("sgr-rgb-points", cfg.train.preset)
     assert build_policy(cfg).point_features.rgb is not None
 
 
 def test_language_reaches_the_points_of_pointnext_lfs():
     cfg = small_cfg()
-    cfg.model.method = "pointnext-lfs"
+    cfg.model.set_method("pointnext-lfs", cfg.train.preset)
     cfg.model.language = True
     assert build_policy(cfg).point_features.text is not None
     cfg.model.language = False
@@ -86,7 +86,7 @@ def test_the_registry_finds_every_policy_folder():
 
 def test_an_unknown_method_is_refused_when_built_naming_the_choices():
     cfg = small_cfg()
-    cfg.model.method = "nope"
+    cfg.model.set_method("nope", cfg.train.preset)
     with pytest.raises(ValueError, match=r"unknown method 'nope'; choose from \(.*'sgrv2'"):
         build_policy(cfg)
 
@@ -124,6 +124,7 @@ def test_a_config_validates_and_methods_list_without_importing_a_model():
 
 
 TOY_INIT = """from sgr.policies.spec import MethodSpec
+from toy_policies.toy.configuration_toy import ToyConfig
 
 
 def build(cfg):
@@ -132,7 +133,37 @@ def build(cfg):
     return modeling_toy.ToyPolicy(cfg)
 
 
-METHOD = MethodSpec(name="toy", build=build, image_features=False, description="mean point + proprio, linear")
+METHOD = MethodSpec(
+    name="toy", build=build, image_features=False, config=ToyConfig, description="mean point + proprio, linear"
+)
+"""
+
+TOY_CONFIG = """from dataclasses import dataclass, field
+
+from sgr.config import PolicyConfig
+from sgr.nn.config import PointNetConfig
+
+
+@dataclass
+class ToyConfig(PolicyConfig):
+    hidden: int = 16
+    pointnet: PointNetConfig = field(default_factory=PointNetConfig)  # its sampling plan's stages
+
+    def __post_init__(self):
+        if isinstance(self.pointnet, dict):
+            self.pointnet = PointNetConfig(**self.pointnet)
+        if not isinstance(self.hidden, int) or self.hidden < 1:
+            raise ValueError(f"toy.hidden must be an integer >= 1, got {self.hidden!r}")
+
+    def point_net(self):
+        return self.pointnet
+
+    def head_sizes(self):
+        return (self.hidden,)
+
+    @classmethod
+    def preset(cls, name):
+        return cls(hidden=4 if name == "smoke" else 16)
 """
 
 TOY_MODEL = """import torch
@@ -144,8 +175,9 @@ from sgr.policies.base import KeyframePolicy
 
 class ToyPolicy(KeyframePolicy):
     def __init__(self, cfg):
-        super().__init__(cfg, feature_dim=16)
-        self.net = nn.Linear(3 + keys.PROPRIO_DIM, 16)
+        hidden = cfg.model.policy.hidden
+        super().__init__(cfg, feature_dim=hidden)
+        self.net = nn.Linear(3 + keys.PROPRIO_DIM, hidden)
 
     def encode(self, batch):
         p = self.normalize_points(batch[keys.B_POINTS].float()).mean(1)
@@ -157,25 +189,42 @@ class ToyPolicy(KeyframePolicy):
 """
 
 
-def test_a_new_method_is_one_new_folder(tmp_path, monkeypatch, synth_ds):
-    """A folder with ``METHOD`` and its model, in a package named by ``$SGR_POLICY_PACKAGES`` (here a
-    temporary one; in the library, ``sgr/policies``), is a method ``sgr.train`` trains and loads."""
-    from sgr.checkpoint import checkpoint_paths, load_policy
+def test_a_new_method_is_one_new_folder(tmp_path, monkeypatch, synth_ds, capsys):
+    """A folder with ``METHOD``, its model and its own sized configuration, in a package named by
+    ``$SGR_POLICY_PACKAGES`` (here a temporary one; in the library, ``sgr/policies``), is a method
+    ``sgr.train`` trains, sizes (``--policy hidden=8``, its preset's 4 without) and loads: no file
+    outside the folder is edited."""
+    from sgr.checkpoint import checkpoint_paths, load_policy, read_checkpoint
+    from sgr.config import preset
     from sgr.train import main
 
     folder = tmp_path / "toy_policies" / "toy"
     folder.mkdir(parents=True)
     (tmp_path / "toy_policies" / "__init__.py").write_text("")
     (folder / "__init__.py").write_text(TOY_INIT)
+    (folder / "configuration_toy.py").write_text(TOY_CONFIG)
     (folder / "modeling_toy.py").write_text(TOY_MODEL)
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setenv("SGR_POLICY_PACKAGES", "toy_policies")
     assert "toy" in method_names() and not get_method("toy").image_features
-    run = tmp_path / "run"
-    argv = ["--dataset", str(synth_ds), "--method", "toy", "--preset", "smoke", "--points", "128"]
-    assert main([*argv, "--iters", "2", "--save-every", "2", "--out", str(run), "--no-progress"]) == 0
-    pol = load_policy(checkpoint_paths(run)[-1][1])
-    assert type(pol).__name__ == "ToyPolicy" and pol.net.weight.shape == (16, 7)
+    assert type(preset("smoke", "toy").model.policy).__name__ == "ToyConfig"
+    argv = ["--dataset", str(synth_ds), "--method", "toy", "--preset", "smoke", "--points", "128", "--no-progress"]
+    for extra, hidden in (([], 4), (["--policy", "hidden=8"], 8)):
+        run = tmp_path / f"run{hidden}"
+        assert main([*argv, *extra, "--iters", "2", "--save-every", "2", "--out", str(run)]) == 0
+        path = checkpoint_paths(run)[-1][1]
+        pol = load_policy(path)
+        assert type(pol).__name__ == "ToyPolicy" and pol.net.weight.shape == (hidden, 7)
+        assert pol.head[0].in_features == hidden  # the shared head takes its sizes from the toy's config
+        stored = read_checkpoint(path)["config"]["model"]
+        assert stored["policy"]["hidden"] == hidden and "pointnet" not in stored
+    capsys.readouterr()
+    assert main([*argv, "--policy", "width=8", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "toy's ToyConfig has no field 'width'; its fields: hidden, pointnet" in err
+    assert main([*argv, "--policy", "hidden=0", "--out", str(tmp_path / "bad")]) == 2
+    assert "toy.hidden must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()  # refused before anything is written
     monkeypatch.delenv("SGR_POLICY_PACKAGES")
     assert "toy" not in method_names()
 

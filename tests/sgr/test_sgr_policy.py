@@ -133,7 +133,7 @@ def test_wrong_encoder_weights_are_refused():
 @pytest.mark.parametrize("method", [m for m in method_names() if not get_method(m).weights])
 def test_every_method_trains_a_step_and_decodes(method):
     cfg = small_cfg()
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     pol = build_policy(cfg)
     batch = synthetic_batch(cfg, get_method(method), 2, image_hw=(64, 64))
     loss, _ = pol(batch)

@@ -79,7 +79,7 @@ def test_every_method_trains_in_reduced_precision_with_float32_weights(method, p
     """One step's loss within a few percent of fp32's on the same batch and weights; the parameters,
     their gradients and the checkpoint stay float32; the saved policy loads and acts in any precision."""
     cfg = small_cfg()
-    cfg.model.method = method
+    cfg.model.set_method(method, cfg.train.preset)
     cfg.model.language = True
     cfg = RunConfig.from_dict(cfg.to_dict())
     batch = synthetic_batch(cfg, get_method(method), 3, seed=1, image_hw=(64, 64))

@@ -46,7 +46,7 @@ def scene(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("predict")
     cfg = small_cfg(cameras=(CAM,), camera_size=(96, 96))
     cfg.model.language = True
-    cfg.model.method = "sgrv2"
+    cfg.model.set_method("sgrv2", cfg.train.preset)
     cfg.model.bounds = (-0.4, -0.4, 0.0, 0.4, 0.4, 0.6)
     cfg.model.encoder_fingerprint = build_encoder("random", 64).fingerprint()
     cfg = RunConfig.from_dict(cfg.to_dict())

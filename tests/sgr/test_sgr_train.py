@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 def _tiny(ds, iters, **train):
     cfg = small_cfg()
     cfg.data.datasets = (str(ds),)
-    pn = cfg.model.pointnet
+    pn = cfg.model.point_net()
     pn.width, pn.nsample, pn.head_mlps = 8, 16, (64, 64)
     cfg.model.semantic_dim = 16
     cfg.train.iters = iters
@@ -156,7 +156,7 @@ def test_cli_trains_resumes_and_reports_bad_input(synth_ds, tmp_path, capsys):
         ([*base, "--iters", "0"], "train.iters"),
         ([*base, "--points", "0"], "--points 0"),
         ([*base, "--iters", "4", "--warmup", "4"], "train.warmup"),
-        ([*base, "--vote-radius", "-1"], "sgrv2.vote_radius must be >= 0"),
+        ([*base, "--method", "sgrv2", "--vote-radius", "-1"], "sgrv2.vote_radius must be >= 0"),
         ([*base[:5], "effnet-lite0", "--encoder-size", "16"], "at least effnet-lite0's stride, 32 pixels"),
         (
             [
@@ -275,7 +275,7 @@ def test_rotation_pool_flag_reaches_sgrv2(synth_ds, tmp_path):
 
     def pool(*extra):
         a = build_parser().parse_args(["--dataset", str(synth_ds), "--out", str(tmp_path), "--method", "sgrv2", *extra])
-        return config_from_args(a).model.sgrv2.rotation_pool
+        return config_from_args(a).model.policy.rotation_pool
 
     assert pool() == "learned" and pool("--rotation-pool", "target") == "target"
     with pytest.raises(SystemExit):  # argparse: one usage line, exit 2
@@ -323,7 +323,7 @@ def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
 
     def grounding(*extra, ds=synth_ds, method="sgrv2"):
         argv = ["--dataset", str(ds), "--out", str(tmp_path / "out"), "--method", method, *extra]
-        return config_from_args(build_parser().parse_args(argv)).model.sgrv2.grounding
+        return getattr(config_from_args(build_parser().parse_args(argv)).model.policy, "grounding", False)
 
     assert grounding("--grounding", "on") is True and grounding("--grounding", "off") is False
     # auto: off where the named sphere is the one reached (meta.json has no "relational") ...
@@ -336,7 +336,7 @@ def test_grounding_flag_sets_the_sgrv2_attention(synth_ds, tmp_path):
     (rel / keys.META_FILE).write_text(json.dumps({**meta, "relational": True}))
     assert grounding(ds=rel) is True and grounding("--grounding", "off", ds=rel) is False
     assert grounding("--language", "off", ds=rel) is False
-    assert grounding(ds=rel, method="pointnext-lfs") is False  # only sgrv2 has the attention
+    assert grounding(ds=rel, method="pointnext-lfs") is False  # only sgrv2 has the attention (its policy entry)
     with h5py.File(rel / keys.SAMPLES_FILE, "a") as f:
         del f[keys.GROUND_POS]
     assert grounding(ds=rel) is False
@@ -352,15 +352,16 @@ def test_vote_radius_flag_and_resume(synth_ds, tmp_path):
         argv = ["--dataset", str(synth_ds), "--out", str(tmp_path / "out"), "--method", "sgrv2", *extra]
         return TrainArgs(**vars(build_parser().parse_args(argv)))
 
-    assert config_from_args(args()).model.sgrv2.vote_radius == 0.06
-    assert config_from_args(args("--vote-radius", "0")).model.sgrv2.vote_radius == 0.0
+    assert config_from_args(args()).model.policy.vote_radius == 0.06
+    assert config_from_args(args("--vote-radius", "0")).model.policy.vote_radius == 0.0
     # inference only: a run resumes with another radius, and keeps its own without the flag
     fresh = config_from_args(args())
-    old = fresh.to_dict()
-    del old["model"]["sgrv2"]["vote_radius"], old["schema_version"]  # a run trained before the field pooled every vote
-    assert resume_config(old, args(), fresh, tmp_path).model.sgrv2.vote_radius == 0.0
-    assert resume_config(old, args("--vote-radius", "0.04"), fresh, tmp_path).model.sgrv2.vote_radius == 0.04
-    assert RunConfig.from_dict(fresh.to_dict()).model.sgrv2.vote_radius == 0.06
+    old = fresh.to_dict()  # as a run trained before the field (version 1: every section) stored it
+    old["model"]["sgrv2"] = old["model"].pop("policy")
+    del old["model"]["sgrv2"]["vote_radius"], old["schema_version"]  # it pooled every vote
+    assert resume_config(old, args(), fresh, tmp_path).model.policy.vote_radius == 0.0
+    assert resume_config(old, args("--vote-radius", "0.04"), fresh, tmp_path).model.policy.vote_radius == 0.04
+    assert RunConfig.from_dict(fresh.to_dict()).model.policy.vote_radius == 0.06
     with pytest.raises(ValueError, match="sgrv2.vote_radius must be >= 0"):
         config_from_args(args("--vote-radius", "-1"))
 

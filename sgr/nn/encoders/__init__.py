@@ -25,18 +25,19 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from sgr.nn.encoders.base import _REGISTRY, EncoderUnavailable, FrozenEncoder, register_encoder
+from sgr.nn.encoders import base as _base
+from sgr.nn.encoders.base import EncoderUnavailable, FrozenEncoder, register_encoder
 
 
 def encoder_names() -> tuple[str, ...]:
-    return tuple(sorted(_REGISTRY))
+    return tuple(sorted(_base._REGISTRY))
 
 
 def encoder_class(name: str) -> type[FrozenEncoder]:
     """The registered class: its dimensions and preprocessing without loading any weights."""
-    if name not in _REGISTRY:
+    if name not in _base._REGISTRY:
         raise ValueError(f"unknown encoder {name!r}; choose from {encoder_names()}")
-    return _REGISTRY[name]
+    return _base._REGISTRY[name]
 
 
 def build_encoder(name: str, image_size: int = 256, clip_weights: str | None = None) -> FrozenEncoder:

@@ -46,9 +46,9 @@ class TwoDPolicy(KeyframePolicy):
         k = len(cfg.data.cameras)
         self.rgb_proj = nn.Sequential(nn.Linear(view_dim, RGB_PROJ_DIM), nn.ReLU(inplace=True))
         self.depth_cnn = DepthCNN()
-        self.proprio_emb = nn.Linear(keys.PROPRIO_DIM, m.pointnet.proprio_dim)
+        self.proprio_emb = nn.Linear(keys.PROPRIO_DIM, m.point_net().proprio_dim)
         self.text_proj = nn.Linear(text_dim, TEXT_PROJ_DIM) if m.language else None
-        fused_in = k * (RGB_PROJ_DIM + self.depth_cnn.out_dim) + m.pointnet.proprio_dim
+        fused_in = k * (RGB_PROJ_DIM + self.depth_cnn.out_dim) + m.point_net().proprio_dim
         fused_in += TEXT_PROJ_DIM if m.language else 0
         self.fuse = nn.Sequential(nn.Linear(fused_in, FUSED_DIM), nn.ReLU(inplace=True))
 

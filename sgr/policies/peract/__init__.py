@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from sgr.policies.peract.configuration_peract import PerActConfig
 from sgr.policies.spec import MethodSpec
 
 if TYPE_CHECKING:
@@ -26,4 +27,5 @@ METHOD = MethodSpec(
     images=True,
     description="PerAct-style voxel grid + Perceiver, translation Q-map (single level)",
     build=build,
+    config=PerActConfig,
 )

@@ -1,14 +1,16 @@
-"""The PerAct-style baseline's sizes (``model.peract``): the voxel grid and the Perceiver."""
+"""The PerAct-style baseline's sizes (``model.policy`` of ``--method peract``): the voxel grid and the
+Perceiver."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sgr.config import DEFAULT_HEAD, PolicyConfig
 from sgr.utils.checks import check, positive_int
 
 
 @dataclass
-class PerActConfig:
+class PerActConfig(PolicyConfig):
     """The PerAct-style voxel baseline (``--method peract``, :mod:`sgr.policies.peract.modeling_peract`)."""
 
     voxel_size: int = 100
@@ -33,8 +35,15 @@ class PerActConfig:
     alone never read the instruction (docs/policies/peract.md), so ``cpu`` and ``smoke`` turn it on."""
     loss_trans_ce: float = 1.0
     """Weight of the translation Q-map cross-entropy (PerAct: 1)."""
+    head_mlps: tuple[int, ...] = DEFAULT_HEAD
+    """Hidden sizes of the global head on the Perceiver's pooled latents (rotation, gripper, collision)."""
 
     def __post_init__(self) -> None:
+        self.head_mlps = tuple(int(h) for h in self.head_mlps)
+        check(
+            len(self.head_mlps) > 0 and all(h > 0 for h in self.head_mlps),
+            f"peract.head_mlps must be positive sizes, got {self.head_mlps!r}",
+        )
         for name in (
             "voxel_size",
             "patch_size",
@@ -59,6 +68,14 @@ class PerActConfig:
             isinstance(self.loss_trans_ce, (int, float)) and self.loss_trans_ce >= 0,
             f"peract.loss_trans_ce must be >= 0, got {self.loss_trans_ce!r}",
         )
+
+    def head_sizes(self) -> tuple[int, ...]:
+        return self.head_mlps
+
+    @classmethod
+    def preset(cls, name: str) -> PerActConfig:
+        """PerAct's sizes at a preset (:data:`PERACT_PRESETS`)."""
+        return cls(**PERACT_PRESETS[name])
 
 
 #: PerAct sizes of the presets: a grid a CPU step can take (smoke, cpu) and PerAct's own (paper).

@@ -1,6 +1,6 @@
 """``peract``: a PerAct-style voxel policy (Shridhar et al. 2022), single level (no coarse-to-fine).
 
-One voxel grid of ``V^3`` cells over the workspace box (``model.peract.voxel_size``:
+One voxel grid of ``V^3`` cells over the workspace box (``model.policy.voxel_size``:
 100 as PerAct at the paper preset, 40 at ``cpu``, 16 at ``smoke``), built in the step
 from every camera's back-projected depth. The network follows PerAct's
 ``PerceiverVoxelLangEncoder`` at one level:
@@ -118,7 +118,7 @@ class PerActPolicy(KeyframePolicy):
     def __init__(self, cfg: RunConfig) -> None:
         from sgr.nn.encoders import encoder_class
 
-        conf = cfg.model.peract
+        conf = cfg.model.policy
         c, v, p = conf.voxel_dim, conf.voxel_size, conf.patch_size
         self.global_dim = 2 * c + conf.latent_dim
         super().__init__(cfg, self.global_dim)
@@ -165,7 +165,7 @@ class PerActPolicy(KeyframePolicy):
     def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """Raw views (``rgb``, ``depth``, ``intrinsic_cv``, ``extrinsic_cv``), ``proprio`` -> (B, D_head + V^3)."""
         dev = self.centre.device
-        conf = self.cfg.model.peract
+        conf = self.cfg.model.policy
         grid = voxelize(
             batch[keys.B_RGB].to(dev),
             batch[keys.DEPTH].to(dev, torch.float32),
@@ -231,14 +231,14 @@ class PerActPolicy(KeyframePolicy):
     # ------------------------------------------------------------------ head and loss
     def cell_centres(self, index: torch.Tensor) -> torch.Tensor:
         """(B,) flat cell indices -> (B, 3) world cell centres."""
-        v = self.cfg.model.peract.voxel_size
+        v = self.cfg.model.policy.voxel_size
         ijk = torch.stack([index // (v * v), (index // v) % v, index % v], -1).float()
         lo, hi = self.bounds[:3], self.bounds[3:]
         return lo + (ijk + 0.5) / v * (hi - lo)
 
     def target_cells(self, pos: torch.Tensor) -> torch.Tensor:
         """(B, 3) world positions -> (B,) flat indices of the cells holding them (clamped to the grid)."""
-        v = self.cfg.model.peract.voxel_size
+        v = self.cfg.model.policy.voxel_size
         lo, hi = self.bounds[:3], self.bounds[3:]
         ijk = ((pos - lo) / (hi - lo) * v).floor().long().clamp(0, v - 1)
         return (ijk[:, 0] * v + ijk[:, 1]) * v + ijk[:, 2]
@@ -260,7 +260,7 @@ class PerActPolicy(KeyframePolicy):
         cells = self.target_cells(pos)
         with torch.no_grad():
             acc = float((out["trans_logits"].argmax(-1) == cells).float().mean())
-        return F.cross_entropy(out["trans_logits"], cells), self.cfg.model.peract.loss_trans_ce, {"trans_cell_acc": acc}
+        return F.cross_entropy(out["trans_logits"], cells), self.cfg.model.policy.loss_trans_ce, {"trans_cell_acc": acc}
 
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
         return image_observation(obs, self.cfg.data.cameras)

@@ -29,10 +29,11 @@ DEFAULT_RGB_DIM = 64
 
 def with_point_colours(cfg: RunConfig) -> RunConfig:
     """``cfg`` itself when its geometric branch embeds point colours, else a copy with ``rgb_dim = 64``."""
-    if cfg.model.pointnet.rgb_dim > 0:
+    if cfg.model.point_net().rgb_dim > 0:
         return cfg
-    pn = dataclasses.replace(cfg.model.pointnet, rgb_dim=DEFAULT_RGB_DIM)
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, pointnet=pn))
+    pn = dataclasses.replace(cfg.model.point_net(), rgb_dim=DEFAULT_RGB_DIM)
+    policy = dataclasses.replace(cfg.model.policy, pointnet=pn)
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, policy=policy))
 
 
 class SGRPolicy(KeyframePolicy):
@@ -57,7 +58,11 @@ class SGRPolicy(KeyframePolicy):
         pn = m.point_net()
         enc_cls = encoder_class(m.encoder.name)
         point_features = PointFeatures(
-            pn.rgb_dim, pn.proprio_dim, text_dim=enc_cls.text_dim if m.language else 0, lang_dim=pn.lang_dim
+            pn.rgb_dim,
+            pn.proprio_dim,
+            keys.PROPRIO_DIM,
+            text_dim=enc_cls.text_dim if m.language else 0,
+            lang_dim=pn.lang_dim,
         )
         sem = None
         if semantic:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from sgr.policies.sgrv2.configuration_sgrv2 import SGRv2Config
 from sgr.policies.spec import MethodSpec
 
 if TYPE_CHECKING:
@@ -24,5 +25,6 @@ METHOD = MethodSpec(
     description="SGRv2: SGR's representation decoded to every point, locality head (per-point offsets, "
     "softmax point weights, dense supervision)",
     build=build,
+    config=SGRv2Config,
     semantic_branch=True,
 )

@@ -1,4 +1,5 @@
-"""SGRv2's sizes and losses (``model.sgrv2``): the encoder-decoder point network and the locality head."""
+"""SGRv2's sizes and losses (``model.policy`` of ``--method sgrv2``): the encoder-decoder point network
+and the locality head."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from sgr.config import PolicyConfig
 from sgr.nn.config import PointNetConfig
 from sgr.utils.checks import check, positive_int
 
@@ -18,7 +20,7 @@ ROTATION_POOLS = ("learned", "target")
 
 
 @dataclass
-class SGRv2Config:
+class SGRv2Config(PolicyConfig):
     """SGRv2 (``--method sgrv2``): an encoder-decoder point network and the locality head.
 
     Every point predicts an offset from its own position, rotation / gripper / collision
@@ -83,6 +85,16 @@ class SGRv2Config:
             v = getattr(self, name)
             check(isinstance(v, (int, float)) and v >= 0, f"sgrv2.{name} must be >= 0, got {v!r}")
         check(isinstance(self.grounding, bool), f"sgrv2.grounding must be true or false, got {self.grounding!r}")
+
+    def point_net(self) -> PointNetConfig:
+        return self.pointnet
+
+    def head_sizes(self) -> tuple[int, ...]:
+        return self.pointnet.head_mlps  # unused: SGRv2 brings its own per-point head
+
+    @classmethod
+    def preset(cls, name: str) -> SGRv2Config:
+        return sgrv2_preset(name)
 
 
 #: SGRv2 sizes of the presets: CPU-sized PointNeXt-S encoder-decoder (smoke, cpu) and the official

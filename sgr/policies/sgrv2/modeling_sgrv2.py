@@ -178,7 +178,7 @@ class SGRv2Policy(SGRPolicy):
     def __init__(self, cfg: RunConfig) -> None:
         super().__init__(cfg, semantic=True, global_head=False)
         m = cfg.model
-        conf = m.sgrv2
+        conf = m.policy
         text_dim = encoder_class(m.encoder.name).text_dim if m.language else 0
         chans = self.fusion.encoder.stage_channels
         self.decoder = PointNeXtDecoder(chans, film_dim=text_dim)
@@ -211,7 +211,7 @@ class SGRv2Policy(SGRPolicy):
         translation is :func:`vote_mode`'s (training's pooled loss always takes the mean of every vote).
         With ``sgrv2.rotation_pool == "target"`` the rest is pooled around ``target`` (B, 3) world
         (training: the keyframe's position), else around the pooled translation."""
-        conf = self.cfg.model.sgrv2
+        conf = self.cfg.model.policy
         w_t, w_r = enc["weights"][..., 0], enc["weights"][..., 1]
         if not self.training and conf.vote_radius > 0:
             trans = vote_mode(enc["point_trans"] * self.scale + self.centre, w_t, conf.vote_radius)
@@ -234,7 +234,7 @@ class SGRv2Policy(SGRPolicy):
         enc = self.encode_amp(batch)
         out = self.head_outputs(enc, target=batch[keys.B_ACT_POS])
         loss, logs = self.compute_loss(out, batch)
-        conf, m = self.cfg.model.sgrv2, self.cfg.model
+        conf, m = self.cfg.model.policy, self.cfg.model
         p_world = enc["p"] * self.scale + self.centre  # (B, N, 3)
         if conf.dense_loss > 0:
             pos = batch[keys.B_ACT_POS].to(out["trans"])

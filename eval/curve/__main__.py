@@ -1,0 +1,5 @@
+"""``python -m eval.curve``."""
+
+from eval.curve.cli import cli
+
+cli()

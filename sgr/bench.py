@@ -169,7 +169,7 @@ def count_main(cfg: RunConfig, a: argparse.Namespace, device: torch.device) -> i
         t = time.perf_counter()
         c = cost.count_step(cfg, a.batch, target=target)
         count_s = time.perf_counter() - t
-        sizes = f"voxels={a.voxels}" if cfg.model.method == "peract" else f"points={a.points}"
+        sizes = f"voxels={a.voxels}" if hasattr(cfg.model.policy, "voxel_size") else f"points={a.points}"
         print(
             f"method={cfg.model.method} preset={a.preset} batch={a.batch} {sizes} encoder={cfg.model.encoder.name} "
             f"target={target}"
@@ -384,7 +384,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     keep_freed_memory()  # as sgr.train runs its steps
     res = bench(cfg, a.batch, a.iters, a.warmup, device)
-    sizes = f"voxels={a.voxels}" if a.method == "peract" else f"points={a.points}"
+    sizes = f"voxels={a.voxels}" if hasattr(cfg.model.policy, "voxel_size") else f"points={a.points}"
     print(
         f"method={a.method} preset={a.preset} batch={a.batch} {sizes} encoder={a.encoder} precision={a.precision} "
         f"params={res['params']} plan_s={res['plan_s']:.3f}"

@@ -435,6 +435,66 @@ class RunConfig:
         return cls.from_dict(migrate(d))
 
 
+@dataclass(frozen=True)
+class PolicyInputs:
+    """The shared part of a run's configuration that a model is built from, beside its own settings.
+
+    A method's model is ``build(conf, inputs)``: ``conf`` is its ``model.policy`` (its folder's
+    configuration class), ``inputs`` these fields, the same for every method. :meth:`of` reads them
+    from a :class:`RunConfig`; a model never sees the rest of the run (datasets, optimiser, caches)."""
+
+    cameras: tuple[str, ...]
+    """the K cameras, in the order the model stacks them (``data.cameras``)"""
+    camera_size: tuple[int, int] | None
+    """(H, W) of the training images (``data.camera_size``; other sizes are resized to it)"""
+    num_points: int
+    """N, points per sample (``data.num_points``)"""
+    candidates_ratio: float
+    """FPS candidates per point at inference (``data.candidates_ratio``)"""
+    bounds: tuple[float, ...]
+    """the workspace box (``model.bounds``)"""
+    encoder: EncoderConfig
+    """the frozen 2D encoder (``model.encoder``)"""
+    encoder_fingerprint: str
+    """checksum of the encoder weights the training features came from (``model.encoder_fingerprint``)"""
+    semantic_dim: int
+    """C1 of the semantic branch (``model.semantic_dim``)"""
+    language: bool
+    """instruction grounding (``model.language``)"""
+    pretrained_weights: str | None
+    """a pretrained backbone's checkpoint (``model.pretrained_weights``)"""
+    loss_trans: float
+    loss_rot: float
+    loss_open: float
+    loss_collide: float
+    augment: AugmentConfig
+    """the augmentation (a model applies ``feat_drop`` and, for PerAct, its own world shift)"""
+    precision: str = "fp32"
+    """the autocast the encoder runs under (``train.precision``)"""
+
+    @classmethod
+    def of(cls, cfg: RunConfig) -> PolicyInputs:
+        m, d = cfg.model, cfg.data
+        return cls(
+            cameras=tuple(d.cameras),
+            camera_size=d.camera_size,
+            num_points=d.num_points,
+            candidates_ratio=d.candidates_ratio,
+            bounds=tuple(m.bounds),
+            encoder=m.encoder,
+            encoder_fingerprint=m.encoder_fingerprint,
+            semantic_dim=m.semantic_dim,
+            language=m.language,
+            pretrained_weights=m.pretrained_weights,
+            loss_trans=m.loss_trans,
+            loss_rot=m.loss_rot,
+            loss_open=m.loss_open,
+            loss_collide=m.loss_collide,
+            augment=cfg.augment,
+            precision=cfg.train.precision,
+        )
+
+
 def preset(name: str, method: str = "sgr") -> RunConfig:
     """The base configuration of a preset for ``method`` (its own settings: its class's ``preset(name)``).
 

@@ -13,6 +13,7 @@ its package, and of every project package it names in a string.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -271,6 +272,21 @@ def test_no_shared_module_branches_on_a_methods_name():
         for i, line in enumerate(p.read_text().splitlines(), 1)
         if "method ==" in line
     ]
+    assert not found, found
+
+
+def test_a_model_is_built_from_its_own_config_and_the_shared_inputs():
+    """No policy's model or builder reads the run configuration: each is ``build(conf, inputs)``, its
+    own ``model.policy`` and :class:`sgr.config.PolicyInputs` (``RunConfig`` and ``.cfg`` appear only in
+    the registry, which records the run on the built policy)."""
+    found = [
+        f"{p.relative_to(REPO)}:{i}: {line.strip()}"
+        for p in sorted((REPO / "sgr" / "policies").glob("*/*.py")) + [REPO / "sgr" / "policies" / "base.py"]
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if re.search(
+            r"\.cfg\.|\bcfg\.(model|data|train|augment)\b" if p.name == "base.py" else r"\bRunConfig\b|\bcfg\b", line
+        )
+    ]  # base.py declares the recorded run's type (``cfg: RunConfig | None``) and reads nothing of it
     assert not found, found
 
 

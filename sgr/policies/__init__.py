@@ -1,7 +1,7 @@
 """The policies, one folder each, and the method registry: every ``--method`` of ``sgr.train``.
 
 A policy is a folder ``sgr/policies/<name>/``: its ``__init__.py`` declares ``METHOD``, a
-:class:`~sgr.policies.spec.MethodSpec` (the CLI name, a builder ``RunConfig -> KeyframePolicy``,
+:class:`~sgr.policies.spec.MethodSpec` (the CLI name, a builder ``(conf, inputs) -> KeyframePolicy``,
 what its batches need from the data pipeline); ``modeling_<name>.py`` holds the model and, where
 the method has its own settings, ``configuration_<name>.py`` their dataclass (a
 :class:`~sgr.config.PolicyConfig`, named by ``METHOD.config``: ``model.policy`` of its runs). All methods share
@@ -105,10 +105,16 @@ def check_weights(cfg: RunConfig) -> None:
 
 
 def build_policy(cfg: RunConfig) -> KeyframePolicy:
-    """Instantiate ``cfg.model.method`` (``ValueError`` for an unknown name, :class:`WeightsUnavailable`
-    for missing weights)."""
+    """Instantiate ``cfg.model.method`` from its own settings and the shared fields
+    (``build(cfg.model.policy, PolicyInputs.of(cfg))``; ``ValueError`` for an unknown name,
+    :class:`WeightsUnavailable` for missing weights). The policy's ``cfg`` is the run it was built
+    from (what a checkpoint stores); the model itself reads only its ``conf`` and ``inputs``."""
+    from sgr.config import PolicyInputs
+
     check_weights(cfg)
-    return get_method(cfg.model.method).build(cfg)
+    policy = get_method(cfg.model.method).build(cfg.model.policy, PolicyInputs.of(cfg))
+    policy.cfg = cfg
+    return policy
 
 
 __all__ = [

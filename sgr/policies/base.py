@@ -22,7 +22,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sgr.config import RunConfig
+from sgr.config import PolicyConfig, PolicyInputs, RunConfig
 from sgr.data import action as act
 from sgr.data import keys, pointcloud
 from sgr.nn.precision import autocast
@@ -99,23 +99,29 @@ class KeyframePolicy(nn.Module, abc.ABC):
     :meth:`prepare_observation` (raw observation -> batch).
 
     Args:
-        cfg: the run configuration (model part used; cameras and point count from data).
+        conf: the method's own settings (``model.policy``, its folder's configuration class).
+        inputs: the shared fields it is built from (cameras, points, workspace, encoder, losses).
         feature_dim: size of the vector :meth:`encode` returns (None: the subclass builds its own head).
+
+    Attributes:
+        conf, inputs: as given. cfg: the run configuration it was built from, set by
+            :func:`sgr.policies.build_policy` (what a checkpoint stores; the model never reads it).
     """
 
-    def __init__(self, cfg: RunConfig, feature_dim: int | None) -> None:
+    cfg: RunConfig | None = None
+
+    def __init__(self, conf: PolicyConfig, inputs: PolicyInputs, feature_dim: int | None) -> None:
         super().__init__()
-        self.cfg = cfg
-        m = cfg.model
-        centre, scale = pointcloud.bounds_centre_scale(m.bounds)
-        self.register_buffer("bounds", torch.tensor(m.bounds, dtype=torch.float32))
+        self.conf, self.inputs = conf, inputs
+        centre, scale = pointcloud.bounds_centre_scale(inputs.bounds)
+        self.register_buffer("bounds", torch.tensor(inputs.bounds, dtype=torch.float32))
         self.register_buffer("centre", centre)
         self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
         self.register_buffer("proprio_mean", torch.zeros(keys.PROPRIO_DIM))
         self.register_buffer("proprio_std", torch.ones(keys.PROPRIO_DIM))
         if feature_dim is not None:  # the global head (SGRv2 brings its own per-point head)
-            self.head = _mlp([feature_dim, *m.policy.head_sizes(), HEAD_DIM])
-        self.precision = cfg.train.precision
+            self.head = _mlp([feature_dim, *conf.head_sizes(), HEAD_DIM])
+        self.precision = inputs.precision
         """the autocast :meth:`encode_amp` runs the encoder under (``fp32``: none); not saved with the
         weights, so one checkpoint acts in any precision (:func:`sgr.checkpoint.load_policy`)"""
 
@@ -196,14 +202,14 @@ class KeyframePolicy(nn.Module, abc.ABC):
         Returns:
             (scalar loss, its weight, extra float logs). Here: L1 of ``trans`` (B, 3), weight
             ``model.loss_trans`` (300), no extra logs."""
-        return F.l1_loss(out["trans"], pos), self.cfg.model.loss_trans, {}
+        return F.l1_loss(out["trans"], pos), self.inputs.loss_trans, {}
 
     def compute_loss(
         self, out: Mapping[str, torch.Tensor], batch: Mapping[str, Any]
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """The translation term (:meth:`translation_loss`: L1 x300) + CE rotation per axis + CE open +
         CE collide (x1 each)."""
-        m = self.cfg.model
+        m = self.inputs
         pos = batch[keys.B_ACT_POS].to(out["trans"])
         bins = batch[keys.B_ACT_ROT_BINS].long().to(out["rot"].device)
         opn = batch[keys.B_ACT_OPEN].long().to(out["open"].device)
@@ -238,18 +244,18 @@ class KeyframePolicy(nn.Module, abc.ABC):
         is a guess from nothing (all depth missing gave the box's corner)."""
         from sgr.data.observation import ObservationError
 
-        cams = self.cfg.data.cameras
+        cams = self.inputs.cameras
         depth = torch.as_tensor(np.stack([obs[keys.obs_key(c, keys.DEPTH)] for c in cams], 1))
         intr = torch.as_tensor(np.stack([obs[keys.obs_key(c, keys.INTRINSIC)] for c in cams], 1))
         extr = torch.as_tensor(np.stack([obs[keys.obs_key(c, keys.EXTRINSIC)] for c in cams], 1))
         for i in range(depth.shape[0]):
             pts, _, valid = pointcloud.multiview_points(depth[i].float(), intr[i].float(), extr[i].float())
-            n = int((valid & pointcloud.crop_mask(pts, self.cfg.model.bounds)).sum())
+            n = int((valid & pointcloud.crop_mask(pts, self.inputs.bounds)).sum())
             if n < MIN_VALID_POINTS:
                 where = f"sample {i}: " if depth.shape[0] > 1 else ""
                 raise ObservationError(
                     f"{where}{n} points of the cameras {list(cams)} fall inside the workspace box "
-                    f"{list(self.cfg.model.bounds)}; at least MIN_VALID_POINTS={MIN_VALID_POINTS} are needed "
+                    f"{list(self.inputs.bounds)}; at least MIN_VALID_POINTS={MIN_VALID_POINTS} are needed "
                     "(depth in metres, cameras that see the workspace)"
                 )
 
@@ -272,10 +278,8 @@ class KeyframePolicy(nn.Module, abc.ABC):
         """
         from sgr.data.observation import conform_observation
 
-        d = self.cfg.data
-        obs, batched = conform_observation(
-            obs, d.cameras, d.camera_size, language=self.cfg.model.language, depth_scale=depth_scale
-        )
+        i = self.inputs
+        obs, batched = conform_observation(obs, i.cameras, i.camera_size, language=i.language, depth_scale=depth_scale)
         self._check_enough_points(obs)
         was_training = self.training
         self.eval()

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
 if TYPE_CHECKING:
-    from sgr.config import PolicyConfig, RunConfig
+    from sgr.config import PolicyConfig, PolicyInputs
     from sgr.policies.base import KeyframePolicy
 
-Builder = Callable[["RunConfig"], "KeyframePolicy"]
+Builder = Callable[["PolicyConfig", "PolicyInputs"], "KeyframePolicy"]
 
 
 @dataclass(frozen=True)
@@ -18,8 +18,9 @@ class MethodSpec:
 
     Attributes:
         name: the CLI id (``--method``).
-        build: ``RunConfig -> KeyframePolicy``; the folder's ``__init__`` imports its model inside it,
-            so that listing the methods imports no model.
+        build: ``(conf, inputs) -> KeyframePolicy``: the model from its own settings (``model.policy``,
+            an instance of ``config``) and the shared fields (:class:`~sgr.config.PolicyInputs`); the
+            folder's ``__init__`` imports its model inside it, so that listing the methods imports no model.
         image_features: batches carry the frozen encoder's cached dense maps (``image_feats``)
             and, with language, sentence embeddings (``text_emb``).
         points: batches carry the cropped, resampled point cloud and its FPS / ball-query plan.

@@ -66,7 +66,9 @@ def test_bench_prints_the_roofline_of_the_step_in_its_precision(capsys):
     gflop, achieved, step = float(got["gflop_step"]), float(got["achieved_gflops"]), float(got["step_s"])
     assert gflop > 0 and abs(achieved - gflop / step) <= 0.05 * achieved + 0.1  # step_s is printed to 1 ms
     assert float(got["matmul_gflops_fp32"]) > 0 and float(got["matmul_gflops_bf16"]) > 0
-    assert abs(float(got["roofline_fraction"]) - achieved / float(got["matmul_gflops_bf16"])) < 0.01
+    frac, expected = float(got["roofline_fraction"]), achieved / float(got["matmul_gflops_bf16"])
+    assert abs(frac - expected) <= 0.01 + 0.01 * expected  # each figure printed to 3 decimals (a CPU without
+    # bf16 units multiplies at 0.2 GFLOP/s, so the fraction can exceed 1 and its rounding grows with it)
     assert lines[-2].startswith("step_s=") and lines[-1].startswith("peak_mem_mb=")
 
 

@@ -127,10 +127,10 @@ TOY_INIT = """from sgr.policies.spec import MethodSpec
 from toy_policies.toy.configuration_toy import ToyConfig
 
 
-def build(cfg):
+def build(conf, inputs):
     from toy_policies.toy import modeling_toy
 
-    return modeling_toy.ToyPolicy(cfg)
+    return modeling_toy.ToyPolicy(conf, inputs)
 
 
 METHOD = MethodSpec(
@@ -174,10 +174,9 @@ from sgr.policies.base import KeyframePolicy
 
 
 class ToyPolicy(KeyframePolicy):
-    def __init__(self, cfg):
-        hidden = cfg.model.policy.hidden
-        super().__init__(cfg, feature_dim=hidden)
-        self.net = nn.Linear(3 + keys.PROPRIO_DIM, hidden)
+    def __init__(self, conf, inputs):
+        super().__init__(conf, inputs, feature_dim=conf.hidden)
+        self.net = nn.Linear(3 + keys.PROPRIO_DIM, conf.hidden)
 
     def encode(self, batch):
         p = self.normalize_points(batch[keys.B_POINTS].float()).mean(1)

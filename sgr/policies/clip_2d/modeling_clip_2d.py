@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import torch
 import torch.nn as nn
 
-from sgr.config import RunConfig
+from sgr.config import PointPolicyConfig, PolicyInputs
 from sgr.data import keys
 from sgr.nn.cnn import DepthCNN
 from sgr.nn.encoders import FrozenEncoder, encoder_class
@@ -36,19 +36,20 @@ class TwoDPolicy(KeyframePolicy):
     """2D baseline: per-view RGB vector (from :meth:`view_features`) + depth CNN, fused, shared head.
 
     Args:
-        cfg: run configuration. view_dim: C, size of a view's RGB vector.
+        conf: the method's settings (proprioception width, head). inputs: the shared fields.
+        view_dim: C, size of a view's RGB vector.
         text_dim: D, sentence-embedding size (used with ``model.language``).
     """
 
-    def __init__(self, cfg: RunConfig, view_dim: int, text_dim: int) -> None:
-        super().__init__(cfg, FUSED_DIM)
-        m = cfg.model
-        k = len(cfg.data.cameras)
+    def __init__(self, conf: PointPolicyConfig, inputs: PolicyInputs, view_dim: int, text_dim: int) -> None:
+        super().__init__(conf, inputs, FUSED_DIM)
+        m = inputs
+        k = len(inputs.cameras)
         self.rgb_proj = nn.Sequential(nn.Linear(view_dim, RGB_PROJ_DIM), nn.ReLU(inplace=True))
         self.depth_cnn = DepthCNN()
-        self.proprio_emb = nn.Linear(keys.PROPRIO_DIM, m.point_net().proprio_dim)
+        self.proprio_emb = nn.Linear(keys.PROPRIO_DIM, conf.point_net().proprio_dim)
         self.text_proj = nn.Linear(text_dim, TEXT_PROJ_DIM) if m.language else None
-        fused_in = k * (RGB_PROJ_DIM + self.depth_cnn.out_dim) + m.point_net().proprio_dim
+        fused_in = k * (RGB_PROJ_DIM + self.depth_cnn.out_dim) + conf.point_net().proprio_dim
         fused_in += TEXT_PROJ_DIM if m.language else 0
         self.fuse = nn.Sequential(nn.Linear(fused_in, FUSED_DIM), nn.ReLU(inplace=True))
 
@@ -73,7 +74,7 @@ class TwoDPolicy(KeyframePolicy):
         return self.fuse(torch.cat(parts, -1))
 
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
-        return image_observation(obs, self.cfg.data.cameras)
+        return image_observation(obs, self.inputs.cameras)
 
 
 class Clip2DPolicy(TwoDPolicy):
@@ -84,10 +85,10 @@ class Clip2DPolicy(TwoDPolicy):
     _image_features = SGRPolicy._image_features
     _text_embedding = SGRPolicy._text_embedding
 
-    def __init__(self, cfg: RunConfig) -> None:
-        m = cfg.model
+    def __init__(self, conf: PointPolicyConfig, inputs: PolicyInputs) -> None:
+        m = inputs
         enc_cls = encoder_class(m.encoder.name)
-        super().__init__(cfg, enc_cls.dense_dim(m.language), enc_cls.text_dim)
+        super().__init__(conf, inputs, enc_cls.dense_dim(m.language), enc_cls.text_dim)
         self.register_buffer("enc_mean", torch.tensor(enc_cls.MEAN, dtype=torch.float32))
         self.register_buffer("enc_std", torch.tensor(enc_cls.STD, dtype=torch.float32))
         self.register_buffer("enc_image_size", torch.tensor(m.encoder.image_size))
@@ -98,5 +99,5 @@ class Clip2DPolicy(TwoDPolicy):
         return feats.mean((3, 4)), text
 
 
-def build(cfg: RunConfig) -> Clip2DPolicy:
-    return Clip2DPolicy(cfg)
+def build(conf: PointPolicyConfig, inputs: PolicyInputs) -> Clip2DPolicy:
+    return Clip2DPolicy(conf, inputs)

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import torch
 
-from sgr.config import RunConfig
+from sgr.config import PointPolicyConfig, PolicyInputs
 from sgr.data import keys
 from sgr.nn.cnn import ScratchImageCNN
 from sgr.nn.encoders import encoder_class
@@ -28,9 +28,9 @@ from sgr.policies.sgr.modeling_sgr import SGRPolicy
 class DenseFusionPolicy(SGRPolicy):
     """SGR with a from-scratch image CNN in place of the frozen encoder; ``encode`` gives (B, 512)."""
 
-    def __init__(self, cfg: RunConfig) -> None:
-        super().__init__(cfg, semantic=True)
-        m = cfg.model
+    def __init__(self, conf: PointPolicyConfig, inputs: PolicyInputs) -> None:
+        super().__init__(conf, inputs, semantic=True)
+        m = inputs
         enc_cls = encoder_class(m.encoder.name)
         self.scratch = ScratchImageCNN(enc_cls.dense_dim(m.language), enc_cls.stride, m.encoder.image_size)
 
@@ -43,5 +43,5 @@ class DenseFusionPolicy(SGRPolicy):
         return maps.view(b, k, *maps.shape[1:]), self._text_embedding(batch)
 
 
-def build(cfg: RunConfig) -> DenseFusionPolicy:
-    return DenseFusionPolicy(cfg)
+def build(conf: PointPolicyConfig, inputs: PolicyInputs) -> DenseFusionPolicy:
+    return DenseFusionPolicy(conf, inputs)

@@ -10,14 +10,14 @@ from sgr.policies.peract.configuration_peract import PerActConfig
 from sgr.policies.spec import MethodSpec
 
 if TYPE_CHECKING:
-    from sgr.config import RunConfig
+    from sgr.config import PolicyConfig, PolicyInputs
     from sgr.policies.base import KeyframePolicy
 
 
-def build(cfg: RunConfig) -> KeyframePolicy:
+def build(conf: PolicyConfig, inputs: PolicyInputs) -> KeyframePolicy:
     from sgr.policies.peract import modeling_peract
 
-    return modeling_peract.build(cfg)
+    return modeling_peract.build(conf, inputs)
 
 
 METHOD = MethodSpec(

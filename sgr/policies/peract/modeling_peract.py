@@ -44,9 +44,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sgr.config import RunConfig
+from sgr.config import PolicyInputs
 from sgr.data import keys, pointcloud
 from sgr.policies.base import KeyframePolicy, image_observation
+from sgr.policies.peract.configuration_peract import PerActConfig
 
 VOXEL_FEATURES = 7  # rgb 3 | occupancy 1 | coordinates 3
 
@@ -115,13 +116,12 @@ class _Attention(nn.Module):
 class PerActPolicy(KeyframePolicy):
     """Single-level PerAct; ``encode`` gives (B, 2C + latent_dim + V^3): the head features then the Q-map."""
 
-    def __init__(self, cfg: RunConfig) -> None:
+    def __init__(self, conf: PerActConfig, inputs: PolicyInputs) -> None:
         from sgr.nn.encoders import encoder_class
 
-        conf = cfg.model.policy
         c, v, p = conf.voxel_dim, conf.voxel_size, conf.patch_size
         self.global_dim = 2 * c + conf.latent_dim
-        super().__init__(cfg, self.global_dim)
+        super().__init__(conf, inputs, self.global_dim)
         g = v // p
         tok = 2 * c
         act = nn.LeakyReLU(0.02, inplace=True)
@@ -130,12 +130,12 @@ class PerActPolicy(KeyframePolicy):
         self.proprio_emb = nn.Linear(keys.PROPRIO_DIM, c)
         self.pos_emb = nn.Parameter(torch.randn(1, g**3, tok) * 0.02)
         self.lang = None
-        if cfg.model.language:
-            text_dim = encoder_class(cfg.model.encoder.name).text_dim
+        if inputs.language:
+            text_dim = encoder_class(inputs.encoder.name).text_dim
             self.lang = nn.Linear(text_dim, conf.lang_tokens * tok)
             self.lang_pos = nn.Parameter(torch.randn(1, conf.lang_tokens, tok) * 0.02)
         self.film = None
-        if cfg.model.language and conf.lang_film:
+        if inputs.language and conf.lang_film:
             self.film = nn.Linear(text_dim, 2 * c)  # zero-initialised: training starts from PerAct's network
             nn.init.zeros_(self.film.weight)
             nn.init.zeros_(self.film.bias)
@@ -157,7 +157,7 @@ class PerActPolicy(KeyframePolicy):
             if self.encoder is None:
                 from sgr.nn.encoders import build_encoder
 
-                e = self.cfg.model.encoder
+                e = self.inputs.encoder
                 self.encoder = build_encoder(e.name, e.image_size, e.clip_weights).to(self.centre.device)
             text = self.encoder.encode_text(list(batch[keys.B_INSTRUCTION]))
         return text.to(self.centre.device, torch.float32)
@@ -165,7 +165,7 @@ class PerActPolicy(KeyframePolicy):
     def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:
         """Raw views (``rgb``, ``depth``, ``intrinsic_cv``, ``extrinsic_cv``), ``proprio`` -> (B, D_head + V^3)."""
         dev = self.centre.device
-        conf = self.cfg.model.policy
+        conf = self.conf
         grid = voxelize(
             batch[keys.B_RGB].to(dev),
             batch[keys.DEPTH].to(dev, torch.float32),
@@ -211,7 +211,7 @@ class PerActPolicy(KeyframePolicy):
         when ``augment.se3``): the target position plus ``s`` and every camera's extrinsic
         ``[R | c]`` made ``[R | c - R s]``, so its back-projected points move by ``s`` too. A sample
         keeps the first of ``tries`` draws whose target stays inside the workspace box, else no shift."""
-        aug = self.cfg.augment
+        aug = self.inputs.augment
         if not (self.training and aug.se3 and aug.translation > 0):
             return batch
         pos = batch[keys.B_ACT_POS].to(self.centre.device, torch.float32)  # (B, 3)
@@ -231,14 +231,14 @@ class PerActPolicy(KeyframePolicy):
     # ------------------------------------------------------------------ head and loss
     def cell_centres(self, index: torch.Tensor) -> torch.Tensor:
         """(B,) flat cell indices -> (B, 3) world cell centres."""
-        v = self.cfg.model.policy.voxel_size
+        v = self.conf.voxel_size
         ijk = torch.stack([index // (v * v), (index // v) % v, index % v], -1).float()
         lo, hi = self.bounds[:3], self.bounds[3:]
         return lo + (ijk + 0.5) / v * (hi - lo)
 
     def target_cells(self, pos: torch.Tensor) -> torch.Tensor:
         """(B, 3) world positions -> (B,) flat indices of the cells holding them (clamped to the grid)."""
-        v = self.cfg.model.policy.voxel_size
+        v = self.conf.voxel_size
         lo, hi = self.bounds[:3], self.bounds[3:]
         ijk = ((pos - lo) / (hi - lo) * v).floor().long().clamp(0, v - 1)
         return (ijk[:, 0] * v + ijk[:, 1]) * v + ijk[:, 2]
@@ -260,11 +260,11 @@ class PerActPolicy(KeyframePolicy):
         cells = self.target_cells(pos)
         with torch.no_grad():
             acc = float((out["trans_logits"].argmax(-1) == cells).float().mean())
-        return F.cross_entropy(out["trans_logits"], cells), self.cfg.model.policy.loss_trans_ce, {"trans_cell_acc": acc}
+        return F.cross_entropy(out["trans_logits"], cells), self.conf.loss_trans_ce, {"trans_cell_acc": acc}
 
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
-        return image_observation(obs, self.cfg.data.cameras)
+        return image_observation(obs, self.inputs.cameras)
 
 
-def build(cfg: RunConfig) -> PerActPolicy:
-    return PerActPolicy(cfg)
+def build(conf: PerActConfig, inputs: PolicyInputs) -> PerActPolicy:
+    return PerActPolicy(conf, inputs)

@@ -12,10 +12,10 @@ it had the instruction). Batches need points only, plus the cached sentence embe
 
 from __future__ import annotations
 
-from sgr.config import RunConfig
+from sgr.config import PointPolicyConfig, PolicyInputs
 from sgr.policies.sgr.modeling_sgr import SGRPolicy, with_point_colours
 
 
-def build(cfg: RunConfig) -> SGRPolicy:
+def build(conf: PointPolicyConfig, inputs: PolicyInputs) -> SGRPolicy:
     """PointNeXt-S + colour features + head; ``encode`` gives (B, 512)."""
-    return SGRPolicy(with_point_colours(cfg), semantic=False)
+    return SGRPolicy(with_point_colours(conf), inputs, semantic=False)

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import os
 
-from sgr.config import RunConfig
+from sgr.config import PolicyConfig, PolicyInputs
 from sgr.policies.base import KeyframePolicy
 from sgr.policies.spec import WeightsUnavailable
 
 
-def build(cfg: RunConfig) -> KeyframePolicy:
-    path = cfg.model.pretrained_weights
+def build(conf: PolicyConfig, inputs: PolicyInputs) -> KeyframePolicy:
+    path = inputs.pretrained_weights
     if not path:
         raise WeightsUnavailable("pointnext-ulip: model.pretrained_weights is not set; pass --weights PATH")
     if not os.path.isfile(path):

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from sgr.policies.spec import MethodSpec
 
 if TYPE_CHECKING:
-    from sgr.config import RunConfig
+    from sgr.config import PolicyConfig, PolicyInputs
     from sgr.policies.base import KeyframePolicy
 
 WEIGHTS = (
@@ -19,10 +19,10 @@ WEIGHTS = (
 """what the method says when ``--weights`` is not given"""
 
 
-def build(cfg: RunConfig) -> KeyframePolicy:
+def build(conf: PolicyConfig, inputs: PolicyInputs) -> KeyframePolicy:
     from sgr.policies.r3m import modeling_r3m
 
-    return modeling_r3m.build(cfg)
+    return modeling_r3m.build(conf, inputs)
 
 
 METHOD = MethodSpec(

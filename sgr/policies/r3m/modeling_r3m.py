@@ -22,7 +22,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sgr.config import RunConfig
+from sgr.config import PointPolicyConfig, PolicyInputs
 from sgr.data import keys
 from sgr.policies.clip_2d.modeling_clip_2d import TwoDPolicy
 from sgr.policies.spec import WeightsUnavailable
@@ -92,14 +92,14 @@ def load_r3m_trunk(path: str) -> FrozenTrunk:
 class R3MPolicy(TwoDPolicy):
     """``r3m``: frozen R3M ResNet-50 per view (B, K, 2048) + depth CNN, fused, shared head."""
 
-    def __init__(self, cfg: RunConfig) -> None:
+    def __init__(self, conf: PointPolicyConfig, inputs: PolicyInputs) -> None:
         from sgr.nn.encoders import encoder_class
 
-        path = cfg.model.pretrained_weights
+        path = inputs.pretrained_weights
         if not path:
             raise WeightsUnavailable("r3m: model.pretrained_weights is not set; pass --weights PATH")
-        text_dim = encoder_class(cfg.model.encoder.name).text_dim
-        super().__init__(cfg, R3M_DIM, text_dim)
+        text_dim = encoder_class(inputs.encoder.name).text_dim
+        super().__init__(conf, inputs, R3M_DIM, text_dim)
         self.encoder = load_r3m_trunk(path)
         fp = self.encoder.fingerprint().encode()
         self.register_buffer("r3m_fingerprint", torch.tensor(list(fp), dtype=torch.uint8))
@@ -114,7 +114,7 @@ class R3MPolicy(TwoDPolicy):
         theirs = bytes(self.r3m_fingerprint.tolist()).decode()
         if theirs != mine:
             raise ValueError(
-                f"r3m weights at {self.cfg.model.pretrained_weights} (fingerprint {mine}) differ from "
+                f"r3m weights at {self.inputs.pretrained_weights} (fingerprint {mine}) differ from "
                 f"the ones the policy was trained with ({theirs})"
             )
 
@@ -127,18 +127,18 @@ class R3MPolicy(TwoDPolicy):
             x = F.interpolate(x, size=(R3M_SIZE, R3M_SIZE), mode="bilinear", align_corners=False)
             v = self.encoder.net((x - self.r3m_mean) / self.r3m_std)
         text = None
-        if self.cfg.model.language:
+        if self.inputs.language:
             text = batch.get(keys.B_TEXT_EMB)
             if text is None:
                 if "enc" not in self._text:
                     from sgr.nn.encoders import build_encoder
 
-                    e = self.cfg.model.encoder
+                    e = self.inputs.encoder
                     self._text["enc"] = build_encoder(e.name, e.image_size, e.clip_weights)
                 text = self._text["enc"].encode_text(list(batch[keys.B_INSTRUCTION]))
             text = text.to(dev, torch.float32)
         return v.view(b, k, -1), text
 
 
-def build(cfg: RunConfig) -> R3MPolicy:
-    return R3MPolicy(cfg)
+def build(conf: PointPolicyConfig, inputs: PolicyInputs) -> R3MPolicy:
+    return R3MPolicy(conf, inputs)

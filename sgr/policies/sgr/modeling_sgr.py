@@ -15,7 +15,7 @@ from typing import Any, Mapping
 
 import torch
 
-from sgr.config import RunConfig
+from sgr.config import PointPolicyConfig, PolicyInputs
 from sgr.data import keys, pointcloud
 from sgr.nn.encoders import FrozenEncoder, build_encoder, encoder_class
 from sgr.nn.fusion import SGRFusion
@@ -27,13 +27,11 @@ from sgr.policies.base import KeyframePolicy, image_observation
 DEFAULT_RGB_DIM = 64
 
 
-def with_point_colours(cfg: RunConfig) -> RunConfig:
-    """``cfg`` itself when its geometric branch embeds point colours, else a copy with ``rgb_dim = 64``."""
-    if cfg.model.point_net().rgb_dim > 0:
-        return cfg
-    pn = dataclasses.replace(cfg.model.point_net(), rgb_dim=DEFAULT_RGB_DIM)
-    policy = dataclasses.replace(cfg.model.policy, pointnet=pn)
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, policy=policy))
+def with_point_colours(conf: PointPolicyConfig) -> PointPolicyConfig:
+    """``conf`` itself when its geometric branch embeds point colours, else a copy with ``rgb_dim = 64``."""
+    if conf.pointnet.rgb_dim > 0:
+        return conf
+    return dataclasses.replace(conf, pointnet=dataclasses.replace(conf.pointnet, rgb_dim=DEFAULT_RGB_DIM))
 
 
 class SGRPolicy(KeyframePolicy):
@@ -48,14 +46,16 @@ class SGRPolicy(KeyframePolicy):
     grounding score map too.
 
     Args:
-        cfg: the run configuration.
+        conf: the method's settings (its ``pointnet``). inputs: the shared fields.
         semantic: whether the semantic branch is used (False: PointNeXt alone).
         global_head: build the v1 head on the global vector (False: a subclass brings its head).
     """
 
-    def __init__(self, cfg: RunConfig, semantic: bool = True, global_head: bool = True) -> None:
-        m = cfg.model
-        pn = m.point_net()
+    def __init__(
+        self, conf: PointPolicyConfig, inputs: PolicyInputs, semantic: bool = True, global_head: bool = True
+    ) -> None:
+        m = inputs
+        pn = conf.point_net()
         enc_cls = encoder_class(m.encoder.name)
         point_features = PointFeatures(
             pn.rgb_dim,
@@ -72,10 +72,10 @@ class SGRPolicy(KeyframePolicy):
                 m.semantic_dim,
                 m.language,
                 enc_cls.text_projection,
-                cfg.augment.feat_drop,
+                inputs.augment.feat_drop,
             )
         fusion = SGRFusion(pn, point_features.out_dim, sem, m.semantic_dim)
-        super().__init__(cfg, fusion.out_dim if global_head else None)
+        super().__init__(conf, inputs, fusion.out_dim if global_head else None)
         self.point_features = point_features
         self.fusion = fusion
         self.uses_semantics = semantic
@@ -91,7 +91,7 @@ class SGRPolicy(KeyframePolicy):
         Raises:
             ValueError: the encoder's preprocessing or weights differ from the ones training used.
         """
-        m = self.cfg.model
+        m = self.inputs
         enc = (
             encoder
             if encoder is not None
@@ -117,7 +117,7 @@ class SGRPolicy(KeyframePolicy):
 
     def _text_embedding(self, batch: Mapping[str, Any]) -> torch.Tensor | None:
         """(B, D) sentence embeddings: cached in the batch, else from the frozen encoder; None without language."""
-        if not self.cfg.model.language:
+        if not self.inputs.language:
             return None
         text = batch.get(keys.B_TEXT_EMB)
         if text is None:
@@ -134,7 +134,7 @@ class SGRPolicy(KeyframePolicy):
             rgb = batch[keys.B_RGB]  # (B, K, H, W, 3) uint8
             b, k = rgb.shape[:2]
             with torch.no_grad():
-                d = enc.dense(rgb.reshape(b * k, *rgb.shape[2:]).to(dev), grounded=self.cfg.model.language)
+                d = enc.dense(rgb.reshape(b * k, *rgb.shape[2:]).to(dev), grounded=self.inputs.language)
             feats = d.view(b, k, *d.shape[1:])
         return feats.to(dev, torch.float32), self._text_embedding(batch)
 
@@ -194,7 +194,7 @@ class SGRPolicy(KeyframePolicy):
     # ------------------------------------------------------------------ observations
     def prepare_observation(self, obs: Mapping[str, Any]) -> tuple[dict[str, Any], bool]:
         """Raw observation(s) -> (batch, was_batched): back-projection, crop, FPS resampling, plan."""
-        views, batched = image_observation(obs, self.cfg.data.cameras)
+        views, batched = image_observation(obs, self.inputs.cameras)
         rgb, depth = views[keys.B_RGB], views[keys.DEPTH]  # (B, K, H, W, 3), (B, K, H, W)
         intr, extr = views[keys.INTRINSIC], views[keys.EXTRINSIC]
         proprio, instructions = views[keys.B_PROPRIO], views[keys.B_INSTRUCTION]
@@ -206,9 +206,9 @@ class SGRPolicy(KeyframePolicy):
                 intr[i],
                 extr[i],
                 rgb[i],
-                self.cfg.model.bounds,
-                self.cfg.data.num_points,
-                candidates_ratio=self.cfg.data.candidates_ratio,
+                self.inputs.bounds,
+                self.inputs.num_points,
+                candidates_ratio=self.inputs.candidates_ratio,
                 num_draws=1,
                 seed=pointcloud.resample_seed(0, 0),
             )
@@ -225,9 +225,9 @@ class SGRPolicy(KeyframePolicy):
             keys.B_INSTRUCTION: instructions,
             keys.B_IMAGE_HW: (h, w),
         }
-        batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.cfg.model.point_net()))
+        batch.update(build_plan(self.normalize_points(points.to(self.centre.device)), self.conf.point_net()))
         return batch, batched
 
 
-def build(cfg: RunConfig) -> SGRPolicy:
-    return SGRPolicy(cfg, semantic=True)
+def build(conf: PointPolicyConfig, inputs: PolicyInputs) -> SGRPolicy:
+    return SGRPolicy(conf, inputs, semantic=True)

@@ -9,14 +9,14 @@ from typing import TYPE_CHECKING
 from sgr.policies.spec import MethodSpec
 
 if TYPE_CHECKING:
-    from sgr.config import RunConfig
+    from sgr.config import PolicyConfig, PolicyInputs
     from sgr.policies.base import KeyframePolicy
 
 
-def build(cfg: RunConfig) -> KeyframePolicy:
+def build(conf: PolicyConfig, inputs: PolicyInputs) -> KeyframePolicy:
     from sgr.policies.sgr_rgb_points import modeling_sgr_rgb_points
 
-    return modeling_sgr_rgb_points.build(cfg)
+    return modeling_sgr_rgb_points.build(conf, inputs)
 
 
 METHOD = MethodSpec(

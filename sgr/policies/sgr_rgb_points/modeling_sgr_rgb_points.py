@@ -8,10 +8,10 @@ augmentation (colour drop included), head, losses - is SGR's.
 
 from __future__ import annotations
 
-from sgr.config import RunConfig
+from sgr.config import PointPolicyConfig, PolicyInputs
 from sgr.policies.sgr.modeling_sgr import SGRPolicy, with_point_colours
 
 
-def build(cfg: RunConfig) -> SGRPolicy:
+def build(conf: PointPolicyConfig, inputs: PolicyInputs) -> SGRPolicy:
     """SGR with colour point features; ``encode`` gives (B, 512)."""
-    return SGRPolicy(with_point_colours(cfg), semantic=True)
+    return SGRPolicy(with_point_colours(conf), inputs, semantic=True)

@@ -10,14 +10,14 @@ from sgr.policies.sgrv2.configuration_sgrv2 import SGRv2Config
 from sgr.policies.spec import MethodSpec
 
 if TYPE_CHECKING:
-    from sgr.config import RunConfig
+    from sgr.config import PolicyConfig, PolicyInputs
     from sgr.policies.base import KeyframePolicy
 
 
-def build(cfg: RunConfig) -> KeyframePolicy:
+def build(conf: PolicyConfig, inputs: PolicyInputs) -> KeyframePolicy:
     from sgr.policies.sgrv2 import modeling_sgrv2
 
-    return modeling_sgrv2.build(cfg)
+    return modeling_sgrv2.build(conf, inputs)
 
 
 METHOD = MethodSpec(

@@ -33,11 +33,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from sgr.config import RunConfig
+from sgr.config import PolicyInputs
 from sgr.data import keys
 from sgr.nn.encoders import encoder_class
 from sgr.nn.pointnext import PointNeXtDecoder
 from sgr.policies.sgr.modeling_sgr import SGRPolicy
+from sgr.policies.sgrv2.configuration_sgrv2 import SGRv2Config
 
 NB = keys.ROT_BINS
 #: Per-point distribution channels: rotation 3 x 72 | open 2 | collide 2.
@@ -175,10 +176,9 @@ class SGRv2Policy(SGRPolicy):
     ``collide (B, 2)`` as log-probabilities), so decoding is the shared one.
     """
 
-    def __init__(self, cfg: RunConfig) -> None:
-        super().__init__(cfg, semantic=True, global_head=False)
-        m = cfg.model
-        conf = m.policy
+    def __init__(self, conf: SGRv2Config, inputs: PolicyInputs) -> None:
+        super().__init__(conf, inputs, semantic=True, global_head=False)
+        m = inputs
         text_dim = encoder_class(m.encoder.name).text_dim if m.language else 0
         chans = self.fusion.encoder.stage_channels
         self.decoder = PointNeXtDecoder(chans, film_dim=text_dim)
@@ -211,7 +211,7 @@ class SGRv2Policy(SGRPolicy):
         translation is :func:`vote_mode`'s (training's pooled loss always takes the mean of every vote).
         With ``sgrv2.rotation_pool == "target"`` the rest is pooled around ``target`` (B, 3) world
         (training: the keyframe's position), else around the pooled translation."""
-        conf = self.cfg.model.policy
+        conf = self.conf
         w_t, w_r = enc["weights"][..., 0], enc["weights"][..., 1]
         if not self.training and conf.vote_radius > 0:
             trans = vote_mode(enc["point_trans"] * self.scale + self.centre, w_t, conf.vote_radius)
@@ -234,7 +234,7 @@ class SGRv2Policy(SGRPolicy):
         enc = self.encode_amp(batch)
         out = self.head_outputs(enc, target=batch[keys.B_ACT_POS])
         loss, logs = self.compute_loss(out, batch)
-        conf, m = self.cfg.model.policy, self.cfg.model
+        conf, m = self.conf, self.inputs
         p_world = enc["p"] * self.scale + self.centre  # (B, N, 3)
         if conf.dense_loss > 0:
             pos = batch[keys.B_ACT_POS].to(out["trans"])
@@ -281,5 +281,5 @@ class SGRv2Policy(SGRPolicy):
         return loss, logs
 
 
-def build(cfg: RunConfig) -> SGRv2Policy:
-    return SGRv2Policy(cfg)
+def build(conf: SGRv2Config, inputs: PolicyInputs) -> SGRv2Policy:
+    return SGRv2Policy(conf, inputs)

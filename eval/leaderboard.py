@@ -8,6 +8,12 @@ RLBench counterpart in brackets; with several tasks, each method's mean seen suc
 them; then the episodes lost to errors (the simulator, the observation path: counted in no
 rate). A multi-task run (``eval.protocol --tasks``) gives one column per task.
 
+Runs of one protocol on other training seeds pool: where two runs score a method on a task with
+the same protocol (``protocol.json`` alike but for the seeds: demos, budget, selection and final
+scenes) and disjoint training seeds, the cell is the mean +- std over all their seeds
+(:func:`pool_seeds`; seed 0 in one run and ``--seeds 1 2`` in another make a three-seed cell).
+Otherwise the later run's figures are shown, and the note names both runs.
+
 ``--out`` writes the table under a first line that names the command which wrote it
 (:data:`HEADER`), so a committed table can be checked against the committed results it was
 made from (:func:`regenerate`; ``tests/eval/test_leaderboard.py`` does it for ``docs/tables/``).
@@ -16,7 +22,9 @@ made from (:func:`regenerate`; ``tests/eval/test_leaderboard.py`` does it for ``
 from __future__ import annotations
 
 import argparse
+import copy
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -74,6 +82,74 @@ def check_results(r: object, path: Path) -> None:
                     )
 
 
+def _protocol_without_seeds(run: str) -> dict | None:
+    """``run``'s ``protocol.json`` less what differs between runs of one protocol on other training
+    seeds (the seeds, the methods); None without one (such a run pools with none)."""
+    path = Path(run) / "protocol.json"
+    try:
+        p = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if not isinstance(p, dict):
+        return None
+    p.pop("methods", None)
+    p.pop("tasks_methods", None)
+    if isinstance(p.get("preset"), dict):
+        p["preset"] = {k: v for k, v in p["preset"].items() if k != "seeds"}
+    return p
+
+
+def _seeds(v: dict) -> list[str]:
+    return list(v.get("chosen_checkpoints", {}))
+
+
+def pool_seeds(runs: list[tuple[str, dict]]) -> tuple[list[tuple[str, dict]], dict[tuple[str, str], list[str]]]:
+    """(runs, pools): ``runs`` (:func:`load_runs`) with every (method, task) that several runs of one
+    protocol score on disjoint training seeds pooled into the last of them (per-seed rates joined,
+    mean and population std over all of them, errors and episodes summed) and dropped from the
+    others; ``pools``: ``{(method, task): [runs pooled, in order]}``. The input is not modified."""
+    out = [(run, copy.deepcopy(r)) for run, r in runs]
+    protocols: dict[str, dict | None] = {}
+    last: dict[tuple[str, str], int] = {}
+    pools: dict[tuple[str, str], list[str]] = {}
+    for i, (run, r) in enumerate(out):
+        for m, v in r["methods"].items():
+            key = (m, r["env_id"])
+            j = last.get(key)
+            last[key] = i
+            if j is None or out[j][0] == run:
+                continue
+            prev = out[j][1]["methods"][m]
+            for x in (run, out[j][0]):
+                if x not in protocols:
+                    protocols[x] = _protocol_without_seeds(x)
+            same = protocols[run] is not None and protocols[run] == protocols[out[j][0]]
+            seeds_a, seeds_b = _seeds(prev), _seeds(v)
+            poolable = (
+                same
+                and seeds_a
+                and seeds_b
+                and not set(seeds_a) & set(seeds_b)
+                and set(prev["splits"]) == set(v["splits"])
+                and all("per_seed" in c for c in [*prev["splits"].values(), *v["splits"].values()])
+            )
+            if not poolable:  # the later run replaces the earlier (replaced_cells says so)
+                pools.pop(key, None)
+                continue
+            for split, c in v["splits"].items():
+                rates = [*prev["splits"][split]["per_seed"], *c["per_seed"]]
+                c["per_seed"] = rates
+                c["mean"] = round(statistics.fmean(rates), 2)
+                c["std"] = round(statistics.pstdev(rates), 2)
+            v["chosen_checkpoints"] = {**prev["chosen_checkpoints"], **v["chosen_checkpoints"]}
+            for n in ("episodes", "errors"):
+                if n in prev and n in v:
+                    v[n] = prev[n] + v[n]
+            del out[j][1]["methods"][m]
+            pools[key] = [*pools.get(key, [out[j][0]]), run]
+    return out, pools
+
+
 def replaced_cells(runs: list[tuple[str, dict]]) -> list[tuple[str, str, str, str]]:
     """(method, task, run shown, run hidden) wherever two runs score one method on one task with
     other figures: the table shows the later run's, and says so (:func:`render_markdown`)."""
@@ -92,9 +168,9 @@ def replaced_cells(runs: list[tuple[str, dict]]) -> list[tuple[str, str, str, st
     return out
 
 
-def load_episode_records(runs: list[str], shown: dict[tuple[str, str], str] | None = None) -> list[dict]:
+def load_episode_records(runs: list[str], shown: dict[tuple[str, str], list[str]] | None = None) -> list[dict]:
     """Every episode record of the runs (a multi-task run's ``tasks/*/episodes.jsonl`` too);
-    ``shown`` (:func:`shown_runs`): only a (method, task)'s records from the run its cells show."""
+    ``shown`` (:func:`shown_runs`): only a (method, task)'s records from the runs its cells show."""
     from eval.protocol.records import load_episodes
 
     recs = []
@@ -105,14 +181,18 @@ def load_episode_records(runs: list[str], shown: dict[tuple[str, str], str] | No
                 recs += [
                     r
                     for r in load_episodes(path)
-                    if shown is None or shown.get((r["method"], r.get("task")), run) == run
+                    if shown is None or run in shown.get((r["method"], r.get("task")), [run])
                 ]
     return recs
 
 
-def shown_runs(runs: list[tuple[str, dict]]) -> dict[tuple[str, str], str]:
-    """``{(method, task): run}``: the run whose figures the table shows, the last to score them."""
-    return {(m, r["env_id"]): run for run, r in runs for m in r["methods"]}
+def shown_runs(
+    runs: list[tuple[str, dict]], pools: dict[tuple[str, str], list[str]] | None = None
+) -> dict[tuple[str, str], list[str]]:
+    """``{(method, task): [run, ...]}``: the runs whose figures the table shows, the last to score
+    them or, pooled (:func:`pool_seeds`), every run of the pool."""
+    shown = {(m, r["env_id"]): [run] for run, r in runs for m in r["methods"]}
+    return {**shown, **(pools or {})}
 
 
 def render_failures(records: list[dict]) -> str:
@@ -184,12 +264,14 @@ def table_file(
             *(["--selection"] if selection else []),
         ]
     )
-    loaded = load_runs(paths)
+    loaded, pools = pool_seeds(load_runs(paths))
     names = dict(zip(paths, runs))  # as the header names them, wherever ``root`` is
     sources = [names[run] for run, _ in loaded]
-    text = HEADER.format(runs=args, out=out) + "\n" + render_markdown([r for _, r in loaded], paper, sources)
+    named_pools = {k: [names[r] for r in v] for k, v in pools.items()}
+    text = HEADER.format(runs=args, out=out) + "\n"
+    text += render_markdown([r for _, r in loaded], paper, sources, named_pools)
     if failures:
-        text += "\n" + render_failures(load_episode_records(paths, shown_runs(loaded)))
+        text += "\n" + render_failures(load_episode_records(paths, shown_runs(loaded, pools)))
     if selection:
         text += "\n" + render_selection(paths, runs)
     return text
@@ -259,11 +341,17 @@ def _seed_counts(results: list[dict]) -> str:
     return f"{n} training seed{'s' if counts[-1] > 1 else ''}"
 
 
-def render_markdown(results: list[dict], paper: tuple[str, ...] = (), sources: list[str] | None = None) -> str:
+def render_markdown(
+    results: list[dict],
+    paper: tuple[str, ...] = (),
+    sources: list[str] | None = None,
+    pools: dict[tuple[str, str], list[str]] | None = None,
+) -> str:
     """The leaderboard table; ``paper``: methods whose figures in the paper get a row of their own
     (``<method> (paper)``), beside ours, for every column the paper reports. ``sources``: the run of
     each of ``results``; where two runs score one method on one task, the later run's figures are
-    shown and the note names both runs."""
+    shown and the note names both runs. ``pools`` (:func:`pool_seeds`): the cells pooled over
+    several runs' seeds, which the note names too."""
     cols = _columns(results)
     methods = []
     for r in results:
@@ -294,8 +382,8 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = (), sources: l
             row.append(f"{c['mean']:.1f} +- {c['std']:.1f}{ref_txt}" if c else "-")
         if len(tasks) > 1:
             row.append(f"{averages[m]:.1f}" if m in averages else "-")
-        errors = [r["methods"][m]["errors"] for r in results if "errors" in r["methods"].get(m, {})]
-        row.append(str(sum(errors)) if errors else "-")
+        shown = {r["env_id"]: r["methods"][m]["errors"] for r in results if "errors" in r["methods"].get(m, {})}
+        row.append(str(sum(shown.values())) if shown else "-")  # a cell's errors: the run(s) it shows
         lines.append("| " + " | ".join(row) + " |")
     for m in paper:
         figures = [paper_figure(e, m, s) for e, s in cols]
@@ -324,6 +412,15 @@ def render_markdown(results: list[dict], paper: tuple[str, ...] = (), sources: l
         lines.append(
             "Scored twice, the later run shown: "
             + "; ".join(f"{m} on {e[:-3]} from `{shown}` (not `{hidden}`)" for m, e, shown, hidden in replaced)
+            + "."
+        )
+    if pools:
+        lines.append("")
+        lines.append(
+            "Pooled over the training seeds of runs of one protocol: "
+            + "; ".join(
+                f"{m} on {e[:-3]} from " + " and ".join(f"`{r}`" for r in runs) for (m, e), runs in pools.items()
+            )
             + "."
         )
     return "\n".join(lines) + "\n"
@@ -423,7 +520,7 @@ def main(argv=None) -> int:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
     try:
-        loaded = load_runs(args.runs)
+        loaded, pools = pool_seeds(load_runs(args.runs))
     except ValueError as e:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
@@ -441,9 +538,9 @@ def main(argv=None) -> int:
     for m, e, shown, hidden in replaced_cells(loaded):
         print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shown}", file=sys.stderr)
     results = [r for _, r in loaded]
-    md = render_markdown(results, paper, [run for run, _ in loaded])
+    md = render_markdown(results, paper, [run for run, _ in loaded], pools)
     if args.failures:
-        md += "\n" + render_failures(load_episode_records(args.runs, shown_runs(loaded)))
+        md += "\n" + render_failures(load_episode_records(args.runs, shown_runs(loaded, pools)))
     if args.selection:
         md += "\n" + render_selection(args.runs)
     print(md)

@@ -79,6 +79,50 @@ def test_a_method_scored_by_two_runs_shows_the_later_run_and_says_so(tmp_path):
     assert "Scored twice" not in table_file(["new"], "t.md", tmp_path)
 
 
+def test_runs_of_one_protocol_on_other_seeds_pool_into_one_cell_and_a_rescore_replaces_it(tmp_path):
+    """Seed 0 in one run, seeds 1 and 2 in another (``protocol.json`` alike but for the seeds): one
+    three-seed cell, the failures of both runs; a run on another final range (``eval.rescore``) is
+    another protocol: it replaces the cell, as before."""
+    from eval.leaderboard import pool_seeds, table_file
+
+    protocol = {"env_id": "ReachTarget-v1", "methods": ["sgrv2"], "preset": {"iters": 1000, "seeds": [0]}}
+    protocol["final_episode_seeds"] = [2000000, 2000024]
+    for run, per_seed, failed in (("s0", [50.0], 2), ("s12", [75.0, 100.0], 1), ("rescore", [25.0], 3)):
+        seeds = {"s0": [0], "s12": [1, 2], "rescore": [0]}[run]
+        r = _results("ReachTarget-v1", ["seen"], ["sgrv2"])
+        v = r["methods"]["sgrv2"]
+        v["splits"]["seen"] = {"mean": sum(per_seed) / len(per_seed), "std": 0.0, "per_seed": per_seed}
+        v.update(chosen_checkpoints={str(s): [1000] for s in seeds}, episodes=10 * len(seeds), errors=1)
+        p = dict(protocol, preset=dict(protocol["preset"], seeds=seeds))
+        if run == "rescore":
+            p["final_episode_seeds"] = [2000024, 2000048]
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "results.json").write_text(json.dumps(r))
+        (tmp_path / run / "protocol.json").write_text(json.dumps(p))
+        recs = [
+            dict(task="ReachTarget-v1", method="sgrv2", seed=seeds[0], checkpoint=1000, split="seen", episode_seed=i)
+            | dict(phase="final", success=False, decisions=1, failure_reason="timeout")
+            for i in range(failed)
+        ]
+        (tmp_path / run / "episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in recs))
+    text = table_file(["s0", "s12"], "t.md", tmp_path, failures=True)
+    assert "| sgrv2 | 75.0 +- 20.4 | 2 |" in text  # (50 + 75 + 100) / 3, population std; errors 1 + 1
+    assert "over 3 training seeds a cell" in text and "Scored twice" not in text
+    assert "sgrv2 on ReachTarget from `s0` and `s12`" in text
+    assert "| ReachTarget | sgrv2 | 3 |" in text  # the failures of both runs
+    loaded, pools = pool_seeds(
+        [(str(tmp_path / r), json.loads((tmp_path / r / "results.json").read_text())) for r in ("s0", "s12")]
+    )
+    assert loaded[0][1]["methods"] == {} and loaded[1][1]["methods"]["sgrv2"]["episodes"] == 30
+    assert list(pools.values()) == [[str(tmp_path / "s0"), str(tmp_path / "s12")]]
+    text = table_file(["s0", "s12", "rescore"], "t.md", tmp_path, failures=True)
+    assert "| sgrv2 | 25.0 +- 0.0 | 1 |" in text and "Pooled" not in text
+    assert "sgrv2 on ReachTarget from `rescore` (not `s12`)" in text and "| ReachTarget | sgrv2 | 3 |" in text
+    # the same seed twice is a rerun, not a pool: the later replaces
+    text = table_file(["s0", "rescore"], "t.md", tmp_path)
+    assert "Pooled" not in text and "Scored twice" in text
+
+
 def test_paper_figures():
     assert paper_figure("OpenMicrowave-v1", "sgr") == 52.6
     assert paper_figure("SlideBlockToColorTarget-v1", "sgr", "unseen") == 43.0

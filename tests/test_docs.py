@@ -206,3 +206,45 @@ def test_relative_links_resolve(path):
         assert dest.exists(), f"{path.relative_to(ROOT)}: link to missing {target}"
         if anchor and dest.suffix == ".md":
             assert anchor in _anchors(dest), f"{path.relative_to(ROOT)}: {target}: no heading #{anchor} there"
+
+
+#: The README's household table: each row's label (its start) -> (generated table, its row's method).
+HOUSEHOLD_ROWS = {
+    "SGRv2, one agent a task": ("household-cpu.md", "sgrv2"),
+    "SGRv2, one agent for all eight": ("household-multitask-cpu.md", "sgrv2"),
+    "PointNeXt-LfS, one agent a task": ("household-cpu.md", "pointnext-lfs"),
+    "SGR, one agent a task": ("household-cpu.md", "sgr"),
+    "PerAct": ("household-cpu.md", "peract"),
+    "the paper's SGR": ("household-cpu.md", "sgr (paper)"),
+}
+
+
+def _table_rows(text: str) -> dict[str, list[str]]:
+    return {
+        cells[0]: cells[1:]
+        for line in text.splitlines()
+        if line.startswith("| ") and not line.startswith("|---")
+        for cells in [[c.strip() for c in line.strip("|").split("|")]]
+    }
+
+
+def test_the_readmes_household_table_is_the_generated_tables_summary():
+    """Every figure of the README's household table is the mean (first number) of the same cell of
+    the table ``eval.leaderboard`` wrote (docs/tables/), the average column included: a new cell
+    in results/ that reaches the generated table and not the README fails here."""
+    text = README.read_text()
+    start = text.index("| method | Door | Fridge | Microwave |")
+    readme = _table_rows(text[start : text.index("\n\n", start)])
+    checked = 0
+    for label, figures in readme.items():
+        if label == "method":
+            continue
+        source = [v for k, v in HOUSEHOLD_ROWS.items() if label.startswith(k)]
+        assert len(source) == 1, f"README household row {label!r}: add it to HOUSEHOLD_ROWS"
+        table, method = source[0]
+        generated = _table_rows((ROOT / "docs" / "tables" / table).read_text())[method]
+        ours = [f.replace("*", "") for f in figures]
+        theirs = [g.split(" ")[0] for g in generated[: len(ours)]]
+        assert ours == theirs, f"README row {label!r}: {ours} but docs/tables/{table} gives {theirs}"
+        checked += 1
+    assert checked == len(HOUSEHOLD_ROWS)

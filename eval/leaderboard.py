@@ -170,7 +170,11 @@ def replaced_cells(runs: list[tuple[str, dict]]) -> list[tuple[str, str, str, st
 
 def load_episode_records(runs: list[str], shown: dict[tuple[str, str], list[str]] | None = None) -> list[dict]:
     """Every episode record of the runs (a multi-task run's ``tasks/*/episodes.jsonl`` too);
-    ``shown`` (:func:`shown_runs`): only a (method, task)'s records from the runs its cells show."""
+    ``shown`` (:func:`shown_runs`): only a (method, task)'s records from the runs its cells show,
+    but the oracle's from every run: they are the reference each failed episode is compared with
+    in its own scene, and a re-score's oracle (on other final scenes) must not hide the scenes
+    of the runs before it."""
+    from eval.protocol.pipeline import ORACLE
     from eval.protocol.records import load_episodes
 
     recs = []
@@ -181,7 +185,7 @@ def load_episode_records(runs: list[str], shown: dict[tuple[str, str], list[str]
                 recs += [
                     r
                     for r in load_episodes(path)
-                    if shown is None or run in shown.get((r["method"], r.get("task")), [run])
+                    if shown is None or r["method"] == ORACLE or run in shown.get((r["method"], r.get("task")), [run])
                 ]
     return recs
 

@@ -123,6 +123,35 @@ def test_runs_of_one_protocol_on_other_seeds_pool_into_one_cell_and_a_rescore_re
     assert "Pooled" not in text and "Scored twice" in text
 
 
+def test_a_rescore_with_the_oracle_leaves_the_earlier_scenes_their_oracle(tmp_path):
+    """An ``eval.rescore`` run scores the oracle on other final scenes; a method shown from an earlier
+    run (scored on the first scenes) still has its failures compared with the oracle of its own."""
+    from eval.leaderboard import table_file
+
+    def rec(method, seed, action):
+        return dict(task="ReachTarget-v1", method=method, seed=0, checkpoint=0, split="seen", episode_seed=seed) | dict(
+            phase="final",
+            success=method == "oracle",
+            decisions=1,
+            failure_reason="no success within 1 decisions",
+            actions=[action],
+        )
+
+    here, there = [0.0, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0], [0.2, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0]
+    runs = {
+        "oracle": (["oracle"], [rec("oracle", s, here) for s in (0, 1)]),
+        "peract": (["peract"], [rec("peract", s, there) for s in (0, 1)]),
+        "rescore": (["oracle", "sgrv2"], [rec("oracle", s, here) for s in (24, 25)] + [rec("sgrv2", 24, there)]),
+    }
+    for run, (methods, recs) in runs.items():
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "results.json").write_text(json.dumps(_results("ReachTarget-v1", ["seen"], methods)))
+        (tmp_path / run / "episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in recs))
+    text = table_file(list(runs), "t.md", tmp_path, failures=True)
+    assert "| task | method | failed | position off |" in text  # not "ran out of decisions"
+    assert "| ReachTarget | peract | 2 | 2 |" in text and "| ReachTarget | sgrv2 | 1 | 1 |" in text
+
+
 def test_paper_figures():
     assert paper_figure("OpenMicrowave-v1", "sgr") == 52.6
     assert paper_figure("SlideBlockToColorTarget-v1", "sgr", "unseen") == 43.0

@@ -141,7 +141,7 @@ class Solver:
         the points ``obstacles`` ``(P, 3)`` (world frame; an octree of ``radius`` m cells, for
         this move only)."""
         if obstacles is None:
-            with contextlib.redirect_stdout(io.StringIO()):
+            with contextlib.redirect_stdout(io.StringIO()), _ik_once(self.mp.planner):
                 plan = self.mp.move_to_pose_with_RRTConnect(pose, dry_run=True)
             return self._run(plan, pose, False)
         mp = self.mp
@@ -151,7 +151,7 @@ class Solver:
         # this plan (so IK rejects goals in the points) and clear it after (so later plans ignore them)
         mp.planner.planning_world.set_use_point_cloud(True)
         try:
-            with contextlib.redirect_stdout(io.StringIO()):
+            with contextlib.redirect_stdout(io.StringIO()), _ik_once(mp.planner):
                 plan = mp.move_to_pose_with_RRTConnect(pose, dry_run=True)
         finally:
             mp.clear_collisions()
@@ -214,3 +214,37 @@ def _bounded_screw(planner, pose: sapien.Pose):
         yield
     finally:
         planner.pinocchio_model = model
+
+
+@contextlib.contextmanager
+def _ik_once(planner):
+    """While inside, ``planner.plan_qpos_to_pose`` solves its goal's IK once, not twice.
+
+    mplib 0.1.1's ``plan_qpos_to_pose`` runs the same ``IK`` (20 damped-least-squares solves from
+    random starts, each checked for collisions) twice in a row and plans to the second's
+    solutions: about 9 ms of a 100 ms move here. The first call is answered by drawing its 20
+    random starts (``get_random_configuration``, the model's random stream), so that the second
+    draws what it always drew: the same goals, the same path. (Where the first would have found no
+    solution and the second one, the move now runs instead of failing.) Other mplib versions
+    plan untouched."""
+    import mplib
+
+    if getattr(mplib, "__version__", None) != "0.1.1":
+        yield
+        return
+    solve, calls = planner.IK, 0
+
+    def ik(goal_pose, start_qpos, mask=None, n_init_qpos=20, threshold=1e-3):
+        nonlocal calls
+        calls += 1
+        if calls == 1:
+            for _ in range(n_init_qpos):
+                planner.pinocchio_model.get_random_configuration()
+            return "Success", []
+        return solve(goal_pose, start_qpos, mask, n_init_qpos, threshold)
+
+    planner.IK = ik
+    try:
+        yield
+    finally:
+        del planner.IK

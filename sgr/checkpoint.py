@@ -106,6 +106,7 @@ def save_checkpoint(
         "step": step,
         "config": cfg.to_dict(),
         "model": policy.checkpoint_state(),
+        "sentences": policy.sentence_state(),
         "optimizer": opt.state_dict(),
         "scheduler": sched.state_dict(),
         "rng": rng_state(),
@@ -188,6 +189,7 @@ def load_policy(
             f"checkpoint {path}: its weights do not fit a {cfg.model.method} policy built from its own "
             f"configuration ({detail}); the file is damaged or was edited: use another checkpoint"
         ) from None
+    policy.load_sentence_state(state.get("sentences"))
     bad = [
         k for k, v in weights.items() if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()
     ]

@@ -32,7 +32,7 @@ import torch
 
 from sgr.checkpoint import CKPT_DIR, CheckpointError, checkpoint_paths, newest_readable, save_checkpoint, set_rng_state
 from sgr.config import RunConfig
-from sgr.data.caches import cache_fingerprint, ensure_caches
+from sgr.data.caches import cache_fingerprint, cached_sentences, ensure_caches
 from sgr.data.dataset import SGRDataset, StepSampler, collate
 from sgr.data.files import DatasetError
 from sgr.nn.compiled import compile_encoder
@@ -145,6 +145,8 @@ def train(
         policy.set_proprio_stats(torch.from_numpy(mean), torch.from_numpy(std))
     else:
         policy.load_checkpoint_state(resume_state["model"])
+    if cfg.model.language:  # what training reads of every instruction, for acting on them without a text encoder
+        policy.remember_sentences(cached_sentences(caches))
     policy.to(device)
     if cfg.train.compile:
         compile_encoder(policy, "sgr.train")

@@ -289,6 +289,20 @@ def _drop_if_unreadable(path: Path, kind: str) -> None:
         path.unlink()
 
 
+def cached_sentences(caches: Sequence[dict[str, Path | None]]) -> dict[str, np.ndarray]:
+    """Every instruction of the datasets with the frozen text encoder's embedding that training
+    reads (``(D,)`` float32 each), from the feature or text caches; {} where none holds embeddings."""
+    out: dict[str, np.ndarray] = {}
+    for c in caches:
+        for kind in ("features", "text"):
+            if c.get(kind) is None:
+                continue
+            with h5py.File(c[kind], "r") as f:
+                if "text" in f and "texts" in f:
+                    out.update(zip(read_strings(f["texts"]), np.asarray(f["text"], np.float32)))
+    return out
+
+
 def cache_fingerprint(caches: Sequence[dict[str, Path | None]]) -> str:
     """The encoder fingerprint shared by the feature caches ('' if none); differing ones are an error."""
     prints = set()

@@ -124,6 +124,11 @@ class KeyframePolicy(nn.Module, abc.ABC):
         self.precision = inputs.precision
         """the autocast :meth:`encode_amp` runs the encoder under (``fp32``: none); not saved with the
         weights, so one checkpoint acts in any precision (:func:`sgr.checkpoint.load_policy`)"""
+        self.sentences: dict[str, torch.Tensor] = {}
+        """instruction -> its ``(D,)`` frozen sentence embedding as training read it (the feature
+        caches'): a checkpoint's ``"sentences"`` entry, so that acting on an instruction the policy
+        trained on needs no text encoder (loading one costs seconds a process; its embedding of one
+        sentence alone differs from the cache's batch of them in the last float bits)"""
 
     # ------------------------------------------------------------------ normalisation
     def set_proprio_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
@@ -166,6 +171,32 @@ class KeyframePolicy(nn.Module, abc.ABC):
     def trainable_parameters(self) -> list[nn.Parameter]:
         """Parameters the optimiser updates (frozen encoders excluded)."""
         return [p for p in self.parameters() if p.requires_grad]
+
+    def remember_sentences(self, sentences: Mapping[str, Any]) -> None:
+        """Keep these instructions' embeddings (str -> ``(D,)``) for :meth:`sentence_embeddings`."""
+        self.sentences.update(
+            {str(t): torch.as_tensor(np.asarray(v), dtype=torch.float32) for t, v in sentences.items()}
+        )
+
+    def sentence_state(self) -> dict[str, Any] | None:
+        """The checkpoint's ``"sentences"`` entry: ``{"texts": [str] * T, "embeddings": (T, D)}`` (None if none)."""
+        if not self.sentences:
+            return None
+        texts = sorted(self.sentences)
+        return {"texts": texts, "embeddings": torch.stack([self.sentences[t] for t in texts])}
+
+    def load_sentence_state(self, state: Mapping[str, Any] | None) -> None:
+        """Read :meth:`sentence_state` output (None: an older checkpoint, which stored none)."""
+        if state:
+            self.remember_sentences(dict(zip(state["texts"], state["embeddings"])))
+
+    def sentence_embeddings(self, texts: Sequence[str], encode: Any) -> torch.Tensor:
+        """(B, D) float32 embeddings of B instructions: the remembered ones where every instruction
+        is remembered, else ``encode(list of B str)`` (the frozen text encoder)."""
+        known = self.sentences
+        if known and all(t in known for t in texts):
+            return torch.stack([known[t] for t in texts])
+        return encode(list(texts))
 
     def checkpoint_state(self) -> dict[str, torch.Tensor]:
         """state_dict without frozen-encoder weights (they are rebuilt from the registry)."""

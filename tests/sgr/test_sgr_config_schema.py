@@ -39,15 +39,15 @@ def test_a_version_2_checkpoint_loads_and_computes_what_it_did(path, tmp_path):
     batch = synthetic_batch(policy.cfg, get_method(method), 2, seed=0, image_hw=(64, 64))
     with torch.no_grad():
         out = policy.head_outputs(policy.encode(batch))
-    for k, v in stored["expected"].items():
-        assert torch.equal(out[k], v), k
+    for k, v in stored["expected"].items():  # the fixture's machine may pick other CPU kernels (AVX2, AVX-512)
+        torch.testing.assert_close(out[k], v, rtol=1e-5, atol=1e-6, msg=k)
     # written again by today's code (version 3), it loads to the same policy
     torch.save({"step": 0, "config": policy.cfg.to_dict(), "model": policy.checkpoint_state()}, tmp_path / "v3.pt")
     again = load_policy(tmp_path / "v3.pt")
     assert again.cfg == policy.cfg and again.cfg.to_dict()["schema_version"] == SCHEMA_VERSION
     with torch.no_grad():
         out2 = again.head_outputs(again.encode(batch))
-    assert all(torch.equal(out2[k], v) for k, v in stored["expected"].items())
+    assert all(torch.equal(out2[k], out[k]) for k in stored["expected"])
 
 
 def _stored_runs():

@@ -527,3 +527,33 @@ def test_non_finite_input_is_refused_and_a_non_finite_loss_stops_training(synth_
     for _, path in kept:
         state = torch.load(path, map_location="cpu", weights_only=False)["model"]
         assert all(torch.isfinite(v).all() for v in state.values() if torch.is_tensor(v) and v.is_floating_point())
+
+
+def test_a_checkpoint_acts_on_its_training_instructions_without_the_text_encoder(synth_ds, tmp_path, monkeypatch):
+    """Training stores every instruction's cached sentence embedding in the checkpoint; the loaded
+    policy answers those from it (no text encoder built), and any other through the encoder."""
+    from sgr.checkpoint import load_policy, read_checkpoint
+    from sgr.data.files import read_strings
+    from sgr.nn.encoders.base import FrozenEncoder
+    from sgr.train import train
+
+    cfg = _tiny(synth_ds, 2, save_every=2, warmup=1)
+    cfg.model.language = True
+    out = train(cfg, tmp_path / "run", progress=False)
+    stored = read_checkpoint(out["checkpoint"])["sentences"]
+    with h5py.File(synth_ds / keys.SAMPLES_FILE, "r") as f:
+        instructions = sorted(set(read_strings(f[keys.INSTRUCTION])))
+    assert stored["texts"] == instructions and stored["embeddings"].shape[0] == len(instructions)
+
+    pol = load_policy(out["checkpoint"])
+    calls = []
+    real = FrozenEncoder.encode_text
+    monkeypatch.setattr(
+        FrozenEncoder, "encode_text", lambda self, texts: calls.append(list(texts)) or real(self, texts)
+    )
+    got = pol._text_embedding({keys.B_INSTRUCTION: [instructions[0], instructions[-1]]})
+    assert calls == []
+    torch.testing.assert_close(got, stored["embeddings"][[0, -1]], rtol=0, atol=0)
+    fresh = pol._text_embedding({keys.B_INSTRUCTION: [instructions[0], "a sentence it never trained on"]})
+    assert calls == [[instructions[0], "a sentence it never trained on"]]
+    torch.testing.assert_close(fresh[0], stored["embeddings"][0], rtol=1e-5, atol=1e-6)

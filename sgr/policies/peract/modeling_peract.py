@@ -154,12 +154,16 @@ class PerActPolicy(KeyframePolicy):
     def _text(self, batch: Mapping[str, Any]) -> torch.Tensor:
         text = batch.get(keys.B_TEXT_EMB)
         if text is None:
-            if self.encoder is None:
-                from sgr.nn.encoders import build_encoder
 
-                e = self.inputs.encoder
-                self.encoder = build_encoder(e.name, e.image_size, e.clip_weights).to(self.centre.device)
-            text = self.encoder.encode_text(list(batch[keys.B_INSTRUCTION]))
+            def encode(texts: list[str]) -> torch.Tensor:
+                if self.encoder is None:
+                    from sgr.nn.encoders import build_encoder
+
+                    e = self.inputs.encoder
+                    self.encoder = build_encoder(e.name, e.image_size, e.clip_weights).to(self.centre.device)
+                return self.encoder.encode_text(texts)
+
+            text = self.sentence_embeddings(batch[keys.B_INSTRUCTION], encode)
         return text.to(self.centre.device, torch.float32)
 
     def encode(self, batch: Mapping[str, Any]) -> torch.Tensor:

@@ -130,12 +130,16 @@ class R3MPolicy(TwoDPolicy):
         if self.inputs.language:
             text = batch.get(keys.B_TEXT_EMB)
             if text is None:
-                if "enc" not in self._text:
-                    from sgr.nn.encoders import build_encoder
 
-                    e = self.inputs.encoder
-                    self._text["enc"] = build_encoder(e.name, e.image_size, e.clip_weights)
-                text = self._text["enc"].encode_text(list(batch[keys.B_INSTRUCTION]))
+                def encode(texts: list[str]) -> torch.Tensor:
+                    if "enc" not in self._text:
+                        from sgr.nn.encoders import build_encoder
+
+                        e = self.inputs.encoder
+                        self._text["enc"] = build_encoder(e.name, e.image_size, e.clip_weights)
+                    return self._text["enc"].encode_text(texts)
+
+                text = self.sentence_embeddings(batch[keys.B_INSTRUCTION], encode)
             text = text.to(dev, torch.float32)
         return v.view(b, k, -1), text
 

@@ -121,9 +121,13 @@ class SGRPolicy(KeyframePolicy):
             return None
         text = batch.get(keys.B_TEXT_EMB)
         if text is None:
-            enc = self.encoder if self.encoder is not None else self.attach_encoder()
-            with torch.no_grad():
-                text = enc.encode_text(list(batch[keys.B_INSTRUCTION]))
+
+            def encode(texts: list[str]) -> torch.Tensor:
+                enc = self.encoder if self.encoder is not None else self.attach_encoder()
+                with torch.no_grad():
+                    return enc.encode_text(texts)
+
+            text = self.sentence_embeddings(batch[keys.B_INSTRUCTION], encode)
         return text.to(self.centre.device, torch.float32)
 
     def _image_features(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor | None]:

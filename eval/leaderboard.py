@@ -84,7 +84,9 @@ def check_results(r: object, path: Path) -> None:
 
 def _protocol_without_seeds(run: str) -> dict | None:
     """``run``'s ``protocol.json`` less what differs between runs of one protocol on other training
-    seeds (the seeds, the methods); None without one (such a run pools with none)."""
+    seeds (the seeds, the methods) and the preset's fields left at None (a field added since an
+    earlier run wrote its file: absent there, the same setting); None without one (such a run pools
+    with none)."""
     path = Path(run) / "protocol.json"
     try:
         p = json.loads(path.read_text())
@@ -95,7 +97,7 @@ def _protocol_without_seeds(run: str) -> dict | None:
     p.pop("methods", None)
     p.pop("tasks_methods", None)
     if isinstance(p.get("preset"), dict):
-        p["preset"] = {k: v for k, v in p["preset"].items() if k != "seeds"}
+        p["preset"] = {k: v for k, v in p["preset"].items() if k != "seeds" and v is not None}
     return p
 
 

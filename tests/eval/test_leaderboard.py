@@ -94,6 +94,8 @@ def test_runs_of_one_protocol_on_other_seeds_pool_into_one_cell_and_a_rescore_re
         v["splits"]["seen"] = {"mean": sum(per_seed) / len(per_seed), "std": 0.0, "per_seed": per_seed}
         v.update(chosen_checkpoints={str(s): [1000] for s in seeds}, episodes=10 * len(seeds), errors=1)
         p = dict(protocol, preset=dict(protocol["preset"], seeds=seeds))
+        if run == "s12":  # a preset field added after the first run, at its default: the same protocol
+            p["preset"]["loss_rot"] = None
         if run == "rescore":
             p["final_episode_seeds"] = [2000024, 2000048]
         (tmp_path / run).mkdir()

@@ -20,10 +20,10 @@ class RenderOnDemand:
     and computes its reward after every control step (``get_info``, ``get_reward``; about 0.5 ms
     each, 50-odd steps a keyframe), and a planner's move reads neither (the keyframe wrapper
     evaluates once, after the move). Where ``env`` is the task under ManiSkill's time limit and
-    gymnasium's order check only (no recorder, which writes every step), ``step`` runs the
-    control step and counts it (``_step_action``, ``elapsed_steps``): the same physics, and
-    ``step`` returns reward 0.0, not terminated and an empty ``info``. ``fast_steps=False``
-    keeps ManiSkill's whole ``step``.
+    gymnasium's order check only (no recorder, which writes every step) and the task keeps
+    ``BaseEnv.step``, ``step`` runs the control step and counts it (``_step_action``,
+    ``elapsed_steps``): the same physics, and ``step`` returns reward 0.0, not terminated and an
+    empty ``info``. ``fast_steps=False`` keeps ManiSkill's whole ``step``.
     """
 
     def __init__(self, env, fast_steps: bool = True):
@@ -32,7 +32,7 @@ class RenderOnDemand:
         self.visual_mode = self.base._obs_mode
         if self.visual_mode in NON_VISUAL_MODES:
             raise ValueError(f"obs_mode={self.visual_mode!r} renders nothing; make the env with e.g. 'rgb+depth'")
-        self.fast_steps = fast_steps and _passive_wrappers(env)
+        self.fast_steps = fast_steps and _passive_wrappers(env) and _plain_step(self.base)
 
     def _blind(self, fn, *args, **kwargs):
         self.base._obs_mode = "none"
@@ -78,3 +78,11 @@ def _passive_wrappers(env) -> bool:
             return False
         env = env.env
     return True
+
+
+def _plain_step(base) -> bool:
+    """Whether ``base`` steps as ManiSkill's ``BaseEnv.step`` does (a task that overrides ``step``
+    may do more in it than the control step: it keeps its whole step)."""
+    from mani_skill.envs.sapien_env import BaseEnv
+
+    return type(base).step is BaseEnv.step

@@ -267,3 +267,14 @@ def test_rrt_solves_its_goal_ik_once_with_the_goals_of_mplibs_second(pick_cube):
     assert len(once) == len(second) > 0
     for a, b in zip(once, second):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_task_with_its_own_step_keeps_it():
+    from maniskill_tasks.reach_shape import ReachShapeEnv
+    from maniskill_tasks.wrappers import _plain_step
+
+    class Own(ReachShapeEnv):
+        def step(self, action):  # pragma: no cover - never called
+            raise AssertionError
+
+    assert _plain_step(object.__new__(ReachShapeEnv)) and not _plain_step(object.__new__(Own))

@@ -186,51 +186,40 @@ def test_imports_without_sgr():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
-def _stepped(fast: bool, record_dir=None):
-    """A ReachShape env (one small camera) reset and stepped through a fixed joint path under
-    RenderOnDemand: (the robot's qpos, every actor's pose, elapsed steps, the wrapper)."""
+def test_blind_fast_steps_run_the_same_physics():
+    """RenderOnDemand's fast blind step (control step only: no evaluate, no reward) leaves every body
+    exactly where ManiSkill's whole step leaves it and counts the step; a wrapper it does not know
+    (a recorder writes every step) keeps the whole step."""
     import maniskill_tasks  # noqa: F401
     from maniskill_tasks.wrappers import RenderOnDemand
 
     env = gym.make(
         "ReachShape-v1", obs_mode="rgb+depth", control_mode="pd_joint_pos", cameras=("front",), camera_size=32
     )
-    if record_dir is not None:
-        from mani_skill.utils.wrappers.record import RecordEpisode
+    w = RenderOnDemand(env)
+    assert w.fast_steps and not RenderOnDemand(gym.Wrapper(env)).fast_steps
 
-        env = RecordEpisode(env, output_dir=str(record_dir), save_trajectory=False, save_video=False)
-    w = RenderOnDemand(env, fast_steps=fast)
-    w.reset(seed=3)
-    base = w.unwrapped
-    q0 = base.agent.robot.get_qpos()[0].cpu().numpy()
-    for i in range(12):
-        a = np.r_[q0[:7] + 0.02 * (i + 1), 0.04 if i < 6 else -0.01]
-        out = w.step(a)
-    state = base.get_state_dict()
-    flat = {k: v.cpu().numpy().copy() for k, v in state["actors"].items()}
-    flat.update({f"art/{k}": v.cpu().numpy().copy() for k, v in state["articulations"].items()})
-    res = flat, int(base.elapsed_steps[0]), w, out
-    env.close()
-    return res
+    def stepped(fast: bool):
+        w.fast_steps = fast
+        w.reset(seed=3)
+        base = w.unwrapped
+        q0 = base.agent.robot.get_qpos()[0].cpu().numpy()
+        for i in range(12):
+            out = w.step(np.r_[q0[:7] + 0.02 * (i + 1), 0.04 if i < 6 else -0.01])
+        state = base.get_state_dict()
+        flat = {k: v.cpu().numpy().copy() for k, v in state["actors"].items()}
+        flat.update({f"art/{k}": v.cpu().numpy().copy() for k, v in state["articulations"].items()})
+        return flat, int(base.elapsed_steps[0]), out
 
-
-def test_blind_fast_steps_run_the_same_physics():
-    """RenderOnDemand's fast blind step (control step only: no evaluate, no reward) leaves every body
-    exactly where ManiSkill's whole step leaves it, counts the step, and is used only where no
-    recorder wraps the env."""
-    fast, n_fast, w_fast, out = _stepped(True)
-    full, n_full, w_full, _ = _stepped(False)
-    assert w_fast.fast_steps and not w_full.fast_steps
-    assert n_fast == n_full == 12
+    try:
+        fast, n_fast, out = stepped(True)
+        full, n_full, _ = stepped(False)
+    finally:
+        env.close()
+    assert n_fast == n_full == 12 and out == ({}, 0.0, False, False, {})
     assert fast.keys() == full.keys()
     for k in full:
         np.testing.assert_array_equal(fast[k], full[k], err_msg=k)
-    assert out == ({}, 0.0, False, False, {})
-
-
-def test_a_recorded_env_keeps_the_whole_step(tmp_path):
-    _, _, w, _ = _stepped(True, record_dir=tmp_path)
-    assert not w.fast_steps
 
 
 def test_rrt_solves_its_goal_ik_once_with_the_goals_of_mplibs_second(pick_cube):

@@ -264,7 +264,11 @@ def test_r3m_loads_a_checkpoint_in_r3m_format(tmp_path):
         build_policy(cfg)
 
 
-@pytest.mark.parametrize("method", method_names())
+@pytest.mark.parametrize(
+    "method",
+    # the demo's method in the default run; the others (peract alone about 8 s) in the slow tier
+    [m if m == "sgrv2" else pytest.param(m, marks=pytest.mark.slow) for m in method_names()],
+)
 def test_bench_covers_every_method(method, capsys):
     from sgr.bench import main
 

@@ -25,10 +25,21 @@ venv: $(VENV)/bin/python
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 
+# The packages go in through uv (the version constraints.txt pins, itself from PyPI): the same
+# versions pip resolves, about 30 s against pip's 140 s for torch and the project on a 2-core
+# machine (docs/installation.md). `make setup INSTALLER=pip` installs with pip instead (pip's own
+# configuration, e.g. a private index, then applies; uv reads only UV_* variables and uv.toml).
+INSTALLER ?= uv
+ifeq ($(INSTALLER),uv)
+INSTALL := $(VENV)/bin/uv pip install -q --python $(PY)
+else
+INSTALL := $(PIP) install -q
+endif
 $(STAMP): $(VENV)/bin/python pyproject.toml constraints.txt
 	$(PIP) install -q --upgrade pip
-	$(PIP) install -q $(TORCH_PINS)
-	$(PIP) install -q -c constraints.txt -e ".[dev,distributed]"
+	@if [ "$(INSTALLER)" = uv ]; then $(PIP) install -q "$$(grep -E '^uv==' constraints.txt)"; fi
+	$(INSTALL) $(TORCH_PINS)
+	$(INSTALL) -c constraints.txt -e ".[dev,distributed]"
 	@touch $(STAMP)
 
 # The default tiers (unit, sim and the e2e tests that guard the README's commands; tests/conftest.py),

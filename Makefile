@@ -43,12 +43,15 @@ $(STAMP): $(VENV)/bin/python pyproject.toml constraints.txt
 	@touch $(STAMP)
 
 # The default tiers (unit, sim and the e2e tests that guard the README's commands; tests/conftest.py),
-# with the 25 slowest tests listed; test-all runs every tier (e2e and slow too).
+# with the 25 slowest tests listed; test-all runs every tier (e2e and slow too). One pytest-xdist
+# worker a core, up to four (TEST_JOBS=0: one process), each test file on one worker, one thread each.
+TEST_JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; [ $$n -lt 2 ] && n=0; echo $$n)
+PYTEST := $(PY) -m pytest -q --durations=25 $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile)
 test: setup
-	$(PY) -m pytest -q --durations=25
+	$(PYTEST)
 
 test-all: setup
-	$(PY) -m pytest -q --durations=25 --tier all
+	$(PYTEST) --tier all
 
 # The main job on the embedded defaults: the paper's protocol on ReachShape, cpu preset,
 # SGRv2 against the PointNeXt-from-scratch baseline, offline encoder, with the planner's

@@ -4,6 +4,11 @@ import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # `make test` runs one pytest-xdist worker a core: one thread each (and in the processes the
+    # tests start), since torch's default of a thread a core in every worker oversubscribes the
+    # cores, which on two cores makes a torch step about 10 times slower. Set before torch loads.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 
@@ -61,10 +66,13 @@ def pytest_collection_modifyitems(config, items):
 
 def pytest_runtest_logreport(report):
     _SPENT[report.nodeid] = _SPENT.get(report.nodeid, 0.0) + report.duration
+    if report.nodeid not in _TIER_OF:  # under pytest-xdist the workers collect: the tier is a keyword
+        _TIER_OF[report.nodeid] = max((t for t in TIERS if t in report.keywords), key=TIERS.index, default="unit")
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    """One line: the tests run in each tier and the seconds they took (setup and teardown included)."""
+    """One line: the tests run in each tier and the seconds they took (setup and teardown included;
+    under pytest-xdist the workers' seconds added up, more than the wall clock)."""
     stats: dict[str, list] = {}
     for nodeid, seconds in _SPENT.items():
         if nodeid in _TIER_OF:

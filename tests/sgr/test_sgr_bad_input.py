@@ -62,7 +62,8 @@ def test_a_corrupt_cache_is_built_again_once_with_a_warning(synth_ds, tmp_path, 
     from sgr.train import train
 
     ds = tmp_path / "ds"
-    shutil.copytree(synth_ds, ds)
+    # the shared dataset holds the caches of whichever tests trained on it before this one
+    shutil.copytree(synth_ds, ds, ignore=shutil.ignore_patterns("points-*", "features-*"))
     cfg = small_cfg()
     cfg.data.datasets = (str(ds),)
     cfg.model.set_method("sgr", cfg.train.preset)

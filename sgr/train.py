@@ -276,6 +276,27 @@ def run(a: TrainArgs) -> dict[str, Any]:
         return _run(a, fresh, out_dir)
 
 
+def build_caches(a: TrainArgs, progress: bool = True) -> None:
+    """Build the dataset caches (points, image features, sentences) the run ``a`` describes will
+    read, and nothing else: trainings started together afterwards then only read them. A missing
+    dataset or encoder raises as :func:`run` does."""
+    try:
+        cfg = config_from_args(a)
+    except ValueError as e:
+        raise UserError(str(e)) from e
+    device = resolve_device(cfg.train.device, Dist())
+    enc_cfg = cfg.model.encoder
+    check_weights(cfg)
+    ensure_caches(
+        cfg.data.datasets,
+        cfg,
+        get_method(cfg.model.method),
+        lambda: build_encoder(enc_cfg.name, enc_cfg.image_size, enc_cfg.clip_weights).to(device),
+        build=True,
+        progress=progress,
+    )
+
+
 def _run(a: TrainArgs, fresh: RunConfig, out_dir: Path) -> dict[str, Any]:
     """:func:`run` once ``--out`` is this process's."""
     dd = Dist()

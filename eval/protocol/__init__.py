@@ -29,7 +29,7 @@ several tasks, ``--tasks``) and :mod:`~eval.protocol.cli`.
 
 from eval.protocol.cli import cli, main
 from eval.protocol.executor import Runner
-from eval.protocol.pipeline import ORACLE, TrainingFailed, ensure_dataset, ensure_trained, train_dir
+from eval.protocol.pipeline import ORACLE, TrainingFailed, ensure_all_trained, ensure_dataset, ensure_trained, train_dir
 from eval.protocol.presets import (
     DEMO_SEED_START,
     FINAL_SEED_START,
@@ -57,6 +57,7 @@ __all__ = [
     "Unit",
     "check_train_options",
     "cli",
+    "ensure_all_trained",
     "ensure_dataset",
     "ensure_trained",
     "latest_episodes",

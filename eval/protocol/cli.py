@@ -64,6 +64,13 @@ def main(argv=None) -> int:
         help="discard what --out holds and start again (default: resume the same run, refuse another task or preset)",
     )
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--train-jobs",
+        type=int,
+        default=1,
+        help="train up to N of the run's method/seed trainings at once, each in a process of its own with "
+        "cores/N torch threads (default 1: one after another)",
+    )
     parser.add_argument("--executor", default="local", choices=["local", "ray"])
     parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local one)")
     parser.add_argument("--videos", type=int, default=0, help="save this many rollouts per method as mp4")
@@ -129,6 +136,8 @@ def main(argv=None) -> int:
             preset = replace(preset, **changes)  # validated again in ProtocolPreset.__post_init__
         if args.workers < 1:
             raise ValueError(f"--workers {args.workers}: must be >= 1")
+        if args.train_jobs < 1:
+            raise ValueError(f"--train-jobs {args.train_jobs}: must be >= 1")
         check_train_options(args.methods, args.encoder, args.clip_weights, args.weights, args.feat_drop)
     except ValueError as e:
         print(f"eval.protocol: {e}", file=sys.stderr)
@@ -149,6 +158,7 @@ def main(argv=None) -> int:
         oracle=args.oracle,
         obstacles=args.obstacles,
         compile=bool(args.compile),
+        train_jobs=args.train_jobs,
         train_options=dict(
             encoder=args.encoder,
             encoder_size=args.encoder_size,

@@ -20,7 +20,7 @@ import statistics
 from pathlib import Path
 
 from eval.protocol.executor import Runner
-from eval.protocol.pipeline import ensure_dataset, ensure_trained
+from eval.protocol.pipeline import ensure_all_trained, ensure_dataset
 from eval.protocol.presets import ProtocolPreset
 from eval.protocol.records import RunClock
 from eval.protocol.run import Protocol, ProtocolMismatch, choose
@@ -108,13 +108,17 @@ class MultiTaskProtocol:
                 )
                 for e in self.env_ids
             ]
-            ckpts = {
-                (m, s): ensure_trained(
-                    self.run, datasets, m, s, p, first.device, first.cameras, first.trainer_options(), first.progress
-                )
-                for m in self.methods
-                for s in p.seeds
-            }
+            ckpts = ensure_all_trained(
+                self.run,
+                datasets,
+                [(m, s) for m in self.methods for s in p.seeds],
+                p,
+                first.device,
+                first.cameras,
+                first.trainer_options(),
+                first.progress,
+                jobs=first.train_jobs,
+            )
             with phase("selection episodes"):
                 recs = {t.env_id: t.select(ckpts) for t in self.tasks}
             chosen = {}

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -63,6 +65,34 @@ def train_dir(run: Path, method: str, seed: int) -> Path:
     return run / "train" / method / f"seed{seed}"
 
 
+def _train_args(run, datasets, method, seed, preset, device, cameras, options, progress):
+    from sgr import train as trainer
+
+    return trainer.TrainArgs(
+        dataset=tuple(str(d) for d in datasets),
+        out=str(train_dir(run, method, seed)),
+        method=method,
+        preset=preset.train_preset,
+        iters=preset.iters,
+        save_every=preset.save_every,
+        device=device,
+        seed=seed,
+        cameras=tuple(cameras),
+        yaw=preset.yaw_deg,
+        color_drop=preset.color_drop,
+        loss_rot=preset.loss_rot,
+        no_progress=not progress,
+        **dict(options or {}),
+    )
+
+
+def _pending(run: Path, method: str, seed: int, preset: ProtocolPreset) -> bool:
+    from sgr.checkpoint import checkpoint_paths
+
+    ckpts = checkpoint_paths(train_dir(run, method, seed))
+    return not ckpts or ckpts[-1][0] < preset.iters
+
+
 def ensure_trained(
     run: Path,
     datasets: list[Path],
@@ -82,29 +112,140 @@ def ensure_trained(
     from sgr.checkpoint import checkpoint_paths
     from sgr.utils.phases import phase
 
-    out = train_dir(run, method, seed)
-    ckpts = checkpoint_paths(out)
-    if not ckpts or ckpts[-1][0] < preset.iters:
-        args = trainer.TrainArgs(
-            dataset=tuple(str(d) for d in datasets),
-            out=str(out),
-            method=method,
-            preset=preset.train_preset,
-            iters=preset.iters,
-            save_every=preset.save_every,
-            device=device,
-            seed=seed,
-            cameras=tuple(cameras),
-            yaw=preset.yaw_deg,
-            color_drop=preset.color_drop,
-            loss_rot=preset.loss_rot,
-            no_progress=not progress,
-            **dict(options or {}),
-        )
+    if _pending(run, method, seed, preset):
+        args = _train_args(run, datasets, method, seed, preset, device, cameras, options, progress)
         try:
             with phase(f"training {method} seed {seed}"):  # its caches are phases of their own
                 trainer.run(args)
         except trainer.USER_ERRORS as e:
-            raise TrainingFailed(f"training {method} seed {seed} failed: {e} (run directory {out})") from e
-        ckpts = checkpoint_paths(out)
-    return ckpts
+            raise TrainingFailed(f"training {method} seed {seed} failed: {e} (run directory {args.out})") from e
+    return checkpoint_paths(train_dir(run, method, seed))
+
+
+def ensure_all_trained(
+    run: Path,
+    datasets: list[Path],
+    keys: list[tuple[str, int]],
+    preset: ProtocolPreset,
+    device: str,
+    cameras,
+    options: Mapping[str, Any] | None = None,
+    progress: bool = True,
+    jobs: int = 1,
+) -> dict[tuple[str, int], list[tuple[int, Path]]]:
+    """:func:`ensure_trained` for every ``(method, seed)`` of ``keys``. ``jobs`` > 1: the unfinished
+    ones train ``jobs`` at a time, each in a process of its own with ``cores // jobs`` torch threads
+    (at least one), after this process has built the caches they read, one after another. On a CPU
+    whose cores a single training leaves half idle (two threads speed a small step up far less than
+    twice) that is the same work in less time; the weights are those of a run with that many
+    threads, not bit for bit those of a two-thread run."""
+    from sgr import train as trainer
+    from sgr.checkpoint import checkpoint_paths
+    from sgr.utils.phases import phase
+
+    todo = [k for k in keys if _pending(run, *k, preset)]
+    n = min(jobs, len(todo))
+    if n < 2:
+        return {k: ensure_trained(run, datasets, *k, preset, device, cameras, options, progress) for k in keys}
+    args = {k: _train_args(run, datasets, *k, preset, device, cameras, options, progress=False) for k in todo}
+    for (method, seed), a in args.items():  # the caches first: the trainings then only read them
+        try:
+            trainer.build_caches(a, progress=progress)
+        except trainer.USER_ERRORS as e:
+            raise TrainingFailed(f"training {method} seed {seed} failed: {e} (run directory {a.out})") from e
+    threads = max(1, len(os.sched_getaffinity(0)) // n) if hasattr(os, "sched_getaffinity") else 1
+    with phase(f"training, {n} at once"):
+        _train_together({k: replace(a, threads=threads) for k, a in args.items()}, n, progress)
+    return {k: checkpoint_paths(train_dir(run, *k)) for k in keys}
+
+
+def _train_job(a, conn) -> None:
+    """One training of :func:`ensure_all_trained`, in a spawned process started with SIGINT ignored:
+    Ctrl-C (sent to the whole process group) stops it once it has imported, leaving no temporary file; its
+    outcome goes back through ``conn``: None, a user error's message, or ``"interrupted"``."""
+    import signal
+
+    from sgr import train as trainer
+    from sgr.utils.interrupt import remove_scratch
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # imported: from here Ctrl-C stops it cleanly
+    try:
+        trainer.run(a)
+        conn.send(None)
+    except trainer.USER_ERRORS as e:
+        conn.send(str(e))
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second SIGINT (the parent's) stays quiet
+        remove_scratch()
+        conn.send("interrupted")
+    finally:
+        conn.close()
+
+
+def _logged_step(out: Path) -> int:
+    """The last step ``out/metrics.jsonl`` logged (0 before the first)."""
+    try:
+        lines = (out / "metrics.jsonl").read_text().splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        try:
+            return int(json.loads(line)["step"])
+        except (ValueError, KeyError, TypeError):
+            continue  # a line being written
+    return 0
+
+
+def _train_together(args: dict, n: int, progress: bool) -> None:
+    """Run the trainings ``args`` (``(method, seed) -> TrainArgs``) ``n`` at a time; one progress bar
+    over all their steps; the first failure (bad input) stops the others and raises
+    :class:`TrainingFailed`; Ctrl-C stops them all and raises ``KeyboardInterrupt``."""
+    import multiprocessing as mp
+    import signal
+    import time
+
+    from tqdm import tqdm
+
+    from sgr.utils.interrupt import sigint_ignored
+
+    ctx = mp.get_context("spawn")
+    waiting, running = list(args.items()), {}  # key -> (process, connection, start)
+    total = sum(a.iters for a in args.values())
+    bar = tqdm(total=total, desc=f"training {len(args)}, {n} at once", unit="step", disable=not progress)
+    try:
+        while waiting or running:
+            while waiting and len(running) < n:
+                key, a = waiting.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                with sigint_ignored():  # the child turns SIGINT on itself once started
+                    proc = ctx.Process(target=_train_job, args=(a, send), name=f"train-{key[0]}-{key[1]}")
+                    proc.start()
+                send.close()
+                running[key] = (proc, recv, time.perf_counter())
+            time.sleep(1.0)
+            done = [k for k, (proc, _, _) in running.items() if not proc.is_alive()]
+            for key in done:
+                proc, recv, start = running.pop(key)
+                outcome = recv.recv() if recv.poll() else f"its process ended with status {proc.exitcode}"
+                if outcome == "interrupted":
+                    raise KeyboardInterrupt
+                if outcome is not None:
+                    raise TrainingFailed(
+                        f"training {key[0]} seed {key[1]} failed: {outcome} (run directory {args[key].out})"
+                    )
+                bar.write(f"trained {key[0]} seed {key[1]} in {time.perf_counter() - start:.1f} s")
+            bar.n = min(total, sum(_logged_step(Path(a.out)) for a in args.values()))
+            bar.refresh()
+    finally:
+        bar.close()
+        # stopped by a failure or Ctrl-C: the others too. Ctrl-C reached them with this process
+        # (one process group); a SIGINT sent to this process alone did not, so forward it
+        for proc, _recv, _ in running.values():
+            proc.join(timeout=10)
+            if proc.is_alive():
+                os.kill(proc.pid, signal.SIGINT)
+        for proc, _recv, _ in running.values():
+            proc.join(timeout=120)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()

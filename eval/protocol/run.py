@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from eval.protocol.executor import Runner
-from eval.protocol.pipeline import ORACLE, ensure_dataset, ensure_trained, train_dir
+from eval.protocol.pipeline import ORACLE, ensure_all_trained, ensure_dataset, train_dir
 from eval.protocol.presets import DEMO_SEED_START, FINAL_SEED_START, SELECT_SEED_START, ProtocolPreset, Unit
 from eval.protocol.records import (
     RunClock,
@@ -48,6 +48,7 @@ class Protocol:
         train_root: Path | None = None,
         compile: bool = False,
         final_start: int = FINAL_SEED_START,
+        train_jobs: int = 1,
     ):
         from maniskill_tasks import GENERALIZATION_TASKS
         from maniskill_tasks.base import CAMERAS
@@ -66,6 +67,10 @@ class Protocol:
         """where ``train/<method>/seed<s>`` lies: the run itself, or a multi-task run's root"""
         self.oracle = oracle
         self.compile = compile
+        if train_jobs < 1:
+            raise ValueError(f"train_jobs={train_jobs}: must be >= 1")
+        self.train_jobs = train_jobs
+        """how many of the run's trainings go at once (``ensure_all_trained``; not part of its identity)"""
         if final_start < 0:
             raise ValueError(f"final_start={final_start}: an episode seed is >= 0")
         self.final_start = final_start
@@ -193,13 +198,17 @@ class Protocol:
                     every_n=p.every_n,
                 )
             )
-            ckpts = {
-                (m, s): ensure_trained(
-                    self.run, [ds], m, s, p, self.device, self.cameras, self.trainer_options(), self.progress
-                )
-                for m in self.methods
-                for s in p.seeds
-            }
+            ckpts = ensure_all_trained(
+                self.run,
+                [ds],
+                [(m, s) for m in self.methods for s in p.seeds],
+                p,
+                self.device,
+                self.cameras,
+                self.trainer_options(),
+                self.progress,
+                jobs=self.train_jobs,
+            )
             with phase("selection episodes"):
                 recs = self.select(ckpts)
             chosen = {key: choose(self.select_rates(recs, key, cs), p) for key, cs in ckpts.items()}

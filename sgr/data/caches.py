@@ -182,7 +182,7 @@ def build_feature_cache(
         for a in tqdm(
             range(0, s_total if dense else 0, chunk),
             desc=f"features {ds.name}",
-            disable=not progress,
+            disable=not progress or not dense,  # the instructions alone: no bar of nothing
             leave=False,
         ):
             e = min(a + chunk, s_total)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -142,6 +141,7 @@ def ensure_all_trained(
     from sgr import train as trainer
     from sgr.checkpoint import checkpoint_paths
     from sgr.utils.phases import phase
+    from sgr.utils.threads import threads_per_worker
 
     todo = [k for k in keys if _pending(run, *k, preset)]
     n = min(jobs, len(todo))
@@ -153,14 +153,14 @@ def ensure_all_trained(
             trainer.build_caches(a, progress=progress)
         except trainer.USER_ERRORS as e:
             raise TrainingFailed(f"training {method} seed {seed} failed: {e} (run directory {a.out})") from e
-    threads = max(1, len(os.sched_getaffinity(0)) // n) if hasattr(os, "sched_getaffinity") else 1
+    threads = threads_per_worker(n)
     with phase(f"training, {n} at once"):
         _train_together({k: replace(a, threads=threads) for k, a in args.items()}, n, progress)
     return {k: checkpoint_paths(train_dir(run, *k)) for k in keys}
 
 
 def _train_job(a, conn) -> None:
-    """One training of :func:`ensure_all_trained`, in a spawned process started with SIGINT ignored:
+    """One training of :func:`ensure_all_trained`, in a worker process started with SIGINT ignored:
     Ctrl-C (sent to the whole process group) stops it once it has imported, leaving no temporary file; its
     outcome goes back through ``conn``: None, a user error's message, or ``"interrupted"``."""
     import signal
@@ -197,34 +197,30 @@ def _logged_step(out: Path) -> int:
 
 
 def _train_together(args: dict, n: int, progress: bool) -> None:
-    """Run the trainings ``args`` (``(method, seed) -> TrainArgs``) ``n`` at a time; one progress bar
-    over all their steps; the first failure (bad input) stops the others and raises
-    :class:`TrainingFailed`; Ctrl-C stops them all and raises ``KeyboardInterrupt``."""
-    import multiprocessing as mp
-    import signal
+    """Run the trainings ``args`` (``(method, seed) -> TrainArgs``) ``n`` at a time
+    (:mod:`sgr.utils.workers`' processes); one progress bar over all their steps; the first failure
+    (bad input) stops the others and raises :class:`TrainingFailed`; Ctrl-C stops them all and raises
+    ``KeyboardInterrupt``."""
     import time
 
     from tqdm import tqdm
 
-    from sgr.utils.interrupt import sigint_ignored
+    from sgr.utils import workers
 
-    ctx = mp.get_context("spawn")
     waiting, running = list(args.items()), {}  # key -> (process, connection, start)
     total = sum(a.iters for a in args.values())
-    bar = tqdm(total=total, desc=f"training {len(args)}, {n} at once", unit="step", disable=not progress)
+    desc = f"training {n} at once" if n == len(args) else f"training {len(args)}, {n} at once"
+    bar = tqdm(total=total, desc=desc, unit="step", disable=not progress)
     try:
         while waiting or running:
             while waiting and len(running) < n:
                 key, a = waiting.pop(0)
-                recv, send = ctx.Pipe(duplex=False)
-                with sigint_ignored():  # the child turns SIGINT on itself once started
-                    proc = ctx.Process(target=_train_job, args=(a, send), name=f"train-{key[0]}-{key[1]}")
-                    proc.start()
+                recv, send = workers.context().Pipe(duplex=False)
+                (proc,) = workers.start_processes(_train_job, [(a, send)], threads=a.threads)
                 send.close()
                 running[key] = (proc, recv, time.perf_counter())
             time.sleep(1.0)
-            done = [k for k, (proc, _, _) in running.items() if not proc.is_alive()]
-            for key in done:
+            for key in [k for k, (proc, _, _) in running.items() if not proc.is_alive()]:
                 proc, recv, start = running.pop(key)
                 outcome = recv.recv() if recv.poll() else f"its process ended with status {proc.exitcode}"
                 if outcome == "interrupted":
@@ -238,14 +234,9 @@ def _train_together(args: dict, n: int, progress: bool) -> None:
             bar.refresh()
     finally:
         bar.close()
-        # stopped by a failure or Ctrl-C: the others too. Ctrl-C reached them with this process
-        # (one process group); a SIGINT sent to this process alone did not, so forward it
-        for proc, _recv, _ in running.values():
+        # stopped by a failure or Ctrl-C: the others too. Ctrl-C reached them with this process (one
+        # process group), a SIGINT sent to this process alone did not: wait a little, then forward it
+        procs = [proc for proc, _, _ in running.values()]
+        for proc in procs:
             proc.join(timeout=10)
-            if proc.is_alive():
-                os.kill(proc.pid, signal.SIGINT)
-        for proc, _recv, _ in running.values():
-            proc.join(timeout=120)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join()
+        workers.stop_processes(procs, grace_s=120)

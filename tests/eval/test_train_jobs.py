@@ -1,7 +1,5 @@
 """``eval.protocol --train-jobs``: a run's trainings at once, each in a process of its own."""
 
-import os
-
 import pytest
 
 from eval.protocol import PRESETS, TrainingFailed, ensure_all_trained
@@ -26,10 +24,11 @@ def test_trainings_at_once_give_the_weights_of_trainings_one_after_another(synth
 
     from sgr.checkpoint import read_checkpoint
     from sgr.utils.phases import recording
+    from sgr.utils.threads import threads_per_worker
 
     p = PRESETS["smoke"]
     threads = torch.get_num_threads()
-    torch.set_num_threads(max(1, len(os.sched_getaffinity(0)) // 2))  # what each of two jobs gets
+    torch.set_num_threads(threads_per_worker(2))  # what each of two jobs gets
     try:
         one = ensure_all_trained(tmp_path / "one", [synth], KEYS, p, "cpu", CAMERAS, progress=False, jobs=1)
     finally:

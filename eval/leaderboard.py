@@ -270,12 +270,13 @@ def table_file(
             *(["--selection"] if selection else []),
         ]
     )
-    loaded, pools = pool_seeds(load_runs(paths))
+    raw = load_runs(paths)
+    loaded, pools = pool_seeds(raw)
     names = dict(zip(paths, runs))  # as the header names them, wherever ``root`` is
     sources = [names[run] for run, _ in loaded]
     named_pools = {k: [names[r] for r in v] for k, v in pools.items()}
     text = HEADER.format(runs=args, out=out) + "\n"
-    text += render_markdown([r for _, r in loaded], paper, sources, named_pools)
+    text += render_markdown([r for _, r in loaded], paper, sources, named_pools, method_order(raw))
     if failures:
         text += "\n" + render_failures(load_episode_records(paths, shown_runs(loaded, pools)))
     if selection:
@@ -347,19 +348,30 @@ def _seed_counts(results: list[dict]) -> str:
     return f"{n} training seed{'s' if counts[-1] > 1 else ''}"
 
 
+def method_order(runs: list[tuple[str, dict]]) -> list[str]:
+    """The methods of ``runs`` (:func:`load_runs`) as they first appear."""
+    out: list[str] = []
+    for _, r in runs:
+        out += [m for m in r["methods"] if m not in out]
+    return out
+
+
 def render_markdown(
     results: list[dict],
     paper: tuple[str, ...] = (),
     sources: list[str] | None = None,
     pools: dict[tuple[str, str], list[str]] | None = None,
+    order: list[str] | None = None,
 ) -> str:
     """The leaderboard table; ``paper``: methods whose figures in the paper get a row of their own
     (``<method> (paper)``), beside ours, for every column the paper reports. ``sources``: the run of
     each of ``results``; where two runs score one method on one task, the later run's figures are
     shown and the note names both runs. ``pools`` (:func:`pool_seeds`): the cells pooled over
-    several runs' seeds, which the note names too."""
+    several runs' seeds, which the note names too. ``order``: the rows' order (:func:`method_order`
+    of the runs before pooling, so that a pooled cell's row stays where its first run put it); by
+    default, as the methods first appear in ``results``."""
     cols = _columns(results)
-    methods = []
+    methods = list(order or [])
     for r in results:
         methods += [m for m in r["methods"] if m not in methods]
     cell = {}
@@ -526,7 +538,8 @@ def main(argv=None) -> int:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
     try:
-        loaded, pools = pool_seeds(load_runs(args.runs))
+        raw = load_runs(args.runs)
+        loaded, pools = pool_seeds(raw)
     except ValueError as e:
         print(f"eval.leaderboard: {e}", file=sys.stderr)
         return 2
@@ -544,7 +557,7 @@ def main(argv=None) -> int:
     for m, e, shown, hidden in replaced_cells(loaded):
         print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shown}", file=sys.stderr)
     results = [r for _, r in loaded]
-    md = render_markdown(results, paper, [run for run, _ in loaded], pools)
+    md = render_markdown(results, paper, [run for run, _ in loaded], pools, method_order(raw))
     if args.failures:
         md += "\n" + render_failures(load_episode_records(args.runs, shown_runs(loaded, pools)))
     if args.selection:

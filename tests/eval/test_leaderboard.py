@@ -125,6 +125,25 @@ def test_runs_of_one_protocol_on_other_seeds_pool_into_one_cell_and_a_rescore_re
     assert "Pooled" not in text and "Scored twice" in text
 
 
+def test_a_pooled_row_stays_where_its_first_run_put_it(tmp_path):
+    """sgrv2 and pointnext-lfs at seed 0, sgrv2 alone at seeds 1 and 2: the pooled sgrv2 cell lies in
+    the later run, but its row stays above pointnext-lfs's, as in the first run."""
+    from eval.leaderboard import main, table_file
+
+    for run, methods, seeds in (("s0", ["sgrv2", "pointnext-lfs"], [0]), ("s12", ["sgrv2"], [1, 2])):
+        r = _results("ReachTarget-v1", ["seen"], methods)
+        for v in r["methods"].values():
+            v["splits"]["seen"]["per_seed"] = [50.0] * len(seeds)
+            v["chosen_checkpoints"] = {str(s): [1000] for s in seeds}
+        p = {"env_id": "ReachTarget-v1", "methods": methods, "preset": {"iters": 1000, "seeds": seeds}}
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "results.json").write_text(json.dumps(r))
+        (tmp_path / run / "protocol.json").write_text(json.dumps(p))
+    text = table_file(["s0", "s12"], "t.md", tmp_path)
+    assert "Pooled" in text and text.index("| sgrv2 |") < text.index("| pointnext-lfs |")
+    assert main([str(tmp_path / "s0"), str(tmp_path / "s12")]) == 0
+
+
 def test_a_rescore_with_the_oracle_leaves_the_earlier_scenes_their_oracle(tmp_path):
     """An ``eval.rescore`` run scores the oracle on other final scenes; a method shown from an earlier
     run (scored on the first scenes) still has its failures compared with the oracle of its own."""

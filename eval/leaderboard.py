@@ -84,9 +84,9 @@ def check_results(r: object, path: Path) -> None:
 
 def _protocol_without_seeds(run: str) -> dict | None:
     """``run``'s ``protocol.json`` less what differs between runs of one protocol on other training
-    seeds (the seeds, the methods) and the preset's fields left at None (a field added since an
-    earlier run wrote its file: absent there, the same setting); None without one (such a run pools
-    with none)."""
+    seeds (the seeds, the methods, the run an ``eval.rescore`` re-scored) and the preset's fields
+    left at None (a field added since an earlier run wrote its file: absent there, the same
+    setting); None without one (such a run pools with none)."""
     path = Path(run) / "protocol.json"
     try:
         p = json.loads(path.read_text())
@@ -96,6 +96,7 @@ def _protocol_without_seeds(run: str) -> dict | None:
         return None
     p.pop("methods", None)
     p.pop("tasks_methods", None)
+    p.pop("rescore_of", None)  # where a re-score's checkpoints came from: two seeds' re-scores pool
     if isinstance(p.get("preset"), dict):
         p["preset"] = {k: v for k, v in p["preset"].items() if k != "seeds" and v is not None}
     return p

@@ -1,4 +1,5 @@
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -123,6 +124,14 @@ def test_runs_of_one_protocol_on_other_seeds_pool_into_one_cell_and_a_rescore_re
     # the same seed twice is a rerun, not a pool: the later replaces
     text = table_file(["s0", "rescore"], "t.md", tmp_path)
     assert "Pooled" not in text and "Scored twice" in text
+    # the re-scores of two runs on one final range pool, though each names the run it re-scored
+    for run, src, seeds in (("rescore", "s0", [0]), ("rescore12", "s12", [1, 2])):
+        p = dict(protocol, preset=dict(protocol["preset"], seeds=seeds), final_episode_seeds=[2000024, 2000048])
+        (tmp_path / run).mkdir(exist_ok=True)
+        (tmp_path / run / "protocol.json").write_text(json.dumps(dict(p, rescore_of=str(tmp_path / src))))
+    shutil.copy(tmp_path / "s12" / "results.json", tmp_path / "rescore12" / "results.json")
+    text = table_file(["rescore", "rescore12"], "t.md", tmp_path)
+    assert "| sgrv2 | 66.7 +- 31.2 | 2 |" in text and "sgrv2 on ReachTarget from `rescore` and `rescore12`" in text
 
 
 def test_a_pooled_row_stays_where_its_first_run_put_it(tmp_path):

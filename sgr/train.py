@@ -111,11 +111,7 @@ def train(
     spec = get_method(cfg.model.method)
     check_weights(cfg)
     run.mkdir(parents=True, exist_ok=True)
-    enc_cfg = cfg.model.encoder
-
-    def make_encoder():
-        enc = build_encoder(enc_cfg.name, enc_cfg.image_size, enc_cfg.clip_weights)
-        return enc.to(device)
+    make_encoder = _encoder_factory(cfg, device)
 
     # caches: rank 0 builds, the others wait and then only read
     caches = None
@@ -284,17 +280,15 @@ def build_caches(a: TrainArgs, progress: bool = True) -> None:
         cfg = config_from_args(a)
     except ValueError as e:
         raise UserError(str(e)) from e
-    device = resolve_device(cfg.train.device, Dist())
-    enc_cfg = cfg.model.encoder
     check_weights(cfg)
-    ensure_caches(
-        cfg.data.datasets,
-        cfg,
-        get_method(cfg.model.method),
-        lambda: build_encoder(enc_cfg.name, enc_cfg.image_size, enc_cfg.clip_weights).to(device),
-        build=True,
-        progress=progress,
-    )
+    make_encoder = _encoder_factory(cfg, resolve_device(cfg.train.device, Dist()))
+    ensure_caches(cfg.data.datasets, cfg, get_method(cfg.model.method), make_encoder, build=True, progress=progress)
+
+
+def _encoder_factory(cfg: RunConfig, device):
+    """What builds ``cfg``'s frozen 2D encoder on ``device``, called only where a cache is missing."""
+    enc_cfg = cfg.model.encoder
+    return lambda: build_encoder(enc_cfg.name, enc_cfg.image_size, enc_cfg.clip_weights).to(device)
 
 
 def _run(a: TrainArgs, fresh: RunConfig, out_dir: Path) -> dict[str, Any]:

@@ -430,7 +430,12 @@ def render_markdown(
         lines.append("")
         lines.append(
             "Scored twice, the later run shown: "
-            + "; ".join(f"{m} on {e[:-3]} from `{shown}` (not `{hidden}`)" for m, e, shown, hidden in replaced)
+            + "; ".join(
+                f"{m} on {e[:-3]} from "
+                + " and ".join(f"`{r}`" for r in (pools or {}).get((m, e), [shown]))  # a pooled cell: all its runs
+                + f" (not `{hidden}`)"
+                for m, e, shown, hidden in replaced
+            )
             + "."
         )
     if pools:
@@ -556,7 +561,8 @@ def main(argv=None) -> int:
         )
         return 2
     for m, e, shown, hidden in replaced_cells(loaded):
-        print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shown}", file=sys.stderr)
+        shows = " pooled with ".join(pools.get((m, e), [shown]))
+        print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shows}", file=sys.stderr)
     results = [r for _, r in loaded]
     md = render_markdown(results, paper, [run for run, _ in loaded], pools, method_order(raw))
     if args.failures:

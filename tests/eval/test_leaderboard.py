@@ -132,6 +132,9 @@ def test_runs_of_one_protocol_on_other_seeds_pool_into_one_cell_and_a_rescore_re
     shutil.copy(tmp_path / "s12" / "results.json", tmp_path / "rescore12" / "results.json")
     text = table_file(["rescore", "rescore12"], "t.md", tmp_path)
     assert "| sgrv2 | 66.7 +- 31.2 | 2 |" in text and "sgrv2 on ReachTarget from `rescore` and `rescore12`" in text
+    # shown after the runs they re-score, the note names every run of the pooled cell, not the last alone
+    text = table_file(["s0", "rescore", "rescore12"], "t.md", tmp_path)
+    assert "sgrv2 on ReachTarget from `rescore` and `rescore12` (not `s0`)" in text
 
 
 def test_a_pooled_row_stays_where_its_first_run_put_it(tmp_path):

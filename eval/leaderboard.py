@@ -561,7 +561,8 @@ def main(argv=None) -> int:
         )
         return 2
     for m, e, shown, hidden in replaced_cells(loaded):
-        shows = " pooled with ".join(pools.get((m, e), [shown]))
+        pooled = pools.get((m, e), [shown])
+        shows = f"{', '.join(pooled[:-1])} and {pooled[-1]} pooled" if len(pooled) > 1 else shown
         print(f"eval.leaderboard: {m} on {e} is in {hidden} and {shown}; the table shows {shows}", file=sys.stderr)
     results = [r for _, r in loaded]
     md = render_markdown(results, paper, [run for run, _ in loaded], pools, method_order(raw))

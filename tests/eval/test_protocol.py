@@ -542,8 +542,9 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
         task_preset("cpu", ["ReachShape-v1"]).demos == task_preset("cpu", ["OpenDoor-v1", "ReachShape-v1"]).demos == 480
     )
     assert task_preset("paper", ["OpenDoor-v1"]).demos == 100 and task_preset("smoke", ["OpenDoor-v1"]).demos == 2
-    phone = task_preset("cpu", ["PhoneOnBase-v1"])  # its own budget: the yaw needs the rotation weight and steps
-    assert (phone.demos, phone.iters, phone.loss_rot) == (100, 3000, 10.0) and house.loss_rot is None
+    phone = task_preset("cpu", ["PhoneOnBase-v1"])  # its own budget: the yaw needs the rotation weight, steps
+    assert (phone.demos, phone.iters, phone.loss_rot, phone.yaw_deg) == (100, 3000, 10.0, 45.0)  # and the augmentation
+    assert house.loss_rot is None
     books = task_preset("cpu", ["PutBooksOnBookshelf-v1"])  # and the yaw augmentation: the new scenes' yaws
     assert (books.iters, books.loss_rot, books.yaw_deg, books.color_drop) == (3000, 10.0, 45.0, 0.0)
     together = task_preset("cpu", ["OpenDoor-v1", "PhoneOnBase-v1"])  # one agent: the household budget alone
@@ -564,8 +565,8 @@ def test_the_cpu_preset_gives_a_household_task_its_budget(tmp_path, monkeypatch)
     for argv, demos, yaw, loss_rot in (
         (["--task", "OpenDoor"], 100, 0.0, None),
         (["--task", "OpenDoor", "--demos", "7", "--yaw", "45"], 7, 45.0, None),
-        (["--task", "PhoneOnBase"], 100, 0.0, 10.0),
-        (["--task", "PhoneOnBase", "--loss-rot", "1"], 100, 0.0, 1.0),
+        (["--task", "PhoneOnBase"], 100, 45.0, 10.0),
+        (["--task", "PhoneOnBase", "--loss-rot", "1", "--yaw", "0"], 100, 0.0, 1.0),
         (["--task", "PutBooksOnBookshelf"], 100, 45.0, 10.0),
         (["--task", "PutBooksOnBookshelf", "--yaw", "0"], 100, 0.0, 10.0),
     ):

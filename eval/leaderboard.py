@@ -431,9 +431,7 @@ def render_markdown(
         lines.append(
             "Scored twice, the later run shown: "
             + "; ".join(
-                f"{m} on {e[:-3]} from "
-                + " and ".join(f"`{r}`" for r in (pools or {}).get((m, e), [shown]))  # a pooled cell: all its runs
-                + f" (not `{hidden}`)"
+                f"{m} on {e[:-3]} from {_named((pools or {}).get((m, e), [shown]))} (not `{hidden}`)"  # pooled: all
                 for m, e, shown, hidden in replaced
             )
             + "."
@@ -442,12 +440,15 @@ def render_markdown(
         lines.append("")
         lines.append(
             "Pooled over the training seeds of runs of one protocol: "
-            + "; ".join(
-                f"{m} on {e[:-3]} from " + " and ".join(f"`{r}`" for r in runs) for (m, e), runs in pools.items()
-            )
+            + "; ".join(f"{m} on {e[:-3]} from {_named(runs)}" for (m, e), runs in pools.items())
             + "."
         )
     return "\n".join(lines) + "\n"
+
+
+def _named(runs: list[str]) -> str:
+    """``runs`` as the table's notes name them: `a` and `b`."""
+    return " and ".join(f"`{r}`" for r in runs)
 
 
 def plot_success(results: list[dict], out: Path) -> Path:

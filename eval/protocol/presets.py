@@ -140,18 +140,16 @@ drop: at 1,000 steps they moved two hard tasks by a few of 24 episodes either wa
 8.3), while the fitted crop without them took OpenMicrowave from 62.5% to 95.8%."""
 
 
+_CPU_ROTATION_BUDGET = dict(iters=3000, loss_rot=10.0, yaw_deg=45.0)
 HOUSEHOLD_TASK: dict[str, dict[str, dict]] = {
-    "cpu": {
-        "PhoneOnBase-v1": dict(iters=3000, loss_rot=10.0, yaw_deg=45.0),
-        "PutBooksOnBookshelf-v1": dict(iters=3000, loss_rot=10.0, yaw_deg=45.0),
-    },
+    "cpu": {"PhoneOnBase-v1": _CPU_ROTATION_BUDGET, "PutBooksOnBookshelf-v1": _CPU_ROTATION_BUDGET},
 }
 """What a preset changes further for one household task trained by itself (docs/results.md, "The
 household tasks"). ``cpu``: PhoneOnBase's grasp yaw, which the rotation loss never learned at the
 papers' weight (it sat at the yaw labels' marginal entropy at 1,000 and 3,000 steps: 0.0% and
 12.5%), takes a rotation weight of 10 and 3,000 steps. At that budget both tasks learned their
 training scenes' yaws and not the new scenes' (PutBooksOnBookshelf 16.7%, 33.3% with 200 demos;
-PhoneOnBase's training rotation accuracy 0.99 against 33.3% of 24 validation scenes); the
+PhoneOnBase's training rotation-bin accuracy 0.99 against 33.3% of 24 validation scenes); the
 official yaw augmentation (+-45 degrees) keeps the loss from being met by remembering each
 scene: PutBooksOnBookshelf 54.2%, PhoneOnBase 91.7% of the same 24 validation scenes
 (1,500,000-023) and 7/8 selection episodes against 4/8, training seed 1 both."""

@@ -94,10 +94,11 @@ def make_env(env_id: str, split: str, record_dir: str | None = None, name: str =
 def _process_worker(*args) -> None:
     """``_worker`` in a process of its own (:func:`sgr.utils.workers.start_processes`: its thread share set,
     SIGINT ignored at start); answers SIGINT from the first seed on: Ctrl-C (or the parent, which
-    forwards it) stops the worker after it has closed its files, the seed in progress dropped."""
-    import signal
+    forwards it) stops the worker after it has closed its files, the seed in progress dropped; so does
+    SIGTERM."""
+    from sgr.utils.interrupt import answer_stop_signals
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    answer_stop_signals()
     try:
         _worker(*args)
     except KeyboardInterrupt:

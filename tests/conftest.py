@@ -142,11 +142,12 @@ def real_reach_ds(tmp_path_factory):
 
 class Interrupter:
     """Runs a command in a process group of its own (as a terminal runs a foreground job) and
-    sends SIGINT to the whole group, as Ctrl-C does, once ``ready()`` holds."""
+    sends SIGINT to the whole group, as Ctrl-C does, once ``ready()`` holds (or ``sig``: SIGTERM
+    to the group is what a scheduler such as SLURM sends at a time limit)."""
 
     PROGRESS = __import__("re").compile(r"\d+%\||\|\s*\d+/\d+ \[|^\s*$")
 
-    def run(self, cmd, ready, timeout=300, **kw):
+    def run(self, cmd, ready, timeout=300, sig="SIGINT", **kw):
         import signal
         import subprocess
         import time
@@ -168,7 +169,7 @@ class Interrupter:
             time.sleep(0.1)
         assert proc.poll() is None, "the command ended before it could be interrupted"
         assert time.time() < deadline, "the command never reached the point to interrupt"
-        __import__("os").killpg(proc.pid, signal.SIGINT)
+        __import__("os").killpg(proc.pid, getattr(signal, sig))
         out, err = proc.communicate(timeout=120)
         return proc.returncode, out, err
 
@@ -176,11 +177,12 @@ class Interrupter:
         """stderr without progress-bar output (tqdm redraws with carriage returns)."""
         return [ln for ln in stderr.splitlines() if not self.PROGRESS.search(ln)]
 
-    def assert_interrupted(self, rc: int, stderr: str, prog: str) -> None:
+    def assert_interrupted(self, rc: int, stderr: str, prog: str, sig: str = "SIGINT") -> None:
         lines = self.message_lines(stderr)
-        assert rc == 130, (rc, stderr[-2000:])
+        status, word = (143, "terminated") if sig == "SIGTERM" else (130, "interrupted")
+        assert rc == status, (rc, stderr[-2000:])
         assert "Traceback" not in stderr, stderr[-3000:]
-        assert lines == [f"{prog}: interrupted; rerun the same command to resume"], lines
+        assert lines == [f"{prog}: {word}; rerun the same command to resume"], lines
 
 
 @pytest.fixture

@@ -166,9 +166,9 @@ def _train_job(a, conn) -> None:
     import signal
 
     from sgr import train as trainer
-    from sgr.utils.interrupt import remove_scratch
+    from sgr.utils.interrupt import answer_stop_signals, remove_scratch
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # imported: from here Ctrl-C stops it cleanly
+    answer_stop_signals()  # imported: from here Ctrl-C (or SIGTERM) stops it cleanly
     try:
         trainer.run(a)
         conn.send(None)
@@ -176,6 +176,7 @@ def _train_job(a, conn) -> None:
         conn.send(str(e))
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second SIGINT (the parent's) stays quiet
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         remove_scratch()
         conn.send("interrupted")
     finally:

@@ -1,4 +1,4 @@
-"""Ctrl-C in every command: one line, exit status 130, no temporary file left behind.
+"""Ctrl-C (and SIGTERM) in every command: one line, exit status 130 (143), no temporary file left behind.
 
 Every ``python -m`` entry point of ``sgr``, ``demos`` and ``eval`` runs its ``main`` through
 :func:`run_main` (``maniskill_tasks.contact_sheet``, which may not import ``sgr``, does the
@@ -10,6 +10,13 @@ same by hand). A
   never stays in the user's directory;
 - prints ``<prog>: interrupted; rerun the same command to resume`` on stderr, and
 - returns :data:`EXIT_INTERRUPTED` (130, the shell's status for SIGINT).
+
+SIGTERM (``kill``, ``timeout``, a scheduler's time limit or preemption: SLURM sends it before
+SIGKILL) goes the same way in the command's main process: it is raised there as
+:class:`Terminated`, a ``KeyboardInterrupt``, so every path that cleans up after Ctrl-C (workers
+stopped, temporary files removed, checkpoints kept) runs, and the command prints
+``<prog>: terminated; rerun the same command to resume`` and returns :data:`EXIT_TERMINATED` (143,
+the shell's status for SIGTERM). Workers keep SIGTERM's default: their parent stops them.
 
 A closed output pipe (``python -m eval.leaderboard ... | head``) ends the command quietly with
 :data:`EXIT_BROKEN_PIPE` (141), as a shell tool killed by SIGPIPE would.
@@ -35,11 +42,23 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+"""the shell's status for a command ended by SIGTERM (128 + 15)"""
 EXIT_BROKEN_PIPE = 141
 """the shell's status for a command killed by SIGPIPE (128 + 13): its output's reader closed the pipe"""
-MESSAGE = "interrupted; rerun the same command to resume"
+RESUME = "rerun the same command to resume"
+MESSAGE = f"interrupted; {RESUME}"
 
 _SCRATCH: set[Path] = set()
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM in a command's main process, raised as Ctrl-C's ``KeyboardInterrupt`` is: what cleans
+    up after one cleans up after the other (:func:`run_main` tells them apart by the type)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated
 
 
 def scratch(path: str | os.PathLike) -> Path:
@@ -73,6 +92,13 @@ def remove_scratch() -> None:
         discard(p)
 
 
+def answer_stop_signals() -> None:
+    """In a worker process that stops itself cleanly: SIGINT raises ``KeyboardInterrupt`` and SIGTERM
+    :class:`Terminated` (a scheduler signals every process of a job, not its parent alone)."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _raise_terminated)
+
+
 def ignore_sigint() -> None:
     """Ignore SIGINT in this process (a worker: its parent decides what Ctrl-C does)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -97,19 +123,26 @@ def sigint_ignored() -> Iterator[None]:
 
 @contextlib.contextmanager
 def deferred_sigint() -> Iterator[None]:
-    """Hold back SIGINT inside the block; one that arrived raises ``KeyboardInterrupt`` at its end."""
+    """Hold back SIGINT (and a SIGTERM that :func:`run_main` turns into :class:`Terminated`) inside
+    the block; one that arrived raises at its end."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     pending: list[int] = []
-    previous = signal.getsignal(signal.SIGINT)
-    ignored = previous is signal.SIG_IGN
-    signal.signal(signal.SIGINT, signal.SIG_IGN if ignored else (lambda signum, frame: pending.append(signum)))
+    held = {signal.SIGINT: signal.getsignal(signal.SIGINT)}
+    if signal.getsignal(signal.SIGTERM) is _raise_terminated:
+        held[signal.SIGTERM] = _raise_terminated
+    for signum, previous in held.items():
+        if previous is not signal.SIG_IGN:
+            signal.signal(signum, lambda signum, frame: pending.append(signum))
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-    if pending and not ignored:
+        for signum, previous in held.items():
+            signal.signal(signum, previous)
+    if signal.SIGTERM in pending:
+        raise Terminated
+    if pending:
         raise KeyboardInterrupt
 
 
@@ -135,17 +168,25 @@ def _stdout_reader_gone() -> bool:
 
 
 def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Sequence[str] | None = None) -> int:
-    """``main(argv)``; Ctrl-C becomes one line and :data:`EXIT_INTERRUPTED`. Temporary files
-    registered with :func:`scratch` are deleted however the command ends."""
+    """``main(argv)``; Ctrl-C becomes one line and :data:`EXIT_INTERRUPTED`, SIGTERM one line and
+    :data:`EXIT_TERMINATED`. Temporary files registered with :func:`scratch` are deleted however the
+    command ends."""
+    main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGINT)
+    previous_term = signal.getsignal(signal.SIGTERM) if main_thread else None
+    if previous_term is signal.SIG_DFL:  # an ignored or caller-handled SIGTERM stays as it is
+        signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return main(argv)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while cleaning up stays quiet
+        if main_thread:
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         remove_scratch()
         _close_progress_bars()
-        print(f"{prog}: {MESSAGE}", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
+        terminated = isinstance(e, Terminated)
+        print(f"{prog}: {'terminated' if terminated else 'interrupted'}; {RESUME}", file=sys.stderr, flush=True)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
     except BrokenPipeError:
         if not _stdout_reader_gone():
             raise  # another pipe broke (a worker's): a real error
@@ -157,8 +198,10 @@ def run_main(main: Callable[[Sequence[str] | None], int], prog: str, argv: Seque
         return EXIT_BROKEN_PIPE
     finally:
         remove_scratch()
-        if previous is not None and threading.current_thread() is threading.main_thread():
+        if previous is not None and main_thread:
             signal.signal(signal.SIGINT, previous)  # an in-process caller gets its Ctrl-C back
+        if previous_term is not None:
+            signal.signal(signal.SIGTERM, previous_term)
 
 
 def command(main: Callable[[Sequence[str] | None], int], prog: str) -> Callable[[], None]:

@@ -84,16 +84,16 @@ def _recorded(out):
 
 
 @pytest.mark.e2e
-@pytest.mark.parametrize("workers", [1, 2])
-def test_ctrl_c_keeps_finished_demos_and_the_rerun_completes_them(tmp_path, interrupter, workers):
-    """Ctrl-C: status 130, one line; finished demos stay and the same command continues from them
-    (one worker: exactly what an uninterrupted run records)."""
+@pytest.mark.parametrize("workers, sig", [(1, "SIGINT"), (2, "SIGINT"), (2, "SIGTERM")])
+def test_ctrl_c_keeps_finished_demos_and_the_rerun_completes_them(tmp_path, interrupter, workers, sig):
+    """Ctrl-C (or SIGTERM to the job): status 130 (143), one line; finished demos stay and the same
+    command continues from them (one worker: exactly what an uninterrupted run records)."""
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "demos.generate", "--task", "ReachTarget", "--num", "5", "--seed-start", "10"]
     cmd += ["--workers", str(workers), "--out", str(out)]
     part = out / ".ReachTarget-v1.partial"
-    rc, _, err = interrupter.run(cmd, lambda: _attempts_logged(part) >= 2)
-    interrupter.assert_interrupted(rc, err, "demos.generate")
+    rc, _, err = interrupter.run(cmd, lambda: _attempts_logged(part) >= 2, sig=sig)
+    interrupter.assert_interrupted(rc, err, "demos.generate", sig)
     assert _listing(out) == [part.name]  # the resumable demos, nothing else (but the task's lock file)
     assert not [p for p in part.iterdir() if "tmp" in p.name]
     logged = _attempts_logged(part)

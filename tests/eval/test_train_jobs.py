@@ -67,9 +67,11 @@ def test_train_jobs_is_validated(capsys):
 
 @pytest.mark.e2e
 @pytest.mark.render
-def test_ctrl_c_stops_every_training_and_the_rerun_finishes_them(tmp_path, interrupter):
-    """Ctrl-C while two trainings run: status 130, one line, no traceback from any process, no
-    temporary file; the same command then resumes both and finishes the run."""
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_stops_every_training_and_the_rerun_finishes_them(tmp_path, interrupter, sig):
+    """Ctrl-C (or a scheduler's SIGTERM to the job) while two trainings run: status 130 (143), one
+    line, no traceback from any process, no temporary file; the same command then resumes both and
+    finishes the run."""
     import subprocess
     import sys
 
@@ -78,8 +80,8 @@ def test_ctrl_c_stops_every_training_and_the_rerun_finishes_them(tmp_path, inter
     cmd += ["--methods", "sgr", "pointnext-lfs", "--iters", "400", "--save-every", "200", "--train-jobs", "2"]
     cmd += ["--out", str(run)]
     dirs = [run / "train" / m / f"seed{s}" for m, s in KEYS]
-    rc, _, err = interrupter.run(cmd, lambda: all(_logged_step(d) >= 1 for d in dirs))
-    interrupter.assert_interrupted(rc, err, "eval.protocol")
+    rc, _, err = interrupter.run(cmd, lambda: all(_logged_step(d) >= 1 for d in dirs), sig=sig)
+    interrupter.assert_interrupted(rc, err, "eval.protocol", sig)
     assert not [p for p in run.rglob("*") if "tmp" in p.name or p.name.endswith(".partial")]
     assert all(_logged_step(d) < 400 for d in dirs)
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

@@ -158,3 +158,56 @@ def test_a_broken_pipe_that_is_not_stdout_stays_an_error(tmp_path, monkeypatch):
     with pytest.raises(BrokenPipeError):
         interrupt.run_main(main, "prog", [])
     sys.stdout.close()
+
+
+@pytest.mark.e2e
+def test_sigterm_ends_a_command_like_ctrl_c_with_one_line_and_143(tmp_path):
+    """``kill``, ``timeout`` or a scheduler's SIGTERM: the temporary file goes, one line, status 143."""
+    code = (
+        "import os, signal, sys, time\n"
+        "from pathlib import Path\n"
+        "from sgr.utils import interrupt\n"
+        "def main(argv):\n"
+        "    interrupt.scratch(Path(argv[0]) / '.cache.h5.tmp-1').write_text('half')\n"
+        "    with interrupt.deferred_sigint():  # a record being written finishes first\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        (Path(argv[0]) / 'record').write_text('whole')\n"
+        "    time.sleep(60)\n"
+        "    return 0\n"
+        "sys.exit(interrupt.run_main(main, 'prog', sys.argv[1:]))\n"
+    )
+    (tmp_path / "term.py").write_text(code)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    out = subprocess.run(
+        [sys.executable, str(tmp_path / "term.py"), str(out_dir)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )
+    assert out.returncode == interrupt.EXIT_TERMINATED == 143
+    assert out.stderr == "prog: terminated; rerun the same command to resume\n"
+    assert sorted(p.name for p in out_dir.iterdir()) == ["record"]
+
+
+def test_run_main_takes_sigterm_only_while_it_runs_and_leaves_a_callers_handler_alone(capsys):
+    before = signal.getsignal(signal.SIGTERM)
+    seen = []
+
+    def main(argv):
+        seen.append(signal.getsignal(signal.SIGTERM))
+        raise interrupt.Terminated
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        assert interrupt.run_main(main, "prog", []) == 143
+        assert seen[-1] not in (signal.SIG_DFL, signal.SIG_IGN)  # the command's own handler while it ran
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # and the default back after
+        mine = lambda signum, frame: None  # noqa: E731
+        signal.signal(signal.SIGTERM, mine)
+        assert interrupt.run_main(lambda argv: seen.append(signal.getsignal(signal.SIGTERM)) or 0, "prog", []) == 0
+        assert seen[-1] is mine and signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    assert capsys.readouterr().err == "prog: terminated; rerun the same command to resume\n"

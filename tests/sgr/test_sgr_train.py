@@ -480,7 +480,8 @@ def test_cameras_default_to_the_datasets_own(synth_ds, tmp_path):
 
 
 @pytest.mark.e2e
-def test_ctrl_c_exits_130_in_one_line_and_the_rerun_ends_as_an_uninterrupted_run(synth_ds, tmp_path, interrupter):
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_exits_130_in_one_line_and_the_rerun_ends_as_an_uninterrupted_run(synth_ds, tmp_path, interrupter, sig):
     import shutil
 
     from sgr.checkpoint import checkpoint_paths, read_checkpoint
@@ -492,8 +493,8 @@ def test_ctrl_c_exits_130_in_one_line_and_the_rerun_ends_as_an_uninterrupted_run
     args += ["--points", "128", "--iters", "60", "--save-every", "5", "--threads", "1", "--no-progress"]
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "sgr.train", *args, "--out", str(run)]
-    rc, _, err = interrupter.run(cmd, lambda: len(checkpoint_paths(run)) >= 1, cwd=REPO)
-    interrupter.assert_interrupted(rc, err, "sgr.train")
+    rc, _, err = interrupter.run(cmd, lambda: len(checkpoint_paths(run)) >= 1, cwd=REPO, sig=sig)
+    interrupter.assert_interrupted(rc, err, "sgr.train", sig)
     stopped = checkpoint_paths(run)[-1][0]
     assert stopped < 60, "interrupted too late to test resuming"
     for d in (run, ds):  # no temporary file anywhere (checkpoints, metrics, caches)

@@ -367,7 +367,7 @@ class NoDemos(RuntimeError):
 
 def _run_workers(cfg, tmp: Path, names, todo, kept_before, on_event) -> None:
     """``cfg.workers`` processes share ``todo``. On Ctrl-C they stop after closing their files
-    (the signal is forwarded to them; one that does not stop within 60 s is terminated, and
+    (the signal is forwarded to them; one that does not stop within 60 s is killed, and
     :func:`_finished_parts` drops what it left half-written)."""
     import queue as queue_mod
 

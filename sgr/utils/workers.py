@@ -78,8 +78,9 @@ def start_processes(target: Callable[..., Any], args: Sequence[tuple], threads: 
 
 
 def stop_processes(procs: Sequence, grace_s: float = 60.0) -> None:
-    """Forward SIGINT to the processes still running, wait up to ``grace_s`` for each, and
-    terminate those that have not stopped by then."""
+    """Forward SIGINT to the processes still running, wait up to ``grace_s`` for each, and kill
+    (SIGKILL) those that have not stopped by then: a worker that answers SIGTERM itself
+    (:func:`sgr.utils.interrupt.answer_stop_signals`) would not stop on ``terminate`` while stuck."""
     for p in procs:
         if p.is_alive():
             os.kill(p.pid, signal.SIGINT)
@@ -87,5 +88,5 @@ def stop_processes(procs: Sequence, grace_s: float = 60.0) -> None:
         for p in procs:
             p.join(grace_s)
             if p.is_alive():
-                p.terminate()
+                p.kill()
                 p.join()

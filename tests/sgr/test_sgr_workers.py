@@ -30,8 +30,9 @@ def _answer_sigint(flag_path: str) -> None:
 
 
 def _ignore_everything(flag_path: str) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # SIGINT stays ignored (as started): only SIGKILL stops it
     Path(flag_path).write_text("started")
-    while True:  # SIGINT stays ignored (as started): only terminate stops it
+    while True:
         time.sleep(0.05)
 
 
@@ -56,7 +57,7 @@ def test_pool_is_terminated_when_the_block_raises():
 
 
 @pytest.mark.e2e
-def test_stop_processes_forwards_sigint_then_terminates(tmp_path):
+def test_stop_processes_forwards_sigint_then_kills(tmp_path):
     polite, stubborn = tmp_path / "polite", tmp_path / "stubborn"
     procs = workers.start_processes(_answer_sigint, [(str(polite),)], threads=1)
     procs += workers.start_processes(_ignore_everything, [(str(stubborn),)], threads=1)
@@ -66,7 +67,7 @@ def test_stop_processes_forwards_sigint_then_terminates(tmp_path):
     workers.stop_processes(procs, grace_s=2)
     assert polite.read_text() == "stopped by SIGINT"
     assert procs[0].exitcode == 0
-    assert procs[1].exitcode == -signal.SIGTERM  # it ignored the signal and was terminated
+    assert procs[1].exitcode == -signal.SIGKILL  # it ignored SIGINT and SIGTERM and was killed
 
 
 def test_no_other_module_spawns_workers():

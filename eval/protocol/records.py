@@ -140,6 +140,7 @@ FAILURE_CATEGORIES = (
     "grasp missed",
     "position off",
     "rotation off",
+    "half turn",
     "gripper off",
     "no plan",
     "ran out of decisions",
@@ -156,6 +157,13 @@ def _angle_deg(q1, q2) -> float:
     return math.degrees(2 * math.acos(min(1.0, dot)))
 
 
+def _half_turned(q) -> list[float]:
+    """``q`` (w, x, y, z) turned 180 degrees about its own z axis, the Panda hand's approach axis:
+    ``q * (0, 0, 0, 1)``. The two fingers are alike, so it is the same grasp."""
+    w, x, y, z = q
+    return [-z, y, -x, w]
+
+
 def failure_category(rec: dict, oracle: dict | None = None) -> str | None:
     """Why a failed episode failed: None for a success or an error (counted apart).
 
@@ -167,7 +175,10 @@ def failure_category(rec: dict, oracle: dict | None = None) -> str | None:
     in the same scene), the first decision where the policy's keyframe leaves the oracle's
     names the failure: ``grasp missed`` (the position is off where the oracle closes the
     gripper), ``position off`` (more than :data:`POSITION_TOLERANCE_M`), ``rotation off``
-    (more than :data:`ROTATION_TOLERANCE_DEG`), ``gripper off``. Otherwise (no oracle record, no
+    (more than :data:`ROTATION_TOLERANCE_DEG`), ``half turn`` (off, but within that of the oracle's
+    orientation turned 180 degrees about the approach axis: the same grasp with the fingers
+    swapped, which the wrist reaches only by turning half round and the planner often cannot),
+    ``gripper off``. Otherwise (no oracle record, no
     actions recorded, or every decision matched) the rollout's reason: ``no plan``, ``ran out of
     decisions``, ``time limit`` or ``policy error``."""
     import math
@@ -189,7 +200,7 @@ def failure_category(rec: dict, oracle: dict | None = None) -> str | None:
         if math.dist(a[:3], b[:3]) > POSITION_TOLERANCE_M:
             return "grasp missed" if b[7] < 0.5 else "position off"
         if _angle_deg(a[3:7], b[3:7]) > ROTATION_TOLERANCE_DEG:
-            return "rotation off"
+            return "half turn" if _angle_deg(a[3:7], _half_turned(b[3:7])) <= ROTATION_TOLERANCE_DEG else "rotation off"
         if (a[7] >= 0.5) != (b[7] >= 0.5):
             return "gripper off"
     reason = rec.get("failure_reason") or ""

@@ -589,14 +589,18 @@ def test_a_failure_is_named_by_where_the_policy_left_the_oracles_keyframes():
     up = [0.1, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]
     oracle = _ep("oracle", 1, True, [[*up, 1.0, 0.0], [0.1, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
     far = [0.2, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    turned = [0.1, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0]  # 180 degrees about z
-    cases = {
-        "grasp missed": [[*up, 1.0, 0.0], far],  # off where the oracle closes the gripper
-        "position off": [[0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]],
-        "rotation off": [turned],
-        "gripper off": [[*up, 0.0, 0.0]],
-    }
-    for want, actions in cases.items():
+    turned = [0.1, 0.0, 0.3, 0.7071068, 0.0, 0.0, 0.7071068, 1.0, 0.0]  # 90 degrees about z
+    flipped = [0.1, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0]  # 180 about z, the hand's approach axis
+    tipped = [0.1, 0.0, 0.3, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0]  # 180 about x: not the same grasp
+    cases = [
+        ("grasp missed", [[*up, 1.0, 0.0], far]),  # off where the oracle closes the gripper
+        ("position off", [[0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]]),
+        ("rotation off", [turned]),
+        ("rotation off", [tipped]),
+        ("half turn", [flipped]),
+        ("gripper off", [[*up, 0.0, 0.0]]),
+    ]
+    for want, actions in cases:
         assert failure_category(_ep("sgrv2", 1, False, actions, "no success within 2 decisions"), oracle) == want
     same = oracle["actions"][:1]
     assert failure_category(_ep("sgrv2", 1, False, same, "no success within 2 decisions"), oracle) == (

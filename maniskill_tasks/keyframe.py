@@ -28,6 +28,12 @@ cloud of the scene (:func:`scene_points`: the collision shapes of every actor an
 object but the robot, sampled every ``SCENE_SPACING`` m, inside ``SCENE_REACH`` m of the robot
 base, an object the gripper holds left out), which mplib checks the arm against. Screw moves
 never check collisions: that is what ignore-collisions asks for.
+
+The half turn (``half_turn=True``, off by default): the Panda's two fingers are alike, so a
+target pose and the same pose turned 180 degrees about the TCP's z axis (the approach axis)
+are the same grasp, but the second needs the wrist turned half round, often past its joint
+limit. With the option, a target the planner finds no path to is tried once more half-turned
+(:func:`half_turned`); ``info["half_turned"]`` says whether the move ran that way.
 """
 
 from __future__ import annotations
@@ -68,9 +74,17 @@ class KeyframeActionWrapper(gym.Wrapper):
     """See the module docstring. ``env``: a ManiSkill env (one sub-env) made with
     ``control_mode="pd_joint_pos"`` and a Panda robot; ``frame``: ``"world"`` or ``"base"``;
     ``max_keyframes``: steps before ``truncated`` (None: the env's own limit only);
-    ``obstacles``: what RRTConnect avoids, ``"robot"`` or ``"scene"`` (module docstring)."""
+    ``obstacles``: what RRTConnect avoids, ``"robot"`` or ``"scene"``; ``half_turn``: try a target
+    without a path once more turned half about the approach axis (module docstring)."""
 
-    def __init__(self, env: gym.Env, frame: str = "world", max_keyframes: int | None = None, obstacles: str = "robot"):
+    def __init__(
+        self,
+        env: gym.Env,
+        frame: str = "world",
+        max_keyframes: int | None = None,
+        obstacles: str = "robot",
+        half_turn: bool = False,
+    ):
         super().__init__(env)
         base = env.unwrapped
         if frame not in FRAMES:
@@ -93,6 +107,7 @@ class KeyframeActionWrapper(gym.Wrapper):
         if max_keyframes is not None and max_keyframes < 1:
             raise ValueError(f"max_keyframes={max_keyframes!r}: must be >= 1 (or None)")
         self.frame, self.max_keyframes, self.obstacles = frame, max_keyframes, obstacles
+        self.half_turn, self.half_turned = bool(half_turn), False
         self.visual = base._obs_mode not in NON_VISUAL_MODES
         self.stepper = RenderOnDemand(env) if self.visual else env
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
@@ -125,11 +140,18 @@ class KeyframeActionWrapper(gym.Wrapper):
         if a.shape != (ACTION_DIM,):
             raise ValueError(f"a keyframe action has {ACTION_DIM} numbers (xyz, wxyz, open, ignore), got {a.shape}")
         failed = kind = None
+        self.half_turned = False
         try:
             for name, v in (("gripper open", a[7]), ("ignore collisions", a[8])):
                 if not (np.isfinite(v) and 0.0 <= v <= 1.0):
                     raise ValueError(f"{name}={v}: expected a flag in [0, 1]")
-            self.move(a[:3], a[3:7], bool(a[7] >= 0.5), bool(a[8] >= 0.5))
+            try:
+                self.move(a[:3], a[3:7], bool(a[7] >= 0.5), bool(a[8] >= 0.5))
+            except PlanningFailed:
+                if not self.half_turn or not np.isfinite(a[3:7]).all():
+                    raise
+                self.move(a[:3], half_turned(a[3:7]), bool(a[7] >= 0.5), bool(a[8] >= 0.5))
+                self.half_turned = True
         except PlanningFailed as e:
             failed, kind = str(e), "PlanningFailed"
         except (ValueError, FloatingPointError, RuntimeError) as e:  # unreachable or non-finite pose
@@ -191,13 +213,20 @@ class KeyframeActionWrapper(gym.Wrapper):
 
     def _info(self, failed: str | None, kind: str | None) -> dict:
         info = {k: _scalar(v) for k, v in self.env.unwrapped.evaluate().items()}
-        info.update(plan_failed=failed, plan_error=kind, keyframes=self.keyframes_taken)
+        info.update(plan_failed=failed, plan_error=kind, keyframes=self.keyframes_taken, half_turned=self.half_turned)
         return info
 
     def close(self) -> None:
         if self.solver is not None:
             self.solver.close()
         self.env.close()
+
+
+def half_turned(quat) -> np.ndarray:
+    """``quat`` (wxyz) turned 180 degrees about its own z axis, the Panda TCP's approach axis:
+    ``quat * (0, 0, 0, 1)``, the same grasp with the fingers swapped."""
+    w, x, y, z = np.asarray(quat, dtype=np.float64).reshape(4)
+    return np.array([-z, y, -x, w])
 
 
 def scene_points(base, spacing: float = SCENE_SPACING, reach: float = SCENE_REACH, holding: bool = False) -> np.ndarray:

@@ -267,3 +267,28 @@ def test_a_task_with_its_own_step_keeps_it():
             raise AssertionError
 
     assert _plain_step(object.__new__(ReachShapeEnv)) and not _plain_step(object.__new__(Own))
+
+
+def test_half_turn_tries_a_target_without_a_path_once_more_turned_half_about_the_approach_axis(pick_cube):
+    """A down pose at 220 degrees of yaw needs the wrist past its limit (no screw path); turned 180
+    degrees about the TCP's z it is the same grasp within reach. Off by default."""
+    from maniskill_tasks.keyframe import half_turned
+
+    env, p = pick_cube, np.array([0.0, 0.1, 0.2])
+    q = down_pose(p, np.radians(220)).q
+    assert np.allclose(half_turned(half_turned(q)), -q)  # a full turn: the same rotation
+    env.reset(seed=0)
+    info = env.execute(np.r_[p, q, 1, 1])
+    assert info["plan_error"] == "PlanningFailed" and not info["half_turned"]
+    env.half_turn = True
+    try:
+        env.reset(seed=0)
+        info = env.execute(np.r_[p, q, 1, 1])
+        assert info["plan_failed"] is None and info["half_turned"]
+        tcp = env.unwrapped.agent.tcp.pose.sp
+        assert abs(float(np.dot(tcp.q, half_turned(q)))) > np.cos(np.radians(2.5))  # within 5 degrees
+        env.reset(seed=0)
+        info = env.execute(np.r_[p, down_pose(p, 0.0).q, 1, 1])  # reachable as it is: not turned
+        assert info["plan_failed"] is None and not info["half_turned"]
+    finally:
+        env.half_turn = False

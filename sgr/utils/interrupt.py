@@ -16,7 +16,10 @@ SIGKILL) goes the same way in the command's main process: it is raised there as
 :class:`Terminated`, a ``KeyboardInterrupt``, so every path that cleans up after Ctrl-C (workers
 stopped, temporary files removed, checkpoints kept) runs, and the command prints
 ``<prog>: terminated; rerun the same command to resume`` and returns :data:`EXIT_TERMINATED` (143,
-the shell's status for SIGTERM). Workers keep SIGTERM's default: their parent stops them.
+the shell's status for SIGTERM). A pool's workers keep SIGTERM's default (the pool's
+``terminate`` is a SIGTERM); the workers that stop themselves cleanly (:func:`answer_stop_signals`:
+``demos.generate``'s, the protocol's trainings) answer it as they answer SIGINT, since a scheduler
+signals every process of the job.
 
 A closed output pipe (``python -m eval.leaderboard ... | head``) ends the command quietly with
 :data:`EXIT_BROKEN_PIPE` (141), as a shell tool killed by SIGPIPE would.

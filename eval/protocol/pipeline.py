@@ -161,12 +161,13 @@ def ensure_all_trained(
 
 def _train_job(a, conn) -> None:
     """One training of :func:`ensure_all_trained`, in a worker process started with SIGINT ignored:
-    Ctrl-C (sent to the whole process group) stops it once it has imported, leaving no temporary file; its
-    outcome goes back through ``conn``: None, a user error's message, or ``"interrupted"``."""
+    Ctrl-C (sent to the whole process group) or SIGTERM stops it once it has imported, leaving no temporary
+    file; its outcome goes back through ``conn``: None, a user error's message, ``"interrupted"`` or
+    ``"terminated"``."""
     import signal
 
     from sgr import train as trainer
-    from sgr.utils.interrupt import answer_stop_signals, remove_scratch
+    from sgr.utils.interrupt import Terminated, answer_stop_signals, remove_scratch
 
     answer_stop_signals()  # imported: from here Ctrl-C (or SIGTERM) stops it cleanly
     try:
@@ -174,11 +175,11 @@ def _train_job(a, conn) -> None:
         conn.send(None)
     except trainer.USER_ERRORS as e:
         conn.send(str(e))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second SIGINT (the parent's) stays quiet
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         remove_scratch()
-        conn.send("interrupted")
+        conn.send("terminated" if isinstance(e, Terminated) else "interrupted")
     finally:
         conn.close()
 
@@ -201,12 +202,13 @@ def _train_together(args: dict, n: int, progress: bool) -> None:
     """Run the trainings ``args`` (``(method, seed) -> TrainArgs``) ``n`` at a time
     (:mod:`sgr.utils.workers`' processes); one progress bar over all their steps; the first failure
     (bad input) stops the others and raises :class:`TrainingFailed`; Ctrl-C stops them all and raises
-    ``KeyboardInterrupt``."""
+    ``KeyboardInterrupt`` (SIGTERM: its ``Terminated``)."""
     import time
 
     from tqdm import tqdm
 
     from sgr.utils import workers
+    from sgr.utils.interrupt import Terminated
 
     waiting, running = list(args.items()), {}  # key -> (process, connection, start)
     total = sum(a.iters for a in args.values())
@@ -226,6 +228,8 @@ def _train_together(args: dict, n: int, progress: bool) -> None:
                 outcome = recv.recv() if recv.poll() else f"its process ended with status {proc.exitcode}"
                 if outcome == "interrupted":
                     raise KeyboardInterrupt
+                if outcome == "terminated":  # SIGTERM to the job: the parent says so even if its own comes later
+                    raise Terminated
                 if outcome is not None:
                     raise TrainingFailed(
                         f"training {key[0]} seed {key[1]} failed: {outcome} (run directory {args[key].out})"

@@ -147,8 +147,8 @@ class KeyframeActionWrapper(gym.Wrapper):
                     raise ValueError(f"{name}={v}: expected a flag in [0, 1]")
             try:
                 self.move(a[:3], a[3:7], bool(a[7] >= 0.5), bool(a[8] >= 0.5))
-            except PlanningFailed:
-                if not self.half_turn or not np.isfinite(a[3:7]).all():
+            except PlanningFailed:  # a non-finite pose raises FloatingPointError before any plan
+                if not self.half_turn:
                     raise
                 self.move(a[:3], half_turned(a[3:7]), bool(a[7] >= 0.5), bool(a[8] >= 0.5))
                 self.half_turned = True

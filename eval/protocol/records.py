@@ -159,7 +159,9 @@ def _angle_deg(q1, q2) -> float:
 
 def _half_turned(q) -> list[float]:
     """``q`` (w, x, y, z) turned 180 degrees about its own z axis, the Panda hand's approach axis:
-    ``q * (0, 0, 0, 1)``. The two fingers are alike, so it is the same grasp."""
+    ``q * (0, 0, 0, 1)``. The two fingers are alike, so it is the same grasp. The twin of
+    ``maniskill_tasks.keyframe.half_turned``, kept here in plain Python so that reading records
+    never imports the simulator (``maniskill_tasks`` brings in ManiSkill and SAPIEN)."""
     w, x, y, z = q
     return [-z, y, -x, w]
 

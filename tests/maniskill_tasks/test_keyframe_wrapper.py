@@ -277,6 +277,9 @@ def test_half_turn_tries_a_target_without_a_path_once_more_turned_half_about_the
     env, p = pick_cube, np.array([0.0, 0.1, 0.2])
     q = down_pose(p, np.radians(220)).q
     assert np.allclose(half_turned(half_turned(q)), -q)  # a full turn: the same rotation
+    from eval.protocol.records import _half_turned  # the failure table's plain-Python twin
+
+    assert np.allclose(_half_turned(list(q)), half_turned(q))
     env.reset(seed=0)
     info = env.execute(np.r_[p, q, 1, 1])
     assert info["plan_error"] == "PlanningFailed" and not info["half_turned"]
